@@ -1,0 +1,40 @@
+"""The `./capsule` entry point: one table of subcommands, each a module with `main(argv)`.
+
+Each package owns its subcommands; this file only dispatches, so adding a subcommand is one
+line in SUBCOMMANDS. A subcommand module must expose `main(argv: list[str]) -> int`.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+
+# name -> (module, one-line help). Modules are imported only when their subcommand runs.
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "classify": ("capsule_sim.cli_model", "classify the steady motion at (A, f): P-l-m-n, V_avg"),
+    "simulate": ("capsule_sim.cli_model", "integrate the hybrid model and write an .npz"),
+    "fit-folds": ("capsule_sim.cli_model", "compute F_x (Eq. 14), fit F_b (Eq. 15), write presets"),
+}
+
+
+def usage() -> str:
+    width = max(len(n) for n in SUBCOMMANDS)
+    lines = ["usage: ./capsule SUBCOMMAND [options]   (./capsule SUBCOMMAND --help for its options)",
+             "", "subcommands:"]
+    lines += [f"  {n.ljust(width)}  {h}" for n, (_, h) in SUBCOMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in SUBCOMMANDS:
+        print(f"capsule: unknown subcommand {name!r}\n\n{usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(SUBCOMMANDS[name][0])
+    return int(module.main([name, *rest]) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
