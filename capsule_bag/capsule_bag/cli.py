@@ -1,0 +1,143 @@
+"""`./capsule record | play | info | analyze | bag recover`: argument parsing and exit codes.
+
+Exit codes: 0 done; 1 done in part (damaged bag: what was readable was used); 2 nothing done
+(bad arguments, missing or non-MCAP file). Messages name the file and what is wrong with it.
+ROS is imported only by `record` and `play`.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _record_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="capsule record", description=(
+        "Record topics into a rosbag2-layout MCAP bag (bags/NAME/NAME_0.mcap + metadata.yaml)."
+        " Prints READY on stdout once subscribed to every requested topic."))
+    p.add_argument("topics", nargs="*", metavar="TOPIC[:TYPE]",
+                   help="topics to record; with :pkg/msg/Type (implied for the suite's topics) "
+                        "the subscription exists before any publisher does (bring-up)")
+    p.add_argument("-a", "--all", action="store_true", help="record every topic that appears")
+    p.add_argument("--suite", action="store_true",
+                   help="record the suite's topics (docs/ros-graph.md), subscribed at once")
+    p.add_argument("-e", "--exclude", metavar="REGEX", help="with -a: topics not to record")
+    p.add_argument("--include-hidden", action="store_true", help="with -a: also hidden topics")
+    p.add_argument("-o", "--output", metavar="bags/NAME", help="bag directory to create")
+    p.add_argument("--max-duration", type=float, default=0, metavar="S",
+                   help="start a new file every S seconds of recording")
+    p.add_argument("--max-size", type=int, default=0, metavar="BYTES",
+                   help="start a new file once the current one reaches BYTES")
+    p.add_argument("--chunk-size", type=int, default=1 << 20, metavar="BYTES",
+                   help="uncompressed chunk size (zstd per chunk); default 1 MiB")
+    p.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
+                   help="close the open chunk at least every S seconds: at most that much "
+                        "is lost if the recorder is killed (default 1)")
+    p.add_argument("--stop-after", type=float, default=None, metavar="S",
+                   help="stop recording after S seconds (default: until SIGINT/SIGTERM)")
+    p.add_argument("--param-file", action="append", metavar="YAML",
+                   help="store this parameter file in the bag (repeatable)")
+    p.add_argument("--node-params", action="append", metavar="NODE",
+                   help="at the end, store all parameters of this node (repeatable)")
+    p.add_argument("--metadata", action="append", metavar="KEY=VALUE",
+                   help="extra key in the capsule_run metadata record (repeatable)")
+    p.add_argument("--node-name", default="capsule_recorder")
+    return p
+
+
+def _play_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="capsule play", description=(
+        "Republish a bag with its recorded timing. Services on /capsule_player: pause, resume,"
+        " toggle_paused (std_srvs/Trigger), set_paused (std_srvs/SetBool), set_rate "
+        "(capsule_msgs/srv/SetRate)."))
+    p.add_argument("bag", help=".mcap file or bag directory")
+    p.add_argument("-r", "--rate", type=float, default=1.0, help="playback rate factor")
+    p.add_argument("-l", "--loop", action="store_true", help="play again from the start")
+    p.add_argument("--clock", type=float, nargs="?", const=40.0, default=None, metavar="HZ",
+                   help="publish /clock with bag time at HZ (default 40)")
+    p.add_argument("--start-offset", type=float, default=0.0, metavar="S",
+                   help="start S seconds into the bag")
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
+    p.add_argument("--remap", action="append", metavar="FROM:=TO", help="rename a topic")
+    p.add_argument("--start-paused", action="store_true", help="wait for ~/resume")
+    p.add_argument("--wait-for-subscribers", type=float, default=2.0, metavar="S",
+                   help="before playing, wait up to S s for every topic to have a subscriber "
+                        "(0: do not wait; default 2)")
+    p.add_argument("--min-subscribers", type=int, default=1, metavar="N")
+    return p
+
+
+def _bag_error(cmd: str, e: Exception) -> int:
+    print(f"{cmd}: {e}", file=sys.stderr)
+    return 2
+
+
+def info_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="capsule info",
+                                description="What `ros2 bag info` prints, plus sequence gaps.")
+    p.add_argument("bag")
+    a = p.parse_args(argv)
+    from .info import bag_info, format_info
+    from .reader import BagError
+    try:
+        info = bag_info(a.bag)
+    except BagError as e:
+        return _bag_error("info", e)
+    print(format_info(info))
+    if info.problems:
+        print(f"info: {a.bag} is damaged: {info.problems[0]}", file=sys.stderr)
+        return 1
+    if info.gaps:
+        print(f"info: {a.bag}: messages missing (gaps in {', '.join(info.gaps)})",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def bag_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="capsule bag", description="Bag maintenance.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("recover", help="rewrite a damaged bag, keeping every complete chunk")
+    r.add_argument("bag")
+    r.add_argument("-o", "--output", help="default: NAME.recovered.mcap / DIR.recovered")
+    a = p.parse_args(argv)
+    from .reader import BagError
+    from .recover import recover
+    try:
+        out, reports = recover(a.bag, a.output)
+    except BagError as e:
+        return _bag_error("bag recover", e)
+    for r in reports:
+        state = "was complete" if r["source_complete"] and not r["problems"] else \
+            "was damaged: " + "; ".join(r["problems"])
+        print(f"bag recover: {r['source']} {state}; {r['messages']} messages recovered")
+    print(f"bag recover: wrote {out}")
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    """argv[0] is the subcommand name (record, play, info, analyze, bag)."""
+    name, rest = argv[0], argv[1:]
+    if name == "record":
+        a = _record_parser().parse_args(rest)
+        if not a.topics and not a.all and not a.suite:
+            print("record: give topics, --suite or -a", file=sys.stderr)
+            return 2
+        from .recorder import record_main
+        return record_main(a)
+    if name == "play":
+        a = _play_parser().parse_args(rest)
+        from .player import play_main
+        return play_main(a)
+    if name == "info":
+        return info_main(rest)
+    if name == "bag":
+        return bag_main(rest)
+    if name == "analyze":
+        from .analyze import analyze_main
+        return analyze_main(rest)
+    print(f"capsule_bag: unknown subcommand {name!r}", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,328 @@
+"""The recorder: rclpy raw subscriptions drained by a tight take loop into a BagWriter.
+
+rclpy's executor costs about a quarter of a millisecond per callback here; taking serialized
+messages directly from the subscriptions in a wait-set loop is an order of magnitude cheaper,
+so this loop, not an executor, does the work. Subscriptions are RELIABLE + KEEP_ALL (unless
+every publisher is best effort) so that back-pressure, not loss, is what a slow disk causes.
+
+Bring-up contract: once a subscription exists for every requested topic the recorder prints
+`READY` on stdout; producers then wait for their publishers' subscription count before
+publishing (see capsule_bag.bringup).
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import platform
+import re
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import rclpy
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from . import rosbag2_format as fmt
+from .msgdefs import REPO_ROOT
+from .writer import BagWriter
+
+
+# The suite's topics (docs/ros-graph.md): requested by name, they are subscribed at once,
+# before any publisher exists, which is what bring-up needs.
+SUITE_TOPICS = {
+    "/clock": "rosgraph_msgs/msg/Clock",
+    "/capsule/state": "capsule_msgs/msg/CapsuleState",
+    "/capsule/state_batch": "capsule_msgs/msg/CapsuleStateBatch",
+    "/capsule/events": "capsule_msgs/msg/HybridEventArray",
+    "/coil/command": "capsule_msgs/msg/ExcitationCommand",
+    "/coil/status": "capsule_msgs/msg/CoilDriverStatus",
+    "/controller/status": "capsule_msgs/msg/ControllerStatus",
+}
+
+
+def message_class(type_name: str):
+    """`pkg/msg/Type` -> the generated Python class (no rosidl_runtime_py in the wheels)."""
+    pkg, ns, typ = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{ns}"), typ)
+
+
+def software_version() -> dict[str, str]:
+    out = {"python": platform.python_version(), "host": platform.node()}
+    try:
+        out["git"] = subprocess.run(
+            ["git", "-C", str(REPO_ROOT), "describe", "--always", "--dirty", "--tags"],
+            capture_output=True, text=True, timeout=5).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        out["git"] = "unknown"
+    from importlib.metadata import PackageNotFoundError, version
+    for pkg in ("rclpy", "mcap", "capsule_bag"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            pass
+    return out
+
+
+def request_qos(offers: list) -> QoSProfile:
+    """What to subscribe with: lossless unless the publishers cannot offer it (rosbag2's
+    adaptation: reliable only if every publisher is, transient-local only if every one is)."""
+    reliable = all(o.reliability != ReliabilityPolicy.BEST_EFFORT for o in offers)
+    latched = bool(offers) and all(o.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                                   for o in offers)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL, depth=1000,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+@dataclass
+class _Sub:
+    topic: str
+    type_name: str
+    cls: type
+    sub: object
+    registered: bool = False
+
+
+class Recorder:
+    """Subscribe to topics and write everything they carry into `writer`.
+
+    Args:
+        node: the recorder's node (no executor spins it).
+        writer: where messages go.
+        topics: topic -> type (`pkg/msg/Type`) or None to learn the type from the graph.
+        all_topics: also record every topic that appears (like `ros2 bag record -a`).
+        exclude: regex of topics not to record with all_topics.
+    """
+
+    def __init__(self, node, writer: BagWriter, topics: dict[str, str | None], *,
+                 all_topics: bool = False, exclude: str | None = None,
+                 include_hidden: bool = False, out=sys.stdout) -> None:
+        self.node = node
+        self.writer = writer
+        self.wanted = dict(topics)
+        self.all_topics = all_topics
+        self.exclude = re.compile(exclude) if exclude else None
+        self.include_hidden = include_hidden
+        self.subs: dict[str, _Sub] = {}
+        self.out = out
+        self.ready = False
+        self.stop = False
+        self.received = 0
+        self._ws = None
+        self._failed: set[str] = set()
+
+    # -- subscriptions ----------------------------------------------------------------------
+    def _subscribe(self, topic: str, type_name: str) -> None:
+        try:
+            cls = message_class(type_name)
+        except (ImportError, AttributeError, ValueError) as e:
+            if topic not in self._failed:
+                self._failed.add(topic)
+                print(f"record: cannot record {topic}: type {type_name} not importable ({e})",
+                      file=sys.stderr)
+            return
+        offers = [i.qos_profile for i in self.node.get_publishers_info_by_topic(topic)]
+        sub = self.node.create_subscription(cls, topic, lambda _m: None, request_qos(offers),
+                                            raw=True)
+        self.subs[topic] = _Sub(topic, type_name, cls, sub)
+        self._ws = None
+
+    def poll_graph(self) -> None:
+        """Subscribe to requested (and, with all_topics, any new) topics whose type is known."""
+        graph = None
+        for topic, typ in self.wanted.items():
+            if topic in self.subs:
+                continue
+            if typ is None:
+                if graph is None:
+                    graph = dict(self.node.get_topic_names_and_types())
+                types = graph.get(topic)
+                if not types:
+                    continue
+                typ = types[0]
+            self._subscribe(topic, typ)
+        if self.all_topics:
+            if graph is None:
+                graph = dict(self.node.get_topic_names_and_types())
+            for topic, types in graph.items():
+                if topic in self.subs or topic in self._failed or not types:
+                    continue
+                if not self.include_hidden and any(p.startswith("_") for p in topic.split("/")):
+                    continue
+                if self.exclude and self.exclude.search(topic):
+                    continue
+                self._subscribe(topic, types[0])
+        if not self.ready and all(t in self.subs for t in self.wanted):
+            self.ready = True
+            print(f"READY {' '.join(sorted(self.subs))} -> {self.writer.path}",
+                  file=self.out, flush=True)
+
+    def _register(self, s: _Sub) -> None:
+        """Declare the topic in the bag at its first message: by then the publishers are
+        matched, so their offered QoS and type hash are known (rosbag2 records both)."""
+        pubs = self.node.get_publishers_info_by_topic(s.topic)
+        qos = [fmt.qos_dict(p.qos_profile) for p in pubs]
+        hashes = [str(p.topic_type_hash) for p in pubs]
+        if not hashes:
+            hashes = [str(i.topic_type_hash)
+                      for i in self.node.get_subscriptions_info_by_topic(s.topic)]
+        self.writer.add_topic(s.topic, s.type_name, qos,
+                              next((h for h in hashes if h != "INVALID"), ""))
+        s.registered = True
+
+    # -- the loop ---------------------------------------------------------------------------
+    def _waitset(self):
+        if self._ws is None:
+            self._ws = (_rclpy.WaitSet(len(self.subs), 0, 0, 0, 0, 0, self.node.context.handle),
+                        list(self.subs.values()))
+        return self._ws
+
+    def drain(self, limit: int = 100_000) -> int:
+        """Take every message waiting on every subscription (up to `limit` in all)."""
+        n = 0
+        write = self.writer.write
+        for s in list(self.subs.values()):
+            h = s.sub.handle
+            while n < limit:
+                with h:
+                    r = h.take_message(s.cls, True)
+                if r is None:
+                    break
+                data, info = r
+                if not s.registered:
+                    self._register(s)
+                write(s.topic, info["received_timestamp"], data, info["source_timestamp"],
+                      info.get("publication_sequence_number") or 0)
+                n += 1
+        self.received += n
+        return n
+
+    def spin(self, graph_period: float = 0.2, stop_after: float | None = None) -> None:
+        """Record until `stop` is set (signal) or `stop_after` seconds have passed."""
+        t_end = None if stop_after is None else time.monotonic() + stop_after
+        next_graph = 0.0
+        while not self.stop:
+            now = time.monotonic()
+            if t_end is not None and now >= t_end:
+                break
+            if now >= next_graph:
+                self.poll_graph()
+                next_graph = now + graph_period
+            ws, subs = self._waitset()
+            if subs:
+                ws.clear_entities()
+                for s in subs:
+                    ws.add_subscription(s.sub.handle)
+                ws.wait(50_000_000)
+                self.drain()
+            else:
+                time.sleep(0.05)
+            self.writer.tick()
+        # Stop: take what already arrived, then close the file properly.
+        while self.drain():
+            pass
+
+
+def fetch_parameters(node, names: list[str], timeout: float = 2.0) -> dict[str, str]:
+    """YAML of every parameter of each named node (`/ns/name`), via its parameter services."""
+    import yaml
+    from rcl_interfaces.srv import GetParameters, ListParameters
+    from rclpy.parameter import parameter_value_to_python
+    out: dict[str, str] = {}
+    for full in names:
+        full = full if full.startswith("/") else "/" + full
+        lc = node.create_client(ListParameters, f"{full}/list_parameters")
+        gc = node.create_client(GetParameters, f"{full}/get_parameters")
+        try:
+            if not lc.wait_for_service(timeout_sec=timeout):
+                out[full] = f"# not reachable within {timeout} s"
+                continue
+            fut = lc.call_async(ListParameters.Request())
+            rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout)
+            if not fut.done():
+                continue
+            pnames = list(fut.result().result.names)
+            fut = gc.call_async(GetParameters.Request(names=pnames))
+            rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout)
+            if not fut.done():
+                continue
+            vals = {n: parameter_value_to_python(v) for n, v in zip(pnames, fut.result().values)}
+            out[full] = yaml.safe_dump({full: {"ros__parameters": vals}}, sort_keys=True)
+        finally:
+            node.destroy_client(lc)
+            node.destroy_client(gc)
+    return out
+
+
+def record_main(args) -> int:
+    """Run the recorder from parsed CLI args (see capsule_bag.cli)."""
+    topics: dict[str, str | None] = {}
+    for spec in args.topics:
+        name, _, typ = spec.partition(":")
+        topics[name] = typ or SUITE_TOPICS.get(name)
+    if args.suite:
+        for name, typ in SUITE_TOPICS.items():
+            topics.setdefault(name, typ)
+    out = Path(args.output) if args.output else Path("bags") / time.strftime(
+        "rosbag2_%Y_%m_%d-%H_%M_%S")
+    run = {"command_line": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
+           "argv": repr(sys.argv), "cwd": os.getcwd(),
+           "start_time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+           "ros_domain_id": os.environ.get("ROS_DOMAIN_ID", "0"),
+           "discovery_range": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "")}
+    run.update({f"version.{k}": v for k, v in software_version().items()})
+    for kv in args.metadata or []:
+        k, _, v = kv.partition("=")
+        run[k] = v
+    meta = {fmt.RUN_RECORD: run}
+    params: dict[str, str] = {}
+    for pf in args.param_file or []:
+        try:
+            params[f"file:{pf}"] = Path(pf).read_text()
+        except OSError as e:
+            print(f"record: parameter file {pf}: {e.strerror}", file=sys.stderr)
+            return 2
+    if params:
+        meta[fmt.PARAMS_RECORD] = params
+    try:
+        writer = BagWriter(out, max_duration_ns=int((args.max_duration or 0) * 1e9),
+                           max_size=int(args.max_size or 0), chunk_size=args.chunk_size,
+                           flush_interval=args.flush_interval, run_metadata=meta)
+    except (FileExistsError, OSError) as e:
+        print(f"record: {e}", file=sys.stderr)
+        return 2
+
+    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = rclpy.create_node(args.node_name)
+    rec = Recorder(node, writer, topics, all_topics=args.all, exclude=args.exclude,
+                   include_hidden=args.include_hidden)
+
+    def on_signal(signum, _frame):
+        rec.stop = True
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        rec.spin(stop_after=args.stop_after)
+        if args.node_params:
+            pnode = rclpy.create_node(args.node_name + "_params")
+            try:
+                writer.add_metadata(fmt.PARAMS_RECORD, {
+                    **params, **fetch_parameters(pnode, args.node_params)})
+            finally:
+                pnode.destroy_node()
+    finally:
+        writer.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    seq = writer.seq.summary()
+    gaps = {t: s["gaps"] for t, s in seq.items() if s["gaps"]}
+    counts = ", ".join(f"{t} {x.info.count}" for t, x in writer.topics.items())
+    print(f"record: {rec.received} messages into {writer.path} "
+          f"({len(writer.files)} file{'s' if len(writer.files) > 1 else ''}): {counts}; "
+          f"sequence check: {'GAPS ' + repr(gaps) if gaps else 'complete'}", file=sys.stderr)
+    return 0

@@ -1,0 +1,176 @@
+"""Loss check: read sequence fields straight from CDR bytes and find gaps.
+
+The suite's messages carry consecutive counters (CapsuleState.seq, HybridEvent.seq,
+CapsuleStateBatch.batch_seq/first_seq with len(t) samples, HybridEventArray.batch_seq). Reading
+those few leading fields costs microseconds without decoding the message, so the recorder checks
+every message as it writes it and `info` re-checks any file (even a crashed one) the same way.
+"""
+from __future__ import annotations
+
+import json
+import re
+import struct
+from dataclasses import dataclass, field
+
+from . import msgdefs
+
+SEQ_FIELDS = ("seq", "batch_seq", "first_seq")
+_SIZES = {"bool": 1, "byte": 1, "char": 1, "int8": 1, "uint8": 1, "int16": 2, "uint16": 2,
+          "int32": 4, "uint32": 4, "int64": 8, "uint64": 8, "float32": 4, "float64": 8}
+_FMT = {"bool": "?", "byte": "B", "char": "B", "int8": "b", "uint8": "B", "int16": "h",
+        "uint16": "H", "int32": "i", "uint32": "I", "int64": "q", "uint64": "Q",
+        "float32": "f", "float64": "d"}
+
+
+def msg_fields(text: str) -> list[tuple[str, str]]:
+    """(type, name) of the fields of a `.msg` text, constants and comments left out."""
+    out = []
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = line.split(None, 1)
+        if len(parts) < 2:
+            continue
+        typ, rest = parts
+        if "=" in rest:         # constant: TYPE NAME=VALUE
+            continue
+        out.append((typ, rest.split()[0]))
+    return out
+
+
+@dataclass(frozen=True)
+class SeqLayout:
+    """Leading CDR fields of a type, up to the first sequence (whose length is read)."""
+    steps: tuple            # ("header",) | ("time",) | ("prim", type, name) | ("seqlen", name)
+
+    @property
+    def useful(self) -> bool:
+        return any(s[0] == "prim" and s[2] in SEQ_FIELDS for s in self.steps)
+
+
+def layout_for(schema_name: str, schema_text: str) -> SeqLayout:
+    """Layout of the leading fields of `schema_name`, from its rosbag2 schema text."""
+    root = msgdefs.parse_full_text(schema_name, schema_text)[msgdefs.normalize(schema_name)]
+    steps: list[tuple] = []
+    for typ, name in msg_fields(root):
+        base = re.sub(r"<=\d+$", "", typ)
+        if base in ("std_msgs/Header", "Header") and "[" not in typ:
+            steps.append(("header",))
+        elif base == "builtin_interfaces/Time" and "[" not in typ:
+            steps.append(("time",))
+        elif base in _SIZES:
+            steps.append(("prim", base, name))
+        elif base.endswith("[]") and base[:-2] in _SIZES:
+            steps.append(("seqlen", name))
+            break
+        else:
+            break
+    return SeqLayout(tuple(steps))
+
+
+def read_leading(layout: SeqLayout, data: bytes) -> dict[str, int]:
+    """Values of the integer leading fields (and `n` = length of the first sequence)."""
+    rep = data[1]
+    little = rep & 1
+    maxalign = 4 if rep >= 6 else 8   # XCDR2 caps alignment at 4
+    e = "<" if little else ">"
+    pos = 4
+    out: dict[str, int] = {}
+
+    def align(n: int) -> None:
+        nonlocal pos
+        a = min(n, maxalign)
+        pos += (-(pos - 4)) % a
+
+    for step in layout.steps:
+        kind = step[0]
+        if kind in ("header", "time"):
+            align(4)
+            pos += 8
+            if kind == "header":
+                (n,) = struct.unpack_from(e + "I", data, pos)
+                pos += 4 + n
+        elif kind == "prim":
+            size = _SIZES[step[1]]
+            align(size)
+            (v,) = struct.unpack_from(e + _FMT[step[1]], data, pos)
+            pos += size
+            if isinstance(v, int):
+                out[step[2]] = v
+        else:
+            align(4)
+            (out["n"],) = struct.unpack_from(e + "I", data, pos)
+    return out
+
+
+@dataclass
+class TopicSeq:
+    """Running check of one topic's counters."""
+    count: int = 0
+    first: dict = field(default_factory=dict)
+    last: dict = field(default_factory=dict)
+    gaps: list = field(default_factory=list)       # [field, after, next] where next > after+1
+    restarts: int = 0                               # counter back to 0 (simulator reset)
+    samples: int = 0                                # batched samples (sum of n)
+    _next_first_seq: int | None = None
+
+    def add(self, v: dict[str, int]) -> None:
+        self.count += 1
+        for f in SEQ_FIELDS:
+            if f not in v:
+                continue
+            x = v[f]
+            if f not in self.first:
+                self.first[f] = x
+            elif f == "first_seq":
+                pass                                # checked by tiling below
+            elif x == 0 and self.last[f] != 0:
+                self.restarts += 1
+            elif x != self.last[f] + 1:
+                self.gaps.append([f, self.last[f], x])
+            self.last[f] = x
+        if "first_seq" in v and "n" in v:
+            if self._next_first_seq is not None and v["first_seq"] != self._next_first_seq \
+                    and v["first_seq"] != 0:
+                self.gaps.append(["first_seq", self._next_first_seq - 1, v["first_seq"]])
+            self._next_first_seq = v["first_seq"] + v["n"]
+            self.samples += v["n"]
+
+    def summary(self) -> dict:
+        return {"count": self.count, "first": self.first, "last": self.last,
+                "gaps": self.gaps, "restarts": self.restarts, "samples": self.samples}
+
+
+class SeqChecker:
+    """Per-topic sequence checks for every topic whose type has a counter."""
+
+    def __init__(self) -> None:
+        self._layouts: dict[str, SeqLayout | None] = {}
+        self.topics: dict[str, TopicSeq] = {}
+
+    def add_topic(self, topic: str, schema_name: str, schema_text: str) -> None:
+        try:
+            lay = layout_for(schema_name, schema_text)
+        except Exception:   # unparsable schema: no check, never a recording failure
+            lay = None
+        self._layouts[topic] = lay if lay is not None and lay.useful else None
+        if self._layouts[topic] is not None:
+            self.topics.setdefault(topic, TopicSeq())
+
+    def add(self, topic: str, data: bytes) -> None:
+        lay = self._layouts.get(topic)
+        if lay is None:
+            return
+        try:
+            v = read_leading(lay, data)
+        except struct.error:
+            return
+        self.topics[topic].add(v)
+
+    def summary(self) -> dict[str, dict]:
+        return {t: s.summary() for t, s in self.topics.items()}
+
+    def metadata(self) -> dict[str, str]:
+        """As an MCAP metadata record: topic -> JSON."""
+        return {t: json.dumps(s) for t, s in self.summary().items()}
