@@ -64,9 +64,23 @@ def test_samples_report_table3_modes_consistently(run45):
     assert np.all(np.abs(seg.f_f[stuck]) <= MUG + 1e-12)
 
 
+@pytest.mark.parametrize("A, f", [(0.1, 35.0), (0.012, 35.0), (0.135, 45.0)])
+def test_closed_form_and_runge_kutta_agree(A, f):
+    """Two independent solutions of the same equations: the exact solution in the linear modes and
+    Dormand-Prince everywhere; same events, same trajectory to 1e-9 m over 1 s."""
+    a = simulate(Model.build(closed_form=True), A, f, 1.0)[1]
+    b = simulate(Model.build(closed_form=False, rtol=1e-12), A, f, 1.0)[1]
+    assert len(a.events) == len(b.events)
+    np.testing.assert_array_equal(a.events["kind"], b.events["kind"])
+    # the very first event (x_r leaving the k2 boundary at t = 0+) is located to 2e-9 s either way
+    np.testing.assert_allclose(a.events["t"], b.events["t"], rtol=0, atol=2e-9)
+    np.testing.assert_allclose(a.x_c, b.x_c, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.x_r, b.x_r, rtol=0, atol=1e-9)
+
+
 def test_tighter_tolerance_changes_x_c_at_1s_by_less_than_1e_9_m():
-    a = Model.build(rtol=1e-10)
-    b = Model.build(rtol=1e-12)
+    a = Model.build(rtol=1e-10, closed_form=False)
+    b = Model.build(rtol=1e-12, closed_form=False)
     xa = simulate(a, 0.1, 35.0, 1.0)[0].x_c
     xb = simulate(b, 0.1, 35.0, 1.0)[0].x_c
     assert abs(xa - xb) < 1e-9

@@ -137,6 +137,52 @@ def _event_value(k, y, h1, h2, slide, seg, P, breaks, coef):
 
 
 @njit(cache=True)
+def _event_rate(k, y, dy, h1, h2, slide, seg, P, breaks, coef):
+    """Time derivative of switching function k along the flow (dy = f(t, y))."""
+    if k == 0:
+        return dy[2] if h1 == 0 else -dy[2]
+    if k == 1:
+        return -dy[2] if h2 == 0 else dy[2]
+    if k == 2:
+        if slide != 0:
+            return -slide * dy[1]
+        f_net = interaction_force(y[2], y[3], h1, h2, P) + fold_force(y[0], seg, breaks, coef)
+        kappa = P[P_K] + h1 * P[P_K1] + h2 * P[P_K2]
+        rate = kappa * dy[2] + P[P_C] * dy[3]
+        return rate if f_net >= 0.0 else -rate
+    if k == 3:
+        return dy[0]
+    return -dy[0]
+
+
+@njit(cache=True)
+def _lin_extremum(k, lo, hi, r_lo, r_hi, L, slide, h1, h2, seg, P, breaks, coef, tau0, A0, ph0, f0,
+                  yev, dyev):
+    """Time in [lo, hi] where the rate of switching function k changes sign (+ to -): a local maximum."""
+    side = 0
+    for _ in range(60):
+        if hi - lo <= 1e-13 * max(1.0, hi):
+            break
+        m = hi - r_hi * (hi - lo) / (r_hi - r_lo) if r_hi != r_lo else 0.5 * (lo + hi)
+        if not (lo < m < hi):
+            m = 0.5 * (lo + hi)
+        _lin_eval(m, L, slide, P[P_MM], yev)
+        _rhs(tau0 + m, yev, A0, 0.0, ph0, f0, 0.0, h1, h2, slide, seg, P, breaks, coef, dyev)
+        r = _event_rate(k, yev, dyev, h1, h2, slide, seg, P, breaks, coef)
+        if r > 0.0:
+            lo, r_lo = m, r
+            if side == -1:
+                r_hi *= 0.5
+            side = -1
+        else:
+            hi, r_hi = m, r
+            if side == 1:
+                r_lo *= 0.5
+            side = 1
+    return 0.5 * (lo + hi)
+
+
+@njit(cache=True)
 def _dense_coeffs(K, Q):
     """Q[i, j]: coefficient of theta^(j+1) of component i in the 4th-order interpolant."""
     for i in range(4):
@@ -196,10 +242,160 @@ def _tau_of_phase(target, ph0, f0, df, lo, hi):
     return min(max(r, lo), hi)
 
 
+
+# --- Closed-form propagation in the linear modes -----------------------------------------------
+# Where the fold force is zero on the current piece (or the shell is stuck, so x_c is fixed) and A, f
+# are constant, Eq. (17)-(19) are linear with constant coefficients: x_r obeys a driven damped
+# oscillator u'' + 2 sigma u' + w^2 u = a sin(theta) + b, and the total momentum
+# m_m v_m + m_c v_c changes only by F_e and the Coulomb force. Its exact solution replaces the
+# Runge-Kutta steps there; events are located on it by scanning and Illinois root refinement.
+# L holds the coefficients: see _lin_setup.
+L_US, L_PP, L_QP, L_SIG, L_WD, L_C1, L_C2, L_OM, L_TH0, L_X0, L_P0, L_A, L_SMUG, L_MTOT, L_XC0 = range(15)
+N_LIN = 15
+
+
+@njit(cache=True)
+def _lin_setup(h1, h2, slide, P, A, f, th0, y, L):
+    """Coefficients of the exact solution from state y at tau = 0; False if not underdamped enough."""
+    m_m, m_c = P[P_MM], P[P_MC]
+    kappa = P[P_K] + h1 * P[P_K1] + h2 * P[P_K2]
+    beta = -h1 * P[P_K1] * P[P_G1] + h2 * P[P_K2] * P[P_G2]        # F_i = kappa x_r + c v_r + beta
+    if slide == 0:
+        minv = 1.0 / m_m
+        b = -beta * minv
+    else:
+        minv = 1.0 / m_m + 1.0 / m_c
+        b = -beta * minv + slide * P[P_MUG] / m_c
+    w2 = kappa * minv
+    sig = 0.5 * P[P_C] * minv
+    if w2 <= 0.0 or sig * sig >= 0.81 * w2:
+        return False
+    wd = math.sqrt(w2 - sig * sig)
+    om = 2.0 * math.pi * f
+    a = A / m_m
+    dd = w2 - om * om
+    D = dd * dd + (2.0 * sig * om) ** 2
+    if D <= 1e-12 * w2 * w2:          # undamped resonance: no bounded particular solution
+        return False
+    pp = a * dd / D
+    qp = -a * 2.0 * sig * om / D
+    us = b / w2
+    st, ct = math.sin(th0), math.cos(th0)
+    u_h0 = y[2] - (us + pp * st + qp * ct)
+    w_h0 = y[3] - om * (pp * ct - qp * st)
+    L[L_US], L[L_PP], L[L_QP], L[L_SIG], L[L_WD] = us, pp, qp, sig, wd
+    L[L_C1] = u_h0
+    L[L_C2] = (w_h0 + sig * u_h0) / wd
+    L[L_OM], L[L_TH0], L[L_A] = om, th0, A
+    mtot = m_m + m_c
+    L[L_MTOT] = mtot
+    L[L_X0] = mtot * y[0] + m_m * y[2]                 # m_m x_m + m_c x_c
+    L[L_P0] = mtot * y[1] + m_m * y[3]                 # m_m v_m + m_c v_c
+    L[L_SMUG] = slide * P[P_MUG]
+    L[L_XC0] = y[0]
+    return True
+
+
+@njit(cache=True, inline="always")
+def _lin_eval(tau, L, slide, m_m, out):
+    """State (x_c, v_c, x_r, v_r) at tau on the exact solution."""
+    th = L[L_TH0] + L[L_OM] * tau
+    st, ct = math.sin(th), math.cos(th)
+    e = math.exp(-L[L_SIG] * tau)
+    cs, sn = math.cos(L[L_WD] * tau), math.sin(L[L_WD] * tau)
+    c1, c2 = L[L_C1], L[L_C2]
+    uh = e * (c1 * cs + c2 * sn)
+    u = L[L_US] + L[L_PP] * st + L[L_QP] * ct + uh
+    w = L[L_OM] * (L[L_PP] * ct - L[L_QP] * st) + e * (L[L_WD] * (c2 * cs - c1 * sn)) - L[L_SIG] * uh
+    out[2] = u
+    out[3] = w
+    if slide == 0:
+        out[0] = L[L_XC0]
+        out[1] = 0.0
+    else:
+        om, A = L[L_OM], L[L_A]
+        st0, ct0 = math.sin(L[L_TH0]), math.cos(L[L_TH0])
+        ptot = L[L_P0] + A / om * (ct0 - ct) - L[L_SMUG] * tau
+        X = L[L_X0] + L[L_P0] * tau + A / om * (tau * ct0 - (st - st0) / om) - 0.5 * L[L_SMUG] * tau * tau
+        out[0] = (X - m_m * u) / L[L_MTOT]
+        out[1] = (ptot - m_m * w) / L[L_MTOT]
+
+
+@njit(cache=True, inline="always")
+def _piece_is_zero(seg, coef):
+    if seg < 0 or seg >= coef.shape[0]:
+        return True
+    return coef[seg, 0] == 0.0 and coef[seg, 1] == 0.0 and coef[seg, 2] == 0.0 and coef[seg, 3] == 0.0
+
+
+@njit(cache=True)
+def _lin_refine(k, lo, hi, g_lo, g_hi, L, slide, h1, h2, seg, P, breaks, coef, yev):
+    """Illinois regula falsi on [lo, hi] with g(lo) <= 0 < g(hi); returns a time with g > 0 just past the root."""
+    side = 0
+    for _ in range(80):
+        if hi - lo <= 1e-14 * max(1.0, hi):
+            break
+        if g_hi - g_lo != 0.0:
+            m = hi - g_hi * (hi - lo) / (g_hi - g_lo)
+        else:
+            m = 0.5 * (lo + hi)
+        if not (lo < m < hi):
+            m = 0.5 * (lo + hi)
+        _lin_eval(m, L, slide, P[P_MM], yev)
+        g = _event_value(k, yev, h1, h2, slide, seg, P, breaks, coef)
+        if g > 0.0:
+            hi, g_hi = m, g
+            if side == 1:
+                g_lo *= 0.5
+            side = 1
+        else:
+            lo, g_lo = m, g
+            if side == -1:
+                g_hi *= 0.5
+            side = -1
+    return hi
+
+
+@njit(cache=True)
+def apply_event(k_ev, y, d, P, breaks, coef, contact):
+    """The discrete transition at switching surface k_ev (Eq. 17, 18, 22-24), in place on the state y
+    and the discrete state d = (h1, h2, slide, seg). Returns (event kind, mode before, mode after)."""
+    h1, h2, slide, seg = d[0], d[1], d[2], d[3]
+    contact_before = 1 if (seg >= 0 and seg < contact.shape[0] and contact[seg] == 1) else 0
+    m_before = mode_index(h1, h2, slide, contact_before)
+    if k_ev == 0:
+        h1 = 1 - h1
+        kind = EV_K1_BEGIN if h1 == 1 else EV_K1_END
+    elif k_ev == 1:
+        h2 = 1 - h2
+        kind = EV_K2_BEGIN if h2 == 1 else EV_K2_END
+    elif k_ev == 2:
+        f_net = interaction_force(y[2], y[3], h1, h2, P) + fold_force(y[0], seg, breaks, coef)
+        if slide != 0:
+            y[1] = 0.0                          # v_c reached zero: stick or reverse (Eq. 18)
+            if abs(f_net) < P[P_MUG]:
+                slide = 0
+                kind = EV_STICK
+            else:
+                slide = 1 if f_net > 0.0 else -1
+                kind = EV_REVERSE
+        else:                                   # break-away: |F_i + F_x| reached mu G
+            slide = 1 if f_net > 0.0 else -1
+            kind = EV_SLIP_FWD if slide > 0 else EV_SLIP_BWD
+    else:
+        seg = seg + 1 if k_ev == 3 else seg - 1
+        kind = EV_FOLD_SEGMENT
+    contact_after = 1 if (seg >= 0 and seg < contact.shape[0] and contact[seg] == 1) else 0
+    if k_ev >= 3 and contact_after != contact_before:
+        kind = EV_FOLD_BEGIN if contact_after == 1 else EV_FOLD_END
+    d[0], d[1], d[2], d[3] = h1, h2, slide, seg
+    return kind, m_before, mode_index(h1, h2, slide, contact_after)
+
+
 @njit(cache=True)
 def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, contact,
                      rtol, atol, h_max, dt_out, k_next,
-                     out_t, out_y, out_disc, ev_buf, pc_buf, counts, h_init):
+                     out_t, out_y, out_disc, ev_buf, pc_buf, counts, h_init, closed=True):
     """Integrate from model time t0 to t1 (excitation A0 + dA tau, phase ph0 + 2 pi (f0 tau + df tau^2 / 2),
     tau = t - t0) starting in state y with discrete state disc = (h1, h2, slide, seg).
 
@@ -215,11 +411,19 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
     tmp = np.empty(4)
     yev = np.empty(4)
     Q = np.empty((4, 4))
+    dd = np.empty(4, dtype=np.int64)
     ymid = np.empty((3, 4))
+    L = np.empty(N_LIN)
+    ya = np.empty(4)
+    dya = np.empty(4)
+    dyb = np.empty(4)
+    dyev = np.empty(4)
+    need_k0 = False
     n_out, n_ev, n_pc = counts[0], counts[1], counts[2]
     steps, rejected = counts[4], counts[5]
     max_out, max_ev, max_pc = out_t.shape[0], ev_buf.shape[0], pc_buf.shape[0]
     T = t1 - t0
+    nb_all = breaks.shape[0]
     tau = 0.0
     h = h_init if h_init > 0.0 else min(h_max, 1e-5)
     zeno = 0
@@ -232,6 +436,113 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
         if n_pc >= max_pc - 2:
             status = ST_POINCARE_FULL
             break
+        if closed and dA == 0.0 and df == 0.0 and (slide == 0 or _piece_is_zero(seg, coef)) and \
+                _lin_setup(h1, h2, slide, P, A0, f0, _phase_at(tau, ph0, f0, df), y, L):
+            # ---- exact solution up to the next event or the end of the call ----
+            t_rem = T - tau
+            dscan = math.pi / (6.0 * max(L[L_WD], L[L_OM]))
+            if dscan > h_max:
+                dscan = h_max
+            ta = 0.0
+            t_ev = -1.0
+            k_ev = -1
+            for i in range(4):
+                ya[i] = y[i]
+            _rhs(tau, ya, A0, 0.0, ph0, f0, 0.0, h1, h2, slide, seg, P, breaks, coef, dya)
+            while ta < t_rem and t_ev < 0.0:
+                tb = min(ta + dscan, t_rem)
+                _lin_eval(tb, L, slide, P[P_MM], ynew)
+                _rhs(tau + tb, ynew, A0, 0.0, ph0, f0, 0.0, h1, h2, slide, seg, P, breaks, coef, dyb)
+                for k in range(5):
+                    if k >= 3 and (slide == 0 or nb_all < 2 or (k == 3 and seg >= nb_all - 1) or (k == 4 and seg < 0)):
+                        continue
+                    g_b = _event_value(k, ynew, h1, h2, slide, seg, P, breaks, coef)
+                    g_a = _event_value(k, ya, h1, h2, slide, seg, P, breaks, coef)
+                    if g_a > 0.0:
+                        g_a = 0.0
+                    hi_k = -1.0
+                    if g_b > 0.0:
+                        hi_k = tb
+                    else:
+                        # a maximum of g between the scan points may cross zero unseen: find it
+                        r_a = _event_rate(k, ya, dya, h1, h2, slide, seg, P, breaks, coef)
+                        r_b = _event_rate(k, ynew, dyb, h1, h2, slide, seg, P, breaks, coef)
+                        if r_a > 0.0 and r_b < 0.0:
+                            t_m = _lin_extremum(k, ta, tb, r_a, r_b, L, slide, h1, h2, seg, P, breaks, coef,
+                                                tau, A0, ph0, f0, yev, dyev)
+                            _lin_eval(t_m, L, slide, P[P_MM], yev)
+                            g_m = _event_value(k, yev, h1, h2, slide, seg, P, breaks, coef)
+                            if g_m > 0.0:
+                                hi_k = t_m
+                                g_b = g_m
+                    if hi_k > 0.0:
+                        th = _lin_refine(k, ta, hi_k, g_a, g_b, L, slide, h1, h2, seg, P, breaks, coef, yev)
+                        if t_ev < 0.0 or th < t_ev:
+                            t_ev = th
+                            k_ev = k
+                ta = tb
+                for i in range(4):
+                    ya[i] = ynew[i]
+                    dya[i] = dyb[i]
+            seg_len = t_ev if t_ev >= 0.0 else t_rem
+            # outputs and Poincare points inside (tau, tau + seg_len]
+            t_abs0 = t0 + tau
+            t_abs1 = t0 + tau + seg_len
+            while n_out < max_out:
+                tk = k_next * dt_out
+                if tk > t_abs1 + 1e-12 * max(1.0, abs(t_abs1)):
+                    break
+                if tk >= t_abs0 - 1e-15:
+                    _lin_eval(min(max(tk - t_abs0, 0.0), seg_len), L, slide, P[P_MM], yev)
+                    out_t[n_out] = tk
+                    for i in range(4):
+                        out_y[n_out, i] = yev[i]
+                    out_disc[n_out, 0] = h1
+                    out_disc[n_out, 1] = h2
+                    out_disc[n_out, 2] = slide
+                    out_disc[n_out, 3] = seg
+                    n_out += 1
+                k_next += 1
+            pa = _phase_at(tau, ph0, f0, df)
+            pb = _phase_at(tau + seg_len, ph0, f0, df)
+            nper = math.floor(pa / (2.0 * math.pi)) + 1
+            while nper * 2.0 * math.pi <= pb and n_pc < max_pc:
+                tp = _tau_of_phase(nper * 2.0 * math.pi, ph0, f0, df, tau, tau + seg_len)
+                _lin_eval(min(max(tp - tau, 0.0), seg_len), L, slide, P[P_MM], yev)
+                pc_buf[n_pc, 0] = t0 + tp
+                for i in range(4):
+                    pc_buf[n_pc, 1 + i] = yev[i]
+                pc_buf[n_pc, 5] = nper
+                n_pc += 1
+                nper += 1
+            _lin_eval(seg_len, L, slide, P[P_MM], y)
+            steps += 1
+            need_k0 = True
+            if k_ev < 0:
+                tau = T
+                break
+            tau += seg_len
+            if seg_len < 1e-12:
+                zeno += 1
+                if zeno > 100:
+                    status = ST_ZENO
+                    break
+            else:
+                zeno = 0
+            dd[0], dd[1], dd[2], dd[3] = h1, h2, slide, seg
+            kind, m_before, m_after = apply_event(k_ev, y, dd, P, breaks, coef, contact)
+            h1, h2, slide, seg = dd[0], dd[1], dd[2], dd[3]
+            ev_buf[n_ev, 0] = t0 + tau
+            ev_buf[n_ev, 1] = kind
+            for i in range(4):
+                ev_buf[n_ev, 2 + i] = y[i]
+            ev_buf[n_ev, 6] = m_before
+            ev_buf[n_ev, 7] = m_after
+            n_ev += 1
+            continue
+        if need_k0:
+            _rhs(tau, y, A0, dA, ph0, f0, df, h1, h2, slide, seg, P, breaks, coef, K[0])
+            need_k0 = False
         if h > h_max:
             h = h_max
         last = False
@@ -359,41 +670,15 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
                 break
         else:
             zeno = 0
-        contact_before = 1 if (seg >= 0 and seg < contact.shape[0] and contact[seg] == 1) else 0
-        m_before = mode_index(h1, h2, slide, contact_before)
-        kind = -1
-        if k_ev == 0:
-            h1 = 1 - h1
-            kind = EV_K1_BEGIN if h1 == 1 else EV_K1_END
-        elif k_ev == 1:
-            h2 = 1 - h2
-            kind = EV_K2_BEGIN if h2 == 1 else EV_K2_END
-        elif k_ev == 2:
-            f_net = interaction_force(y[2], y[3], h1, h2, P) + fold_force(y[0], seg, breaks, coef)
-            if slide != 0:
-                y[1] = 0.0
-                if abs(f_net) < P[P_MUG]:
-                    slide = 0
-                    kind = EV_STICK
-                else:
-                    slide = 1 if f_net > 0.0 else -1
-                    kind = EV_REVERSE
-            else:
-                slide = 1 if f_net > 0.0 else -1
-                kind = EV_SLIP_FWD if slide > 0 else EV_SLIP_BWD
-        else:
-            nseg = seg + 1 if k_ev == 3 else seg - 1
-            seg = nseg
-            kind = EV_FOLD_SEGMENT
-        contact_after = 1 if (seg >= 0 and seg < contact.shape[0] and contact[seg] == 1) else 0
-        if k_ev >= 3 and contact_after != contact_before:
-            kind = EV_FOLD_BEGIN if contact_after == 1 else EV_FOLD_END
+        dd[0], dd[1], dd[2], dd[3] = h1, h2, slide, seg
+        kind, m_before, m_after = apply_event(k_ev, y, dd, P, breaks, coef, contact)
+        h1, h2, slide, seg = dd[0], dd[1], dd[2], dd[3]
         ev_buf[n_ev, 0] = t0 + tau
         ev_buf[n_ev, 1] = kind
         for i in range(4):
             ev_buf[n_ev, 2 + i] = y[i]
         ev_buf[n_ev, 6] = m_before
-        ev_buf[n_ev, 7] = mode_index(h1, h2, slide, contact_after)
+        ev_buf[n_ev, 7] = m_after
         n_ev += 1
         _rhs(tau, y, A0, dA, ph0, f0, df, h1, h2, slide, seg, P, breaks, coef, K[0])
     disc[0], disc[1], disc[2], disc[3] = h1, h2, slide, seg

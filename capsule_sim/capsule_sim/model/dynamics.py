@@ -51,15 +51,16 @@ class Model:
     rtol: float = 1e-10
     atol: tuple[float, float, float, float] = (1e-13, 1e-10, 1e-13, 1e-10)
     max_step: float = 2e-3
+    closed_form: bool = True     # exact solution in the linear modes; False: Runge-Kutta everywhere
 
     @staticmethod
     def build(params: CapsuleParams | None = None,
               fold: FoldPPoly | FoldFit | Sequence[FoldFit | FoldPPoly] | None = None,
-              rtol: float = 1e-10, max_step: float = 2e-3) -> "Model":
+              rtol: float = 1e-10, max_step: float = 2e-3, closed_form: bool = True) -> "Model":
         rtol = check_number("rtol", rtol, 1e-14, 1e-3)
         max_step = check_number("max_step", max_step, 0.0, 1.0, lo_open=True, unit="s")
         atol = tuple(a * rtol / 1e-10 for a in (1e-13, 1e-10, 1e-13, 1e-10))
-        return Model(params or CapsuleParams(), _as_ppoly(fold), rtol, atol, max_step)
+        return Model(params or CapsuleParams(), _as_ppoly(fold), rtol, atol, max_step, bool(closed_form))
 
     @property
     def P(self) -> np.ndarray:
@@ -220,7 +221,7 @@ def advance(model: Model, state: HybridState, t_end: float, amplitude: float, fr
         status, t_reached, h_guess = K.integrate_kernel(
             y, disc, t_cur, t_end, A_cur, dA, ph_cur, f_cur, df, P, fold.breaks, fold.coef, fold.contact,
             model.rtol, atol, model.max_step, dt_out, counts[3], out_t, out_y, out_disc, ev_buf, pc_buf,
-            counts, h_guess)
+            counts, h_guess, model.closed_form)
         tau = t_reached - t_cur
         ph_end = ph_cur + TWO_PI * (f_cur * tau + 0.5 * df * tau * tau)
         pc = pc_buf[:counts[2]].copy()

@@ -1,0 +1,94 @@
+"""Benchmark: model-seconds per wall-second of the event-located kernel, and the same model solved
+by scipy.integrate.solve_ivp with events (the baseline), in the same run.
+
+Both use the model's own right-hand side, switching functions and discrete transitions
+(capsule_sim.model._kernel: _rhs, _event_value, apply_event): only the integration loop differs.
+Accuracy: both at the same rtol/atol, each compared with a tight reference (our kernel with
+Runge-Kutta everywhere at rtol 1e-13) on x_c at the end of the horizon. Prints a ratio against the baseline.
+
+    ./capsule bench-integrator            or    python bench/integrator.py [--ivp-horizon S]
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from capsule_sim.model import Model, initial_state, load_fold, simulate
+from capsule_sim.model import _kernel as K
+
+
+def ivp_simulate(model: Model, A: float, f: float, T: float, rtol: float, method: str = "RK45"):
+    """The hybrid model with solve_ivp: integrate until a terminal event, apply it, restart."""
+    P, br, co, ct = model.P, model.fold.breaks, model.fold.coef, model.fold.contact
+    st = initial_state(model)
+    y = np.array([st.x_c, st.v_c, st.x_r, st.v_r])
+    d = np.array([st.h1, st.h2, st.slide, st.seg], dtype=np.int64)
+    t = 0.0
+    n_events = 0
+    atol = np.array(model.atol) * rtol / model.rtol
+    out = np.empty(4)
+    while t < T:
+        def rhs(tt, yy):
+            K._rhs(tt, yy, A, 0.0, 0.0, f, 0.0, d[0], d[1], d[2], d[3], P, br, co, out)
+            return out.copy()
+
+        events = []
+        for k in range(5):
+            def ev(tt, yy, k=k):
+                return K._event_value(k, yy, d[0], d[1], d[2], d[3], P, br, co)
+            ev.terminal, ev.direction = True, 1.0
+            events.append(ev)
+        sol = solve_ivp(rhs, (t, T), y, method=method, rtol=rtol, atol=atol, events=events,
+                        max_step=model.max_step)
+        if sol.status == 1:
+            k_hit = min((float(sol.t_events[k][0]), k) for k in range(5) if len(sol.t_events[k]))[1]
+            t = float(sol.t_events[k_hit][0])
+            y = np.array(sol.y_events[k_hit][0])
+            K.apply_event(k_hit, y, d, P, br, co, ct)
+            if d[2] == 0:
+                y[1] = 0.0
+            n_events += 1
+        else:
+            t, y = T, sol.y[:, -1]
+    return y, n_events
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--horizon", type=float, default=20.0, help="model time for our kernel [s]")
+    ap.add_argument("--ivp-horizon", type=float, default=0.5, help="model time for solve_ivp [s]")
+    args = ap.parse_args()
+    A, f = 0.2, 45.0
+    print(f"excitation A = {A} N, f = {f} Hz; rtol = 1e-10 for both")
+    for name in ("none", "case3"):
+        model = Model.build(fold=load_fold(name), rtol=1e-10)
+        simulate(model, A, f, 0.01)                                   # compile / load cache
+        for dt_out in (1e-3, 1e-4):
+            t0 = time.perf_counter()
+            st, seg = simulate(model, A, f, args.horizon, dt_out=dt_out)
+            wall = time.perf_counter() - t0
+            print(f"[{name}] kernel, dt_out {dt_out:g} s: {args.horizon / wall:8.1f} model-s per wall-s "
+                  f"({seg.steps} steps, {len(seg.events)} events in {args.horizon:g} s)")
+        # accuracy and speed on the short horizon, same start, same tolerance
+        Th = args.ivp_horizon
+        # reference: Runge-Kutta everywhere (no closed form) at rtol 1e-13
+        ref = simulate(Model.build(fold=load_fold(name), rtol=1e-13, closed_form=False), A, f, Th,
+                       dt_out=1e-3)[0].x_c
+        t0 = time.perf_counter()
+        ours = simulate(model, A, f, Th, dt_out=1e-3)[0].x_c
+        wall_k = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        y_ivp, n_ev = ivp_simulate(model, A, f, Th, 1e-10)
+        wall_i = time.perf_counter() - t0
+        print(f"[{name}] {Th:g} s: kernel {Th / wall_k:8.1f} model-s/wall-s, |x_c - ref| = {abs(ours - ref):.2e} m; "
+              f"solve_ivp(RK45, events) {Th / wall_i:8.3f} model-s/wall-s, |x_c - ref| = {abs(y_ivp[0] - ref):.2e} m, "
+              f"{n_ev} restarts")
+        print(f"[{name}] speed ratio kernel / solve_ivp = {wall_i / wall_k:8.1f}x")
+
+
+if __name__ == "__main__":
+    main()
