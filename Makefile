@@ -1,0 +1,34 @@
+# The two commands are `make demo` and `make test`; both set the tree up first when needed.
+# `make setup` alone is idempotent and takes about a second on a set-up tree.
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+# Per-test timeout in seconds (pytest-timeout); a test may ask for more with
+# @pytest.mark.timeout(N). PYTEST_ARGS passes anything else, e.g. PYTEST_ARGS='-k msgs -x'.
+PYTEST_TIMEOUT ?= 300
+PYTEST_ARGS ?=
+
+.PHONY: help setup test demo clean distclean
+
+help:
+	@echo "make demo       set up if needed, then a full run: ./capsule demo"
+	@echo "make test       set up if needed, then the test suite (pytest tests/)"
+	@echo "make setup      venv + pinned packages + colcon build of ros2_ws (idempotent)"
+	@echo "make clean      remove ros2_ws/build, install, log (next setup rebuilds)"
+	@echo "make distclean  clean, and remove the venv and caches"
+
+setup:
+	@tools/setup.sh
+
+test: setup
+	@source tools/env.sh && cd "$$CAPSULE_ROOT" && \
+	  python -m pytest tests -o timeout=$(PYTEST_TIMEOUT) $(PYTEST_ARGS)
+
+demo: setup
+	@./capsule demo
+
+clean:
+	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log
+
+distclean: clean
+	rm -rf .venv .cache .pytest_cache

@@ -1,0 +1,1 @@
+"""Fold-crossing controller logic (pure Python) and the controller node."""

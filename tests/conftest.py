@@ -1,0 +1,85 @@
+"""Environment of a test run, shared by every suite under tests/.
+
+- Each pytest run takes a ROS_DOMAIN_ID of its own in 1..100, held by an exclusive lock file
+  in $TMPDIR/capsule-ros-domains/ for the whole run (the lock dies with the process), so
+  parallel runs, from this clone or another, never see each other's nodes.
+  CAPSULE_TEST_DOMAIN_ID=N forces a domain.
+- os.environ, which every child process inherits, gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+  (forced: tests never send traffic beyond loopback), no ROS_STATIC_PEERS, the Fast DDS RMW,
+  ROS_LOG_DIR in a temporary directory, and NUMBA_CACHE_DIR=<repo>/.cache/numba unless set.
+- Fixtures: `ros_domain_id` (session, autouse) and `ros_procs` (tests/rosproc.py: start
+  child processes and prove at teardown that they are all gone).
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import IO
+
+import pytest
+
+from rosproc import REPO_ROOT, ros_procs  # noqa: F401  (re-exported fixture)
+
+DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "capsule-ros-domains"
+DOMAIN_RANGE = range(1, 101)
+
+_state: dict[str, object] = {}
+
+
+def allocate_domain_id() -> tuple[int, IO[str] | None]:
+    """A domain id no other live test run holds, and the open lock file that holds it."""
+    forced = os.environ.get("CAPSULE_TEST_DOMAIN_ID")
+    if forced:
+        return int(forced), None
+    DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    n = len(DOMAIN_RANGE)
+    first = os.getpid() % n  # spread concurrent runs, then probe upward
+    for k in range(n):
+        domain = DOMAIN_RANGE[(first + k) % n]
+        lock = open(DOMAIN_LOCK_DIR / f"{domain}.lock", "w")
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock.close()
+            continue
+        lock.write(f"{os.getpid()}\n")
+        lock.flush()
+        return domain, lock
+    raise RuntimeError(f"every ROS domain id in {DOMAIN_RANGE} is held by another test run "
+                       f"(locks in {DOMAIN_LOCK_DIR})")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    domain, lock = allocate_domain_id()
+    _state["lock"] = lock  # keep the file open: closing it releases the domain
+    _state["log_dir"] = tempfile.mkdtemp(prefix="capsule-ros-log-")
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.pop("ROS_STATIC_PEERS", None)
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)  # deprecated in Jazzy; the range above rules
+    os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    os.environ["ROS_LOG_DIR"] = str(_state["log_dir"])
+    os.environ.setdefault("NUMBA_CACHE_DIR", str(REPO_ROOT / ".cache" / "numba"))
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    lock = _state.pop("lock", None)
+    if lock is not None:
+        lock.close()  # type: ignore[attr-defined]
+    log_dir = _state.pop("log_dir", None)
+    if log_dir:
+        shutil.rmtree(str(log_dir), ignore_errors=True)
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    return (f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')} "
+            f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def ros_domain_id() -> int:
+    """The ROS domain of this test run (already in os.environ for children)."""
+    return int(os.environ["ROS_DOMAIN_ID"])
