@@ -155,6 +155,25 @@ def _event_rate(k, y, dy, h1, h2, slide, seg, P, breaks, coef):
     return -dy[0]
 
 
+@njit(cache=True, inline="always")
+def _hermite_may_cross(g_a, g_b, r_a, r_b, d):
+    """Whether a switching function with values g_a, g_b <= 0 and rates r_a > 0 > r_b at the ends of
+    a scan interval of length d can exceed zero inside it. The cubic Hermite interpolant bounds it:
+    on scan intervals of 1/12 of the fastest period its error is below 2e-4 of the local amplitude,
+    so a maximum estimated below -5 % of that amplitude cannot reach zero."""
+    m0, m1 = r_a * d, r_b * d
+    best = max(g_a, g_b)
+    for i in range(1, 16):
+        s = i / 16.0
+        s2 = s * s
+        s3 = s2 * s
+        h = (2 * s3 - 3 * s2 + 1) * g_a + (s3 - 2 * s2 + s) * m0 + (-2 * s3 + 3 * s2) * g_b + (s3 - s2) * m1
+        if h > best:
+            best = h
+    scale = max(abs(g_a), abs(g_b), abs(m0), abs(m1))
+    return best > -0.05 * scale
+
+
 @njit(cache=True)
 def _lin_extremum(k, lo, hi, r_lo, r_hi, L, slide, h1, h2, seg, P, breaks, coef, tau0, A0, ph0, f0,
                   yev, dyev):
@@ -467,7 +486,7 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
                         # a maximum of g between the scan points may cross zero unseen: find it
                         r_a = _event_rate(k, ya, dya, h1, h2, slide, seg, P, breaks, coef)
                         r_b = _event_rate(k, ynew, dyb, h1, h2, slide, seg, P, breaks, coef)
-                        if r_a > 0.0 and r_b < 0.0:
+                        if r_a > 0.0 and r_b < 0.0 and _hermite_may_cross(g_a, g_b, r_a, r_b, tb - ta):
                             t_m = _lin_extremum(k, ta, tb, r_a, r_b, L, slide, h1, h2, seg, P, breaks, coef,
                                                 tau, A0, ph0, f0, yev, dyev)
                             _lin_eval(t_m, L, slide, P[P_MM], yev)
