@@ -164,7 +164,8 @@ def test_split_by_size_keeps_every_message_in_order(tmp_path):
         w.write("/capsule/state", 1_000_000 * i, data)
     w.close()
     files = sorted((tmp_path / "b").glob("*.mcap"))
-    assert len(files) >= 3
+    raw = sum(len(d) for _, d in _state_msgs(3000))
+    assert 3 <= len(files) <= raw // (64 * 1024) + 1      # split, but not on every message
     for f in files:
         assert f.stat().st_size < 64 * 1024 + 20 * 1024   # one chunk + summary over at most
     run = load(tmp_path / "b")

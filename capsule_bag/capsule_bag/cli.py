@@ -40,6 +40,10 @@ def _record_parser() -> argparse.ArgumentParser:
                    help="at the end, store all parameters of this node (repeatable)")
     p.add_argument("--metadata", action="append", metavar="KEY=VALUE",
                    help="extra key in the capsule_run metadata record (repeatable)")
+    p.add_argument("--realtime", action="store_true",
+                   help="SCHED_FIFO for the recorder (receive stamps stay exact when other "
+                        "processes load every core); needs the privilege, else a warning")
+    p.add_argument("--rt-priority", type=int, default=10, metavar="PRIO")
     p.add_argument("--node-name", default="capsule_recorder")
     return p
 
@@ -63,6 +67,10 @@ def _play_parser() -> argparse.ArgumentParser:
                    help="before playing, wait up to S s for every topic to have a subscriber "
                         "(0: do not wait; default 2)")
     p.add_argument("--min-subscribers", type=int, default=1, metavar="N")
+    p.add_argument("--realtime", action="store_true",
+                   help="SCHED_FIFO for the player (timing within tens of microseconds when "
+                        "other processes load every core); needs the privilege, else a warning")
+    p.add_argument("--rt-priority", type=int, default=10, metavar="PRIO")
     return p
 
 

@@ -1,15 +1,16 @@
 """The player: republish a bag's raw CDR messages with their recorded (log-time) timing.
 
 Playback time is an affine function of wall time, re-anchored on pause, resume and rate
-change, so none of them makes the timeline jump. The player thread sleeps to within half a
-millisecond of each message's due time and spins the rest, which keeps replayed inter-message
-timing within a fraction of a millisecond of the recording. Services (node `capsule_player`):
+change, so none of them makes the timeline jump. The player thread sleeps until each message's
+due time. On an idle machine that is accurate to a fraction of a millisecond; on a loaded one
+(other processes using every core) wake-ups come late by milliseconds, which `--realtime`
+(SCHED_FIFO for the player and its middleware threads, if permitted) brings back to tens of
+microseconds. Services (node `capsule_player`):
 `~/pause`, `~/resume`, `~/toggle_paused` (std_srvs/Trigger), `~/set_paused` (std_srvs/SetBool),
 `~/set_rate` (capsule_msgs/srv/SetRate).
 """
 from __future__ import annotations
 
-import os
 import signal
 import sys
 import threading
@@ -20,7 +21,7 @@ from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .reader import BagError, BagReader
-from .recorder import message_class
+from .recorder import message_class, realtime_scheduling
 from . import rosbag2_format as fmt
 
 
@@ -33,9 +34,6 @@ def offer_qos(offers: list[dict]) -> QoSProfile:
         history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST, depth=1000,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
-
-
-_DEBUG = bool(os.environ.get("CAPSULE_PLAY_DEBUG"))
 
 
 class Clock:
@@ -71,28 +69,21 @@ class Clock:
     def wait_until(self, bag_ns: float, stop: threading.Event,
                    wall_deadline: float | None = None) -> bool:
         """Block until playback reaches `bag_ns` (or wall time `wall_deadline`, perf_counter).
-        False if stopped."""
+        False if stopped. Pause and rate changes wake the wait and are taken into account."""
         while not stop.is_set():
             with self.cond:
+                left = None if wall_deadline is None else wall_deadline - time.perf_counter()
+                if left is not None and left <= 0:
+                    return True
                 if self.paused:
-                    self.cond.wait(0.1 if wall_deadline is None
-                                   else max(0.0, min(0.1, wall_deadline - time.perf_counter())))
-                    if wall_deadline is not None and time.perf_counter() >= wall_deadline:
-                        return True
+                    self.cond.wait(0.1 if left is None else min(0.1, left))
                     continue
                 wall = (bag_ns - self.now()) / (1e9 * self.rate)
-                if wall_deadline is not None:
-                    wall = min(wall, wall_deadline - time.perf_counter())
+                if left is not None:
+                    wall = min(wall, left)
                 if wall <= 0:
                     return True
-                if wall > 0.0015:
-                    self.cond.wait(wall - 0.001)     # woken early by pause/rate changes
-                    continue
-            # last millisecond: spin, the scheduler's wake-up latency is larger than that
-            end = time.perf_counter() + wall
-            while time.perf_counter() < end:
-                pass
-            return True
+                self.cond.wait(wall)
         return False
 
 
@@ -119,8 +110,6 @@ class Player:
         self.clock = Clock(rate, start_paused)
         self.stop = threading.Event()
         self.published = 0
-        self.lateness: list[float] = []
-        self.pub_time: list[float] = []
         self.pubs = {}
         for name, info in self.contents.topics.items():
             if self.topics is not None and name not in self.topics:
@@ -222,12 +211,8 @@ class Player:
                         (self.clock.paused or self.clock.now() < due)
                         and not self.clock.wait_until(due, self.stop)):
                     break
-                t_pub = time.perf_counter()
                 pub.publish(data)
                 self.published += 1
-                if _DEBUG:
-                    self.lateness.append((self.clock.now() - due) / 1e6)
-                    self.pub_time.append((time.perf_counter() - t_pub) * 1e3)
             if not self.loop or not queue:
                 break
         for p in self.pubs.values():
@@ -243,7 +228,13 @@ def play_main(args) -> int:
             print(f"play: --remap {r!r}: expected FROM:=TO", file=sys.stderr)
             return 2
         remap[src] = dst
-    rclpy.init()
+    if args.realtime:
+        # before rclpy.init: the middleware's threads inherit the policy
+        why = realtime_scheduling(args.rt_priority)
+        if why:
+            print(f"play: --realtime not applied ({why}); timing may suffer under load",
+                  file=sys.stderr)
+    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node("capsule_player")
     try:
         try:
@@ -261,27 +252,18 @@ def play_main(args) -> int:
             if missing:
                 print(f"play: no subscriber matched within {args.wait_for_subscribers} s on "
                       f"{', '.join(missing)}; playing anyway", file=sys.stderr)
-        signal.signal(signal.SIGTERM, lambda *_: player.stop.set())
+        for sig in (signal.SIGINT, signal.SIGTERM):   # stop cleanly: finish, ack, exit 0
+            signal.signal(sig, lambda *_: player.stop.set())
         ex = SingleThreadedExecutor()
         ex.add_node(node)
         spinner = threading.Thread(target=ex.spin, daemon=True)
         spinner.start()
         print(f"PLAYING {args.bag} ({len(player.pubs)} topics)", flush=True)
-        try:
-            player.run()
-        except KeyboardInterrupt:
-            player.stop.set()
+        player.run()
         ex.shutdown(timeout_sec=1)
         spinner.join(timeout=2)
         print(f"play: published {player.published} messages from {args.bag}",
               file=sys.stderr)
-        if _DEBUG and player.lateness:
-            late = sorted(player.lateness)
-            print(f"play: lateness after publish [ms]: median {late[len(late) // 2]:.3f} "
-                  f"max {late[-1]:.3f}; first 20: "
-                  + " ".join(f"{x:.2f}" for x in player.lateness[:400:20])
-                  + f"; publish() max {max(player.pub_time):.2f} ms at "
-                  f"{player.pub_time.index(max(player.pub_time))}", file=sys.stderr)
         if player.contents.problems:
             print(f"play: {args.bag} is damaged: " + "; ".join(player.contents.problems),
                   file=sys.stderr)

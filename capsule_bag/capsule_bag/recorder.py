@@ -11,6 +11,7 @@ publishing (see capsule_bag.bringup).
 """
 from __future__ import annotations
 
+import faulthandler
 import importlib
 import os
 import platform
@@ -48,6 +49,18 @@ def message_class(type_name: str):
     """`pkg/msg/Type` -> the generated Python class (no rosidl_runtime_py in the wheels)."""
     pkg, ns, typ = type_name.split("/")
     return getattr(importlib.import_module(f"{pkg}.{ns}"), typ)
+
+
+def realtime_scheduling(priority: int) -> str | None:
+    """Best effort: SCHED_FIFO at `priority` for this process (threads created afterwards,
+    such as the middleware's, inherit it). Returns why not, or None. Under CPU load from other
+    processes, ordinary scheduling delays wake-ups by milliseconds; SCHED_FIFO does not (the
+    kernel's RT throttling still leaves other tasks their share)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        return None
+    except (OSError, AttributeError, ValueError) as e:
+        return str(e)
 
 
 def software_version() -> dict[str, str]:
@@ -113,6 +126,7 @@ class Recorder:
         self.ready = False
         self.stop = False
         self.received = 0
+        self.first_take = self.last_take = 0.0     # monotonic times of the first/last take
         self._ws = None
         self._failed: set[str] = set()
 
@@ -194,12 +208,16 @@ class Recorder:
                 if r is None:
                     break
                 data, info = r
+                if not self.received and not n:
+                    self.first_take = time.monotonic()
                 if not s.registered:
                     self._register(s)
                 write(s.topic, info["received_timestamp"], data, info["source_timestamp"],
                       info.get("publication_sequence_number") or 0)
                 n += 1
-        self.received += n
+        if n:
+            self.last_take = time.monotonic()
+            self.received += n
         return n
 
     def spin(self, graph_period: float = 0.2, stop_after: float | None = None) -> None:
@@ -297,6 +315,10 @@ def record_main(args) -> int:
         print(f"record: {e}", file=sys.stderr)
         return 2
 
+    if args.realtime:
+        why = realtime_scheduling(args.rt_priority)
+        if why:
+            print(f"record: --realtime not applied ({why})", file=sys.stderr)
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node(args.node_name)
     rec = Recorder(node, writer, topics, all_topics=args.all, exclude=args.exclude,
@@ -306,6 +328,7 @@ def record_main(args) -> int:
         rec.stop = True
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    faulthandler.register(signal.SIGUSR1)     # `kill -USR1 PID` prints where it is
     try:
         rec.spin(stop_after=args.stop_after)
         if args.node_params:
@@ -322,7 +345,9 @@ def record_main(args) -> int:
     seq = writer.seq.summary()
     gaps = {t: s["gaps"] for t, s in seq.items() if s["gaps"]}
     counts = ", ".join(f"{t} {x.info.count}" for t, x in writer.topics.items())
-    print(f"record: {rec.received} messages into {writer.path} "
+    span = rec.last_take - rec.first_take
+    rate = f" (taken in {span:.3f} s: {(rec.received - 1) / span:.0f} msg/s)" if span > 0 else ""
+    print(f"record: {rec.received} messages{rate} into {writer.path} "
           f"({len(writer.files)} file{'s' if len(writer.files) > 1 else ''}): {counts}; "
           f"sequence check: {'GAPS ' + repr(gaps) if gaps else 'complete'}", file=sys.stderr)
     return 0

@@ -46,11 +46,12 @@ class SeqLayout:
 
     @property
     def useful(self) -> bool:
-        return any(s[0] == "prim" and s[2] in SEQ_FIELDS for s in self.steps)
+        return bool(self.steps)
 
 
 def layout_for(schema_name: str, schema_text: str) -> SeqLayout:
-    """Layout of the leading fields of `schema_name`, from its rosbag2 schema text."""
+    """Layout of the leading fields of `schema_name`, from its rosbag2 schema text: up to the
+    last sequence field (and, for batches, the length of the first array)."""
     root = msgdefs.parse_full_text(schema_name, schema_text)[msgdefs.normalize(schema_name)]
     steps: list[tuple] = []
     for typ, name in msg_fields(root):
@@ -66,22 +67,29 @@ def layout_for(schema_name: str, schema_text: str) -> SeqLayout:
             break
         else:
             break
-    return SeqLayout(tuple(steps))
+    useful = [i for i, st in enumerate(steps) if st[0] == "prim" and st[2] in SEQ_FIELDS]
+    if not useful:
+        return SeqLayout(())
+    last = useful[-1]
+    if any(st[0] == "prim" and st[2] == "first_seq" for st in steps) and steps[-1][0] == "seqlen":
+        last = len(steps) - 1
+    return SeqLayout(tuple(steps[:last + 1]))
 
 
-def read_leading(layout: SeqLayout, data: bytes) -> dict[str, int]:
-    """Values of the integer leading fields (and `n` = length of the first sequence)."""
+def _plan(layout: SeqLayout, data: bytes) -> tuple[list, int | None]:
+    """Where each wanted field sits in this message: [(name, struct format, offset)], and the
+    offset of the header's string length (None if no header). Depends only on the encoding
+    and the header string's length, so it is computed once per such pair."""
     rep = data[1]
-    little = rep & 1
+    e = "<" if rep & 1 else ">"
     maxalign = 4 if rep >= 6 else 8   # XCDR2 caps alignment at 4
-    e = "<" if little else ">"
     pos = 4
-    out: dict[str, int] = {}
+    out: list = []
+    hdr = None
 
     def align(n: int) -> None:
         nonlocal pos
-        a = min(n, maxalign)
-        pos += (-(pos - 4)) % a
+        pos += (-(pos - 4)) % min(n, maxalign)
 
     for step in layout.steps:
         kind = step[0]
@@ -89,19 +97,38 @@ def read_leading(layout: SeqLayout, data: bytes) -> dict[str, int]:
             align(4)
             pos += 8
             if kind == "header":
+                hdr = pos
                 (n,) = struct.unpack_from(e + "I", data, pos)
                 pos += 4 + n
         elif kind == "prim":
             size = _SIZES[step[1]]
             align(size)
-            (v,) = struct.unpack_from(e + _FMT[step[1]], data, pos)
+            if step[2] in SEQ_FIELDS:
+                out.append((step[2], e + _FMT[step[1]], pos))
             pos += size
-            if isinstance(v, int):
-                out[step[2]] = v
         else:
             align(4)
-            (out["n"],) = struct.unpack_from(e + "I", data, pos)
-    return out
+            out.append(("n", e + "I", pos))
+    return out, hdr
+
+
+_PLANS: dict = {}
+
+
+def read_leading(layout: SeqLayout, data: bytes) -> dict[str, int]:
+    """Values of the sequence fields (and `n` = length of the first array) of one message."""
+    key = (layout, data[1])
+    first = _PLANS.get(key)
+    if first is None:
+        first = _PLANS[key] = _plan(layout, data)
+    plan, hdr = first
+    if hdr is not None:
+        fmt = "<I" if data[1] & 1 else ">I"
+        k2 = (layout, data[1], struct.unpack_from(fmt, data, hdr)[0])
+        plan = _PLANS.get(k2)
+        if plan is None:
+            plan = _PLANS[k2] = _plan(layout, data)[0]
+    return {name: struct.unpack_from(fmt, data, pos)[0] for name, fmt, pos in plan}
 
 
 @dataclass

@@ -116,6 +116,7 @@ class BagWriter:
             self._writer.add_metadata(rec, data)
         self.files.append(fmt.FileInfo(name, 0, 0, 0))
         self._file_count = 0
+        self._chunk_bytes = 0
         self._schema_ids = {}
         for t in self.topics.values():
             t.file_count = 0

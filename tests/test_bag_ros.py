@@ -1,0 +1,278 @@
+"""Recording and replay over DDS with real processes: a synthetic producer (closed-form values,
+capsule_bag.synthetic) recorded by `./capsule record`, read back by three independent readers;
+replayed by `./capsule play` and recorded again; a recorder SIGKILLed mid-run and recovered."""
+from __future__ import annotations
+
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from capsule_bag import BagWarning, load, synthetic
+from capsule_bag.reader import BagReader
+from capsule_bag.recover import recover
+
+pytestmark = pytest.mark.timeout(240)
+
+CLI = "tools/capsule_cli.py"
+TOPICS = list(synthetic.TOPICS)
+
+
+def start_recorder(ros_procs, out: Path, *extra: str, topics=TOPICS):
+    rec = ros_procs.start_python([CLI, "record", "-o", str(out), *extra, *topics],
+                                 name="recorder")
+    rec.wait_for_line(r"^READY ", timeout=60)
+    return rec
+
+
+def published(proc) -> dict[str, int]:
+    return {m.group(1): int(m.group(2)) for line in proc.lines
+            if (m := re.match(r"PUBLISHED (\S+) (\d+)", line))}
+
+
+def run_producer(ros_procs, *args: str) -> dict[str, int]:
+    prod = ros_procs.start_python(["-m", "capsule_bag.synthetic", *args], name="producer")
+    assert prod.wait(timeout=120) == 0, prod.output()
+    return published(prod)
+
+
+def typestore():
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def test_recorded_producer_run_reads_back_the_same_with_rosbags_mcap_and_loader(
+        ros_procs, tmp_path):
+    bag = tmp_path / "run"
+    rec = start_recorder(ros_procs, bag, "--max-size", "300000")
+    sent = run_producer(ros_procs, "--duration", "1.0", "--rate-factor", "2")
+    assert rec.stop() == 0, rec.output()
+    assert sent == {"/capsule/state": 1000, "/capsule/state_batch": 100,
+                    "/capsule/events": 100, "/controller/status": 10, "/coil/command": 10}
+    files = sorted(bag.glob("*.mcap"))
+    assert len(files) >= 2                                   # split by size, nothing lost
+    expect = synthetic.samples(np.arange(10000))
+
+    # 1. rosbags, an independent reader (Jazzy typestore + types from the bag's schemas).
+    with AnyReader([bag], default_typestore=typestore()) as r:
+        assert {c.topic: c.msgtype for c in r.connections} == synthetic.TYPES
+        got: dict[str, list] = {}
+        for c, _t, raw in r.messages():
+            got.setdefault(c.topic, []).append(r.deserialize(raw, c.msgtype))
+    assert {t: len(v) for t, v in got.items()} == sent
+    assert [m.seq for m in got["/capsule/state"]] == list(range(1000))
+    assert [m.batch_seq for m in got["/capsule/state_batch"]] == list(range(100))
+    assert [m.first_seq for m in got["/capsule/state_batch"]] == list(range(0, 10000, 100))
+    np.testing.assert_array_equal(np.concatenate([m.x_c for m in got["/capsule/state_batch"]]),
+                                  expect["x_c"])
+    np.testing.assert_array_equal([m.v_r for m in got["/capsule/state"]], expect["v_r"][::10])
+    events = [e for m in got["/capsule/events"] for e in m.events]
+    assert [(e.seq, e.kind, e.t) for e in events] == [(0, 8, 0.5), (1, 9, 0.8)]
+
+    # 2. the mcap library with its ROS 2 decoder, file by file.
+    counts: dict[str, int] = {}
+    for f in files:
+        with open(f, "rb") as fh:
+            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+            assert reader.get_header().profile == "ros2"
+            for _s, ch, _m, dec in reader.iter_decoded_messages():
+                counts[ch.topic] = counts.get(ch.topic, 0) + 1
+                if ch.topic == "/capsule/state":
+                    assert dec.x_m == expect["x_m"][dec.seq * 10]
+                    assert dec.fold_contact == expect["fold_contact"][dec.seq * 10]
+    assert counts == sent
+
+    # 3. the suite's loader: per-sample columns.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        run = load(bag)
+    b = run["/capsule/state_batch"]
+    np.testing.assert_array_equal(b["seq"], np.arange(10000))
+    for k in ("t", *synthetic.FIELDS, "mode", "fold_contact"):
+        np.testing.assert_array_equal(b[k], expect[k], err_msg=k)
+    np.testing.assert_array_equal(run["/capsule/state"]["seq"], np.arange(1000))
+    assert list(run["/capsule/events"]["kind"]) == [8, 9]
+
+    # the recorder's own loss check and `info` agree: no gap
+    assert "sequence check: complete" in rec.output()
+    info = ros_procs.start_python([CLI, "info", str(bag)], name="info")
+    assert info.wait(timeout=60) == 0, info.output()
+    assert "/capsule/state: 1000 messages, seq 0..999: complete" in info.output()
+    assert "Count: 100 | Serialization Format: cdr" in info.output()
+
+
+def _mcap_stream_count(path: Path) -> int:
+    """Messages the mcap library's stream reader yields before the damage stops it."""
+    n = 0
+    try:
+        for rec in StreamReader(str(path)).records:
+            n += isinstance(rec, Message)
+    except (McapError, Exception):   # truncated record / chunk: stop there
+        pass
+    return n
+
+
+def test_sigkilled_recorder_leaves_every_completed_chunk_recoverable(ros_procs, tmp_path):
+    bag = tmp_path / "killed"
+    rec = start_recorder(ros_procs, bag, "--flush-interval", "0.2",
+                         topics=["/capsule/state", "/capsule/state_batch"])
+    prod = ros_procs.start_python(["-m", "capsule_bag.synthetic", "--duration", "30",
+                                   "--topics", "/capsule/state", "/capsule/state_batch"],
+                                  name="producer")
+    prod.wait_for_line("PRODUCING", timeout=60)
+    f = bag / "killed_0.mcap"
+    import time
+    while f.stat().st_size < 400_000:                       # a few chunks are on disk
+        assert prod.alive, prod.output()
+        time.sleep(0.05)
+    rec.send_signal(9)
+    assert rec.wait(timeout=10) == -9
+    prod.stop()
+
+    with pytest.warns(BagWarning, match="truncated"):
+        run = load(bag)                                      # as-is, no repair needed
+    seq = run["/capsule/state"]["seq"]
+    assert len(seq) > 0
+    np.testing.assert_array_equal(seq, np.arange(len(seq)))   # a gap-free prefix
+    n_batch = run["/capsule/state_batch"].count
+    np.testing.assert_array_equal(run["/capsule/state_batch"]["seq"], np.arange(100 * n_batch))
+    # an independent reader finds exactly the messages of the complete chunks as well
+    assert _mcap_stream_count(f) == len(seq) + n_batch
+
+    out, reports = recover(bag)
+    assert reports[0]["messages"] == len(seq) + n_batch
+    with AnyReader([out], default_typestore=typestore()) as r:
+        c = {x.topic: x.msgcount for x in r.connections}
+    assert c == {"/capsule/state": len(seq), "/capsule/state_batch": n_batch}
+
+
+def _record_original(ros_procs, tmp_path) -> Path:
+    bag = tmp_path / "orig"
+    rec = start_recorder(ros_procs, bag)
+    run_producer(ros_procs, "--duration", "1.5", "--decimate", "50")
+    assert rec.stop() == 0
+    return bag
+
+
+def _timeline(bag: Path):
+    msgs = list(BagReader(bag).messages_by_time())
+    return [m.topic for m in msgs], np.array([m.log_time for m in msgs]), \
+        {t: [m.data for m in msgs if m.topic == t] for t in {m.topic for m in msgs}}
+
+
+def test_replay_rerecorded_is_the_same_messages_in_the_same_order_within_1ms(
+        ros_procs, tmp_path):
+    orig = _record_original(ros_procs, tmp_path)
+    again = tmp_path / "again"
+    # --realtime (SCHED_FIFO, when permitted): on a 2-core machine that other processes keep
+    # busy, ordinary wake-ups come milliseconds late; the tolerance is about the player.
+    rec = start_recorder(ros_procs, again, "--realtime")
+    play = ros_procs.start_python([CLI, "play", str(orig), "--wait-for-subscribers", "30",
+                                   "--realtime"], name="player")
+    assert play.wait(timeout=120) == 0, play.output()
+    assert rec.stop() == 0
+
+    topics_a, ta, data_a = _timeline(orig)
+    topics_b, tb, data_b = _timeline(again)
+    assert data_b == data_a                      # per topic: same bytes, same order
+    assert len(tb) == len(ta)
+    # relative timing (common offset removed) within 1 ms for every message
+    d = (tb - tb[0]) - (ta - ta[0])
+    d = d - np.median(d)
+    worst = int(np.argmax(np.abs(d)))
+    assert np.max(np.abs(d)) < 1e6, (
+        f"max deviation {d[worst] / 1e6:.3f} ms at message {worst} of {len(d)} "
+        f"({topics_a[worst]}); deviations > 0.5 ms at {np.nonzero(np.abs(d) > 5e5)[0][:20]}")
+    # global order: identical, except between messages of different topics that were
+    # published within the timing tolerance of each other
+    idx = {}
+    keys_a = []
+    for t in topics_a:
+        idx[t] = idx.get(t, -1) + 1
+        keys_a.append((t, idx[t]))
+    order_b = sorted(range(len(keys_a)), key=lambda i: tb[i])
+    for k, (i, j) in enumerate(zip(range(len(keys_a)), order_b)):
+        if i != j:
+            assert abs(ta[i] - ta[j]) < 1e6, (keys_a[i], keys_a[j])
+
+
+def test_player_services_pause_resume_and_set_rate(ros_procs, tmp_path):
+    import rclpy
+    from capsule_msgs.srv import SetRate
+    from std_srvs.srv import Trigger
+
+    orig = _record_original(ros_procs, tmp_path)
+    again = tmp_path / "again"
+    rec = start_recorder(ros_procs, again)
+    play = ros_procs.start_python([CLI, "play", str(orig), "--start-paused",
+                                   "--wait-for-subscribers", "30"], name="player")
+    play.wait_for_line("PLAYING", timeout=60)
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("test_player_client", context=ctx)
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+
+    def call(srv, name, req):
+        cl = node.create_client(srv, name)
+        assert cl.wait_for_service(timeout_sec=30), name
+        fut = cl.call_async(req)
+        ex.spin_until_future_complete(fut, timeout_sec=30)
+        assert fut.done(), name
+        return fut.result()
+
+    try:
+        bad = call(SetRate, "/capsule_player/set_rate", SetRate.Request(rate=-1.0))
+        assert not bad.success and "rate must be > 0" in bad.message
+        ok = call(SetRate, "/capsule_player/set_rate", SetRate.Request(rate=4.0))
+        assert ok.success and ok.message == "paused at rate 4"
+        resumed = call(Trigger, "/capsule_player/resume", Trigger.Request())
+        assert resumed.success and resumed.message == "playing at rate 4"
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    assert play.wait(timeout=120) == 0, play.output()
+    assert rec.stop() == 0
+    _, ta, data_a = _timeline(orig)
+    _, tb, data_b = _timeline(again)
+    assert data_b == data_a
+    # played at rate 4: the recording of the replay spans a quarter of the original
+    assert (tb[-1] - tb[0]) == pytest.approx((ta[-1] - ta[0]) / 4, rel=0.05, abs=2e6)
+
+
+def test_play_of_damaged_or_foreign_files_fails_clearly_and_plays_what_is_readable(
+        ros_procs, tmp_path):
+    orig = _record_original(ros_procs, tmp_path)
+    data = (orig / "orig_0.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    with pytest.warns(BagWarning):
+        readable = sum(t.count for t in load(cut).values())
+    assert readable > 0
+
+    again = tmp_path / "again"
+    rec = start_recorder(ros_procs, again)
+    play = ros_procs.start_python([CLI, "play", str(cut), "--rate", "4",
+                                   "--wait-for-subscribers", "30"], name="player")
+    assert play.wait(timeout=120) == 1, play.output()
+    assert f"{cut}" in play.output() and "truncated" in play.output()
+    assert rec.stop() == 0
+    assert sum(t.count for t in load(again).values()) == readable
+
+    junk = tmp_path / "junk.mcap"
+    junk.write_text("not a bag\n")
+    for path, why in ((junk, "not an MCAP file"), (tmp_path / "missing.mcap", "no such file")):
+        p = ros_procs.start_python([CLI, "play", str(path)], name="player")
+        assert p.wait(timeout=60) == 2, p.output()
+        assert f"{path}" in p.output() and why in p.output()
+        assert "Traceback" not in p.output()
