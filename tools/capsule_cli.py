@@ -13,6 +13,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "classify": ("capsule_sim.cli_model", "classify the steady motion at (A, f): P-l-m-n, V_avg"),
     "simulate": ("capsule_sim.cli_model", "integrate the hybrid model and write an .npz"),
     "fit-folds": ("capsule_sim.cli_model", "compute F_x (Eq. 14), fit F_b (Eq. 15), write presets"),
+    "sweep": ("capsule_sim.cli_analysis", "bifurcation diagrams and crossing maps over (A, f), local pool or Dask"),
+    "continue": ("capsule_sim.cli_analysis", "path-following of periodic orbits in A: folds, period doubling, V_avg = 0"),
     "record": ("capsule_bag.cli", "record topics into a rosbag2-layout MCAP bag (prints READY)"),
     "play": ("capsule_bag.cli", "replay a bag with its recorded timing (pause/resume/set_rate)"),
     "info": ("capsule_bag.cli", "what `ros2 bag info` prints, plus sequence gaps"),
