@@ -63,6 +63,8 @@ def pytest_configure(config: pytest.Config) -> None:
     os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     os.environ["ROS_LOG_DIR"] = str(_state["log_dir"])
     os.environ.setdefault("NUMBA_CACHE_DIR", str(REPO_ROOT / ".cache" / "numba"))
+    # rosidl_parser's lark imports sre_parse: noise in every run, nothing to act on.
+    config.addinivalue_line("filterwarnings", "ignore:module 'sre_:DeprecationWarning")
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:

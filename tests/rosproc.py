@@ -28,6 +28,26 @@ the output so far if the process exits or the timeout passes first), `lines` / `
 `wait(timeout)`, `alive`, `pid`, `returncode`, and `send_signal(sig)` (to the whole group).
 Output lines are kept in memory; print what you need to assert on, not megabytes.
 
+A node should exit 0 on SIGINT, promptly (stop() gives it 5 s before SIGTERM). On SIGINT rclpy
+shuts its context down, so spin() raises ExternalShutdownException, and Python also raises
+KeyboardInterrupt at some later bytecode, possibly inside your `finally`. So catch
+KeyboardInterrupt outermost, as ros2/examples do:
+
+    def main(argv=None):
+        rclpy.init(args=argv)
+        try:
+            rclpy.spin(MyNode())
+        except ExternalShutdownException:
+            pass
+        finally:
+            rclpy.try_shutdown()
+
+    if __name__ == "__main__":
+        try:
+            main()
+        except KeyboardInterrupt:
+            pass
+
 Why a Python child gets PYTHONUNBUFFERED=1: otherwise its prints sit in a block buffer and
 `wait_for_line` times out although the line was printed. Print readiness lines only after
 whatever the test needs is in place (publishers created, services up).

@@ -41,6 +41,9 @@ for arg in "$@"; do
   esac
 done
 
+# The venv hook (tools/venv_hook.py) stays out of setup's own Python runs (pip, colcon).
+export CAPSULE_NO_WS_HOOK=1
+
 say() { echo "setup: $*"; }
 die() { echo "setup: FAILED: $*"; exit 1; }
 
@@ -68,6 +71,16 @@ pkg_hash() {
   ) | sha256sum | cut -d' ' -f1
 }
 
+SITE="$VENV/lib/python3.11/site-packages"
+hook_pth() {
+  local q="${ROOT//\\/\\\\}"
+  printf 'import capsule_ws_env; capsule_ws_env.activate("%s")\n' "${q//\"/\\\"}"
+}
+hook_ok() {
+  cmp -s "$ROOT/tools/venv_hook.py" "$SITE/capsule_ws_env.py" \
+    && [ "$(cat "$SITE/capsule_ws.pth" 2>/dev/null)" = "$(hook_pth)" ]
+}
+
 venv_ok() { [ -x "$VENV/bin/python" ] && [ -f "$VENV/pyvenv.cfg" ]; }
 deps_ok() { [ -f "$DEPS_STAMP" ] && [ "$(cat "$DEPS_STAMP")" = "$(deps_hash)" ]; }
 
@@ -83,7 +96,7 @@ stale_packages() {
   done
 }
 
-is_set_up() { venv_ok && deps_ok && [ -f "$WS/install/capsule_env" ] && [ -z "$(stale_packages)" ]; }
+is_set_up() { venv_ok && deps_ok && hook_ok && [ -f "$WS/install/capsule_env" ] && [ -z "$(stale_packages)" ]; }
 
 if is_set_up; then
   [ "$QUIET" = 1 ] || say "up to date (venv $VENV, workspace $WS/install)"
@@ -147,15 +160,15 @@ if ! deps_ok; then
            -e "s#/opt/python/cp311-cp311/include/python3.11#$py_inc#g" "${bad[@]}"
   fi
 
-  # The hook (see tools/venv_hook.py) runs at every start of the venv's Python, before the
-  # ROS wheels' bootstrapper (.pth files run in name order: capsule_ws < ros_wheels...).
-  site="$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')"
-  cp "$ROOT/tools/venv_hook.py" "$site/capsule_ws_env.py"
-  printf 'import capsule_ws_env; capsule_ws_env.activate(%s)\n' \
-    "$("$VENV/bin/python" -c 'import sys; print(repr(sys.argv[1]))' "$ROOT")" > "$site/capsule_ws.pth"
-
   deps_hash > "$DEPS_STAMP"
   say "packages installed"
+fi
+
+# The hook (see tools/venv_hook.py) runs at every start of the venv's Python, before the
+# ROS wheels' bootstrapper (.pth files run in name order: capsule_ws < ros_wheels...).
+if ! hook_ok; then
+  cp "$ROOT/tools/venv_hook.py" "$SITE/capsule_ws_env.py"
+  hook_pth > "$SITE/capsule_ws.pth"
 fi
 
 # --- 3. colcon build ---------------------------------------------------------------------
