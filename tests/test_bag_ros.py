@@ -52,7 +52,8 @@ def typestore():
 def test_recorded_producer_run_reads_back_the_same_with_rosbags_mcap_and_loader(
         ros_procs, tmp_path):
     bag = tmp_path / "run"
-    rec = start_recorder(ros_procs, bag, "--max-size", "300000")
+    rec = start_recorder(ros_procs, bag, "--max-size", "300000", "--node-params",
+                         "synthetic_producer", "--metadata", "experiment=three-readers")
     sent = run_producer(ros_procs, "--duration", "1.0", "--rate-factor", "2")
     assert rec.stop() == 0, rec.output()
     assert sent == {"/capsule/state": 1000, "/capsule/state_batch": 100,
@@ -100,6 +101,12 @@ def test_recorded_producer_run_reads_back_the_same_with_rosbags_mcap_and_loader(
         np.testing.assert_array_equal(b[k], expect[k], err_msg=k)
     np.testing.assert_array_equal(run["/capsule/state"]["seq"], np.arange(1000))
     assert list(run["/capsule/events"]["kind"]) == [8, 9]
+    # run metadata: command line, versions, extra keys, the producer's parameters
+    meta = run.metadata
+    assert "record -o" in meta["capsule_run"]["command_line"]
+    assert meta["capsule_run"]["experiment"] == "three-readers"
+    assert meta["capsule_run"]["version.mcap"] == "1.6.0"
+    assert "use_sim_time: false" in meta["capsule_parameters"]["/synthetic_producer"]
 
     # the recorder's own loss check and `info` agree: no gap
     assert "sequence check: complete" in rec.output()

@@ -234,7 +234,8 @@ def play_main(args) -> int:
         if why:
             print(f"play: --realtime not applied ({why}); timing may suffer under load",
                   file=sys.stderr)
-    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    # args: none of ours are ROS arguments (a --remap A:=B must not become a global remap)
+    rclpy.init(args=[sys.argv[0]], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node("capsule_player")
     try:
         try:

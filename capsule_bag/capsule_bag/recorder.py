@@ -19,6 +19,7 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -129,6 +130,7 @@ class Recorder:
         self.first_take = self.last_take = 0.0     # monotonic times of the first/last take
         self._ws = None
         self._failed: set[str] = set()
+        self.param_base: dict[str, str] = {}      # parameter files, stored with fetched ones
 
     # -- subscriptions ----------------------------------------------------------------------
     def _subscribe(self, topic: str, type_name: str) -> None:
@@ -220,6 +222,34 @@ class Recorder:
             self.received += n
         return n
 
+    def watch_parameters(self, nodes: list[str], param_node) -> None:
+        """Fetch the parameters of each of `nodes` once it appears on the graph (it may be
+        gone by the end of the recording), in a thread of its own so that recording goes on;
+        the results land in `self.parameters` and are written by the recording loop."""
+        wanted = [n if n.startswith("/") else "/" + n for n in nodes]
+        self.parameters: dict[str, str] = {}
+        self._params_new = threading.Event()
+
+        def watch() -> None:
+            todo = list(wanted)
+            while todo and not self.stop:
+                present = {(ns.rstrip("/") + "/" + name) for name, ns in
+                           param_node.get_node_names_and_namespaces()}
+                for full in [n for n in todo if n in present]:
+                    todo.remove(full)          # one attempt while recording; again at the end
+                    self.parameters.update(fetch_parameters(param_node, [full]))
+                    self._params_new.set()
+                time.sleep(0.2)
+
+        self._watcher = threading.Thread(target=watch, name="parameters", daemon=True)
+        self._watcher.start()
+
+    def _store_parameters(self, base: dict[str, str]) -> None:
+        ev = getattr(self, "_params_new", None)
+        if ev is not None and ev.is_set():
+            ev.clear()
+            self.writer.add_metadata(fmt.PARAMS_RECORD, {**base, **self.parameters})
+
     def spin(self, graph_period: float = 0.2, stop_after: float | None = None) -> None:
         """Record until `stop` is set (signal) or `stop_after` seconds have passed."""
         t_end = None if stop_after is None else time.monotonic() + stop_after
@@ -230,6 +260,7 @@ class Recorder:
                 break
             if now >= next_graph:
                 self.poll_graph()
+                self._store_parameters(self.param_base)
                 next_graph = now + graph_period
             ws, subs = self._waitset()
             if subs:
@@ -263,11 +294,13 @@ def fetch_parameters(node, names: list[str], timeout: float = 2.0) -> dict[str, 
             fut = lc.call_async(ListParameters.Request())
             rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout)
             if not fut.done():
+                out[full] = f"# no answer within {timeout} s"
                 continue
             pnames = list(fut.result().result.names)
             fut = gc.call_async(GetParameters.Request(names=pnames))
             rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout)
             if not fut.done():
+                out[full] = f"# no answer within {timeout} s"
                 continue
             vals = {n: parameter_value_to_python(v) for n, v in zip(pnames, fut.result().values)}
             out[full] = yaml.safe_dump({full: {"ros__parameters": vals}}, sort_keys=True)
@@ -319,7 +352,8 @@ def record_main(args) -> int:
         why = realtime_scheduling(args.rt_priority)
         if why:
             print(f"record: --realtime not applied ({why})", file=sys.stderr)
-    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    # args: none of ours are ROS arguments (a --remap A:=B must not become a global remap)
+    rclpy.init(args=[sys.argv[0]], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node(args.node_name)
     rec = Recorder(node, writer, topics, all_topics=args.all, exclude=args.exclude,
                    include_hidden=args.include_hidden)
@@ -329,16 +363,21 @@ def record_main(args) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     faulthandler.register(signal.SIGUSR1)     # `kill -USR1 PID` prints where it is
+    pnode = rclpy.create_node(args.node_name + "_params") if args.node_params else None
+    rec.param_base = params
     try:
+        if pnode is not None:
+            rec.watch_parameters(args.node_params, pnode)
         rec.spin(stop_after=args.stop_after)
-        if args.node_params:
-            pnode = rclpy.create_node(args.node_name + "_params")
-            try:
-                writer.add_metadata(fmt.PARAMS_RECORD, {
-                    **params, **fetch_parameters(pnode, args.node_params)})
-            finally:
-                pnode.destroy_node()
+        if pnode is not None:      # final values of the nodes still running
+            rec._watcher.join(timeout=10)
+            got = fetch_parameters(pnode, args.node_params, timeout=1.0)
+            rec.parameters.update({k: v for k, v in got.items()
+                                   if not v.startswith("#") or k not in rec.parameters})
+            writer.add_metadata(fmt.PARAMS_RECORD, {**params, **rec.parameters})
     finally:
+        if pnode is not None:
+            pnode.destroy_node()
         writer.close()
         node.destroy_node()
         rclpy.try_shutdown()

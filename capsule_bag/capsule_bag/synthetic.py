@@ -182,6 +182,13 @@ def main(argv: list[str] | None = None) -> int:
     qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000,
                      reliability=ReliabilityPolicy.RELIABLE)
     pubs = {t: node.create_publisher(types[t], t, qos) for t in a.topics}
+    # an executor for the node's services (parameters), as any node has; publishing is ours
+    from rclpy.executors import SingleThreadedExecutor
+    import threading
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    spinner = threading.Thread(target=ex.spin, daemon=True)
+    spinner.start()
     try:
         missing = wait_for_subscribers(pubs.values(), a.wait_subs, a.wait_timeout)
         if missing:
@@ -273,6 +280,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 130
     finally:
+        ex.shutdown(timeout_sec=1)
+        spinner.join(timeout=2)
         node.destroy_node()
         rclpy.try_shutdown()
 
