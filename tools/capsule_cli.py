@@ -15,6 +15,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "fit-folds": ("capsule_sim.cli_model", "compute F_x (Eq. 14), fit F_b (Eq. 15), write presets"),
     "sweep": ("capsule_sim.cli_analysis", "bifurcation diagrams and crossing maps over (A, f), local pool or Dask"),
     "continue": ("capsule_sim.cli_analysis", "path-following of periodic orbits in A: folds, period doubling, V_avg = 0"),
+    "sim": ("capsule_sim.sim_cli", "run the simulator node: --params FILE --fold caseN --rtf R | --fast"),
     "record": ("capsule_bag.cli", "record topics into a rosbag2-layout MCAP bag (prints READY)"),
     "play": ("capsule_bag.cli", "replay a bag with its recorded timing (pause/resume/set_rate)"),
     "info": ("capsule_bag.cli", "what `ros2 bag info` prints, plus sequence gaps"),

@@ -1,0 +1,70 @@
+"""`./capsule sim`: start the simulator node with the repo's parameter files and a few flags.
+
+Flags become ROS arguments (`--ros-args --params-file FILE -p name:=value`), so everything
+here can also be done with `python -m capsule_sim.sim_node --ros-args ...`.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import yaml
+
+from .model.presets import repo_root
+
+
+def resolve_params(path: str) -> Path:
+    """A params file as given, or under config/sim/ (with or without .yaml)."""
+    p = Path(path)
+    for cand in (p, repo_root() / "config" / "sim" / p, repo_root() / "config" / "sim" / f"{p}.yaml"):
+        if cand.is_file():
+            return cand
+    raise SystemExit(f"sim: parameter file {path} not found (also looked in config/sim/)")
+
+
+def check_params_file(path: Path) -> None:
+    """Refuse a file that is not ROS parameter YAML before rcl does, with a readable reason."""
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise SystemExit(f"sim: {path}: not valid YAML: {exc}") from None
+    ok = isinstance(data, dict) and data and all(
+        isinstance(v, dict) and isinstance(v.get("ros__parameters"), dict) for v in data.values())
+    if not ok:
+        raise SystemExit(f"sim: {path}: expected ROS parameter YAML: `capsule_sim:` (or `/**:`) "
+                         "then `ros__parameters:` then name: value")
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog=f"./capsule {argv[0]}", description=__doc__.splitlines()[0])
+    ap.add_argument("--params", action="append", default=[], metavar="FILE",
+                    help="ROS parameter file (repeatable; later files win); names under config/sim/ work too")
+    ap.add_argument("--fold", help="fold preset (none, case1..case5, paper-fig2), preset@x_b, or a fold YAML file")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--rtf", type=float, help="real-time factor (model s per wall s)")
+    mode.add_argument("--fast", action="store_true", help="as fast as lossless subscribers allow")
+    ap.add_argument("--duration", type=float, help="model time to run [s], then exit (default: until Ctrl-C)")
+    ap.add_argument("--driver", help="coil driver: sim (ideal) or rl_coil")
+    ap.add_argument("--required-subscribers", type=int, metavar="N",
+                    help="wait for N subscribers on the lossless topics before integrating")
+    ap.add_argument("--paused", action="store_true", help="start paused")
+    ap.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="any parameter, ROS syntax (repeatable)")
+    a = ap.parse_args(argv[1:])
+    ros = ["--ros-args"]
+    for f in a.params:
+        path = resolve_params(f)
+        check_params_file(path)
+        ros += ["--params-file", str(path)]
+    sets = {"fold": a.fold, "real_time_factor": a.rtf, "fast": "true" if a.fast else None,
+            "duration": a.duration, "coil.driver": a.driver, "required_subscribers": a.required_subscribers,
+            "start_paused": "true" if a.paused else None}
+    for name, v in sets.items():
+        if v is not None:
+            ros += ["-p", f"{name}:={v}"]
+    for p in a.param:
+        if ":=" not in p:
+            raise SystemExit(f"sim: -p {p}: expected NAME:=VALUE")
+        ros += ["-p", p]
+    from .sim_node import main as node_main  # ROS imports only when running
+    return node_main(["capsule_sim", *ros])

@@ -1,0 +1,255 @@
+"""The simulator's settings: one table of parameters (name, default, range, meaning) and the
+pure functions that turn a flat {name: value} mapping into a validated `SimConfig` (model,
+folds, coil driver, run settings). No ROS here: the node declares the table as ROS parameters
+with descriptors and passes their values to `build_config`; unit tests call it directly.
+
+Every refusal is a `ConfigError` naming the parameter, the value and the allowed range.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from .coil import LIMIT_PARAMETERS, CoilDriverBase, CoilLimits, ParameterRangeError
+from .coils import DRIVERS, all_driver_parameters, make_driver
+from .model import CapsuleParams, FoldFit, Model, ParameterError
+from .model.params import CAPSULE_RANGES
+from .model.presets import FOLD_NAMES, fold_from_spec, repo_root
+
+
+class ConfigError(ValueError):
+    """A setting is invalid: names the parameter, the value and what is allowed."""
+
+    def __init__(self, name: str, value: Any, allowed: str):
+        self.name, self.value, self.allowed = name, value, allowed
+        super().__init__(f"invalid parameter {name} = {value!r}: allowed {allowed}")
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One parameter: default, closed range [lo, hi] for numbers (None for strings/bools),
+    unit and meaning. `lo_open` marks a range open at lo (checked here, not by ROS)."""
+
+    default: Any
+    lo: float | None = None
+    hi: float | None = None
+    unit: str = ""
+    meaning: str = ""
+    lo_open: bool = False
+    dynamic: bool = False  # may change while running
+
+    @property
+    def allowed(self) -> str:
+        if self.lo is None:
+            return self.meaning
+        return f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}] {self.unit}".rstrip()
+
+
+RUN: dict[str, Spec] = {
+    "real_time_factor": Spec(1.0, 1e-3, 1e3, "", "model seconds per wall second in real-time mode", dynamic=True),
+    "fast": Spec(False, meaning="true: as fast as the lossless subscribers allow (no pacing)"),
+    "duration": Spec(0.0, 0.0, 1e7, "s", "model time to run, then exit cleanly; 0: until stopped"),
+    "fast_max_lead": Spec(0.1, 0.0, 3600.0, "s", "fast mode: stay within this model time of the newest "
+                          "/coil/command stamp while a client commands on sim time; 0: off"),
+    "fast_lead_timeout": Spec(1.0, 0.0, 3600.0, "s", "fast mode: stop waiting for a commanding client "
+                              "whose command stamps have not advanced for this wall time"),
+    "start_paused": Spec(False, meaning="start paused (use /sim/step or /sim/pause false)"),
+    "required_subscribers": Spec(0, 0, 1000, "", "wait until every lossless topic has this many subscribers"),
+    "subscriber_timeout": Spec(0.0, 0.0, 3600.0, "s", "give up waiting for subscribers after this wall time; 0: never"),
+    "chunk": Spec(0.01, 1e-4, 1.0, "s", "model time integrated per step (one state batch per chunk)"),
+    "sample_period": Spec(1e-4, 1e-6, 1e-4, "s", "integrator output sample spacing (>= 10 kHz)"),
+    "state_rate": Spec(1000.0, 0.0, 1e6, "Hz", "per-sample /capsule/state rate in model time; 0: off"),
+    "clock_rate": Spec(100.0, 1.0, 1e6, "Hz", "/clock rate in model time"),
+    "status_rate": Spec(50.0, 1.0, 1e4, "Hz", "/coil/status rate in model time"),
+    "drain_timeout": Spec(10.0, 0.0, 3600.0, "s", "at exit, wall time allowed for lossless subscribers to catch up"),
+    "x_c0": Spec(0.0, -100.0, 100.0, "m", "initial capsule position"),
+    "v_c0": Spec(0.0, -10.0, 10.0, "m/s", "initial capsule velocity"),
+    "x_r0": Spec(0.0, -0.05, 0.05, "m", "initial relative displacement x_m - x_c"),
+    "v_r0": Spec(0.0, -10.0, 10.0, "m/s", "initial relative velocity"),
+    "rtol": Spec(1e-10, 1e-14, 1e-3, "", "integrator relative tolerance"),
+    "max_step": Spec(2e-3, 0.0, 1.0, "s", "integrator maximum step", lo_open=True),
+    "fold": Spec("none", meaning=f"fold preset: {', '.join(FOLD_NAMES)}, preset@x_b (moved), or a YAML file"),
+    "folds": Spec([""], meaning="more folds of a train: entries like 'case3@0.05' or 'x_b=0.05,h=1.6e-3,w=1.665e-3,E=25e3'"),
+    "coil.driver": Spec("sim", meaning=f"coil driver implementation: {', '.join(DRIVERS)}"),
+    "coil.auto_activate": Spec(True, meaning="configure and activate the coil driver at start"),
+}
+CAPSULE: dict[str, Spec] = {
+    f"capsule.{name}": Spec(getattr(CapsuleParams(), name), lo, hi, unit, meaning, lo_open=lo_open)
+    for name, (lo, hi, lo_open, unit, meaning) in CAPSULE_RANGES.items()
+}
+COIL: dict[str, Spec] = {
+    f"coil.{name}": Spec(d, lo, hi, unit, meaning) for name, (d, lo, hi, unit, meaning) in
+    {**LIMIT_PARAMETERS, **all_driver_parameters()}.items()
+}
+PARAMETERS: dict[str, Spec] = {**RUN, **CAPSULE, **COIL}
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything the node needs, validated."""
+
+    values: dict[str, Any]
+    model: Model
+    folds: list[FoldFit]
+    limits: CoilLimits
+    driver_name: str
+    driver_settings: dict[str, float]
+    state_every: int   # publish every Nth integrator sample as /capsule/state (0: off)
+    clock_every: int
+
+    def __getitem__(self, name: str) -> Any:
+        return self.values[name]
+
+    def make_driver(self) -> CoilDriverBase:
+        return make_driver(self.driver_name, self.limits, self.driver_settings)
+
+
+def check_value(name: str, value: Any) -> Any:
+    """value coerced to the parameter's type (int -> float allowed), else ConfigError."""
+    spec = PARAMETERS.get(name)
+    if spec is None:
+        raise ConfigError(name, value, "a parameter of the simulator (unknown name)")
+    d = spec.default
+    if isinstance(d, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(name, value, "true or false")
+        return value
+    if isinstance(d, str):
+        if not isinstance(value, str):
+            raise ConfigError(name, value, f"a string: {spec.meaning}")
+        return value
+    if isinstance(d, list):
+        if isinstance(value, str):
+            value = [value]
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(name, value, f"a list of strings: {spec.meaning}")
+        return [v for v in value if v.strip()]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(name, value, f"a number in {spec.allowed}")
+    if isinstance(d, int) and not float(value).is_integer():
+        raise ConfigError(name, value, f"an integer in {spec.allowed}")
+    v = float(value)
+    if not math.isfinite(v) or v < spec.lo or v > spec.hi or (spec.lo_open and v <= spec.lo):
+        raise ConfigError(name, value, spec.allowed)
+    return int(v) if isinstance(d, int) else v
+
+
+def _multiple(name: str, value: float, base: float, base_name: str) -> int:
+    n = round(value / base)
+    if n < 1 or abs(n * base - value) > 1e-9 * value:
+        raise ConfigError(name, value, f"a whole multiple of {base_name} = {base:g} s")
+    return n
+
+
+def _every(name: str, rate: float, dt: float) -> int:
+    if rate == 0.0:
+        return 0
+    n = round(1.0 / (rate * dt))
+    if n < 1 or abs(n * rate * dt - 1.0) > 1e-9:
+        raise ConfigError(name, rate, f"a rate whose period is a whole number of sample_period = {dt:g} s "
+                                      f"(at most {1.0 / dt:g} Hz)")
+    return n
+
+
+def parse_fold_entry(entry: str, name: str = "folds") -> Any:
+    """'case3', 'case3@0.05' (preset moved so its centre is at x_b = 0.05 m), a YAML file, or
+    'x_b=0.05,h=1.6e-3,w=1.665e-3,E=25e3' (custom geometry) -> a spec for fold_from_spec."""
+    s = entry.strip()
+    if "=" in s:
+        spec: dict[str, float] = {}
+        for part in s.split(","):
+            key, sep, val = part.partition("=")
+            key = key.strip()
+            if not sep or key not in ("x_b", "h", "w", "E"):
+                raise ConfigError(name, entry, "key=value pairs of x_b [m], h [m], w [m], E [Pa]")
+            try:
+                spec[key] = float(val)
+            except ValueError:
+                raise ConfigError(f"{name}.{key}", val, "a number") from None
+        if not {"h", "w", "E"} <= set(spec):
+            raise ConfigError(name, entry, "h, w and E (and optionally x_b) of a custom fold")
+        return spec
+    if "@" in s:
+        preset, _, x = s.partition("@")
+        try:
+            return {"preset": preset.strip(), "x_b": float(x)}
+        except ValueError:
+            raise ConfigError(name, entry, "preset@x_b with x_b a number [m]") from None
+    return s
+
+
+def load_fold_file(path: str, name: str = "fold") -> list[Any]:
+    """A YAML file with `folds: [spec, ...]` (preset names, {preset, x_b}, {x_b, h, w, E} or
+    explicit F_b parameters g_b, l_b, m_b, g_l, beta, eta)."""
+    p = Path(path)
+    if not p.is_absolute() and not p.exists():
+        p = repo_root() / p
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(name, path, f"a readable YAML fold file ({exc})") from None
+    folds = data.get("folds") if isinstance(data, dict) else None
+    if not isinstance(folds, list):
+        raise ConfigError(name, path, "a YAML file with a list `folds: [...]`")
+    return folds
+
+
+def build_folds(values: Mapping[str, Any], cp: CapsuleParams) -> list[FoldFit]:
+    specs: list[tuple[str, Any]] = []
+    for name, entries in (("fold", [values["fold"]]), ("folds", values["folds"])):
+        for e in entries:
+            if e.endswith((".yaml", ".yml")):
+                specs += [(name, s) for s in load_fold_file(e, name)]
+            elif e.strip():
+                specs.append((name, parse_fold_entry(e, name)))
+    out = []
+    for name, spec in specs:
+        try:
+            f = fold_from_spec(spec, cp)
+        except ParameterError as exc:
+            pname = exc.name if exc.name.startswith(("fold", "folds")) else f"{name}: {exc.name}"
+            raise ConfigError(pname, exc.value, exc.allowed) from None
+        if f is not None:
+            out.append(f)
+    return out
+
+
+def build_config(overrides: Mapping[str, Any] | None = None) -> SimConfig:
+    """Validate `overrides` on top of the defaults and build the model, folds and driver."""
+    values = {name: spec.default for name, spec in PARAMETERS.items()}
+    for name, v in (overrides or {}).items():
+        values[name] = check_value(name, v)
+    try:
+        cp = CapsuleParams(**{n.split(".", 1)[1]: values[n] for n in CAPSULE})
+        folds = build_folds(values, cp)
+        model = Model.build(cp, folds, rtol=values["rtol"], max_step=values["max_step"])
+    except ParameterError as exc:
+        name = exc.name if exc.name in PARAMETERS or exc.name.startswith("fold") else f"capsule.{exc.name}"
+        raise ConfigError(name, exc.value, exc.allowed) from None
+    driver_name = values["coil.driver"]
+    if driver_name not in DRIVERS:
+        raise ConfigError("coil.driver", driver_name, f"one of {', '.join(DRIVERS)}")
+    try:
+        limits = CoilLimits(**{k: values[f"coil.{k}"] for k in LIMIT_PARAMETERS})
+        own = getattr(DRIVERS[driver_name], "PARAMETERS", {})
+        settings = {k: values[f"coil.{k}"] for k in own}
+        make_driver(driver_name, limits, settings)  # refuse now rather than at start
+    except ParameterRangeError as exc:
+        raise ConfigError(exc.name, exc.value, exc.allowed) from None
+    dt = values["sample_period"]
+    _multiple("chunk", values["chunk"], dt, "sample_period")
+    _multiple("chunk", values["chunk"], limits.tick, "coil.tick")
+    return SimConfig(values=values, model=model, folds=folds, limits=limits, driver_name=driver_name,
+                     driver_settings=settings, state_every=_every("state_rate", values["state_rate"], dt),
+                     clock_every=_every("clock_rate", values["clock_rate"], dt))
+
+
+def describe(name: str) -> str:
+    spec = PARAMETERS[name]
+    rng = f" range {spec.allowed}." if spec.lo is not None else ""
+    return f"{spec.meaning}.{rng}"
+

@@ -1,0 +1,481 @@
+"""The simulator node: the model on the ROS graph, the way a Gazebo user expects it (/clock,
+real-time factor, pause/step/reset), with the coil behind its driver contract.
+
+Parameters in (sim_config.py: descriptors with ranges, YAML files in config/sim/), messages out
+(docs/ros-graph.md), the work done by `SimRunner` (model + driver) and the model's `advance`.
+
+Threads: the executor (main thread) only queues requests (commands, transitions, services);
+the simulation thread owns the runner and the driver, integrates a chunk ahead of what it
+publishes, and publishes every message of a chunk in model-time order, paced to the wall
+clock in real-time mode or as fast as RELIABLE KEEP_ALL back-pressure allows in fast mode.
+Pause, step, reset and stop take effect between chunks, so a batch always covers a whole
+chunk and every per-sample state lies in a published batch.
+"""
+from __future__ import annotations
+
+import array
+import math
+import signal
+import sys
+import threading
+import time
+from typing import Any, Callable
+
+import numpy as np
+import rclpy
+from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, HybridEvent, HybridEventArray
+from capsule_msgs.srv import ResetSimulation, StepSimulation
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
+                                SetParametersResult)
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import SetBool
+
+from .coil_ros import CoilEndpoint, stamp
+from .sim_config import PARAMETERS, ConfigError, SimConfig, build_config, describe
+from .sim_runner import Chunk, SimRunner
+
+NODE_NAME = "capsule_sim"
+LOSSLESS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
+CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+FRAME_ID = "intestine"
+FLOAT_FIELDS = ("t", "x_m", "v_m", "x_c", "v_c", "x_r", "v_r", "f_e", "f_i", "f_b", "f_f",
+                "amplitude", "frequency", "phase")
+LATE_REANCHOR = 0.1  # [s] wall: further behind than this, the real-time schedule restarts from now
+
+
+def log(msg: str) -> None:
+    print(f"{NODE_NAME}: {msg}", flush=True)
+
+
+def _f64(a: np.ndarray) -> array.array:
+    out = array.array("d")
+    out.frombytes(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    return out
+
+
+def batch_msg(chunk: Chunk, dt: float) -> CapsuleStateBatch:
+    seg = chunk.seg
+    m = CapsuleStateBatch()
+    m.header.stamp = stamp(float(seg.t[0]) if len(seg.t) else chunk.t1)
+    m.header.frame_id = FRAME_ID
+    m.batch_seq = chunk.batch_seq
+    m.first_seq = int(seg.seq[0]) if len(seg.seq) else 0
+    m.dt = dt
+    for name in FLOAT_FIELDS:
+        setattr(m, name, _f64(getattr(seg, name)))
+    m.mode = array.array("B", seg.mode.astype(np.uint8).tobytes())
+    m.fold_contact = seg.fold_contact.tolist()
+    return m
+
+
+def state_msg(seg, i: int, seq: int) -> CapsuleState:
+    m = CapsuleState()
+    m.header.stamp = stamp(float(seg.t[i]))
+    m.header.frame_id = FRAME_ID
+    m.seq = seq
+    x_c, x_r, v_c, v_r = float(seg.x_c[i]), float(seg.x_r[i]), float(seg.v_c[i]), float(seg.v_r[i])
+    m.x_c, m.v_c, m.x_r, m.v_r = x_c, v_c, x_r, v_r
+    m.x_m, m.v_m = float(seg.x_m[i]), float(seg.v_m[i])
+    m.f_e, m.f_i, m.f_b, m.f_f = float(seg.f_e[i]), float(seg.f_i[i]), float(seg.f_b[i]), float(seg.f_f[i])
+    m.amplitude, m.frequency, m.phase = float(seg.amplitude[i]), float(seg.frequency[i]), float(seg.phase[i])
+    m.mode = int(seg.mode[i])
+    m.fold_contact = bool(seg.fold_contact[i])
+    return m
+
+
+def events_msg(chunk: Chunk) -> HybridEventArray:
+    m = HybridEventArray()
+    m.header.stamp = stamp(chunk.t1)
+    m.header.frame_id = FRAME_ID
+    m.batch_seq = chunk.batch_seq
+    out = []
+    for k, ev in enumerate(chunk.seg.events):
+        e = HybridEvent()
+        e.header.stamp = stamp(float(ev["t"]))
+        e.header.frame_id = FRAME_ID
+        e.seq = chunk.first_event_seq + k
+        e.kind = int(ev["kind"])
+        e.t, e.x_c, e.v_c, e.x_r, e.v_r = (float(ev[n]) for n in ("t", "x_c", "v_c", "x_r", "v_r"))
+        e.mode_before, e.mode_after = int(ev["mode_before"]), int(ev["mode_after"])
+        out.append(e)
+    m.events = out
+    return m
+
+
+class _Request:
+    """A service request handed to the simulation thread; the callback waits for `done`."""
+
+    def __init__(self, kind: str, **args: Any) -> None:
+        self.kind, self.args = kind, args
+        self.done = threading.Event()
+        self.ok, self.message, self.model_time = False, "", 0.0
+
+    def finish(self, ok: bool, message: str, model_time: float) -> None:
+        self.ok, self.message, self.model_time = ok, message, model_time
+        self.done.set()
+
+
+def declare_parameters(node: Node) -> SimConfig:
+    """Validate the overrides (params files, -p) against the table, then declare every
+    parameter with its descriptor and range. ConfigError if anything is refused."""
+    overrides = {name: p.value for name, p in getattr(node, "_parameter_overrides", {}).items()}
+    overrides.pop("use_sim_time", None)
+    config = build_config(overrides)
+    for name, spec in PARAMETERS.items():
+        d = ParameterDescriptor(name=name, description=describe(name), read_only=not spec.dynamic)
+        value = config.values[name]
+        if isinstance(spec.default, bool):
+            d.type = ParameterType.PARAMETER_BOOL
+        elif isinstance(spec.default, str):
+            d.type = ParameterType.PARAMETER_STRING
+        elif isinstance(spec.default, list):
+            d.type = ParameterType.PARAMETER_STRING_ARRAY
+            value = list(value) or [""]
+        elif isinstance(spec.default, int):
+            d.type = ParameterType.PARAMETER_INTEGER
+            d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
+        else:
+            d.type = ParameterType.PARAMETER_DOUBLE
+            d.floating_point_range = [FloatingPointRange(from_value=float(spec.lo), to_value=float(spec.hi), step=0.0)]
+        node.declare_parameter(name, value, d, ignore_override=True)
+    return config
+
+
+class SimNode(Node):
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.config = declare_parameters(self)
+        c = self.config
+        self.dt = c["sample_period"]
+        self.runner = SimRunner(c)
+        self.runner.warm_up()
+        self.state_pub = self.create_publisher(CapsuleState, "capsule/state", LOSSLESS_QOS)
+        self.batch_pub = self.create_publisher(CapsuleStateBatch, "capsule/state_batch", LOSSLESS_QOS)
+        self.events_pub = self.create_publisher(HybridEventArray, "capsule/events", LOSSLESS_QOS)
+        self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self.coil = CoilEndpoint(self)
+        self.create_service(SetBool, "sim/pause", self._on_pause)
+        self.create_service(StepSimulation, "sim/step", self._on_step)
+        self.create_service(ResetSimulation, "sim/reset", self._on_reset)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.rtf = c["real_time_factor"]
+        self.fast = c["fast"]
+        self.paused = c["start_paused"]
+        self.stop_requested = threading.Event()
+        self.drain = True
+        self._wake = threading.Condition()
+        self._requests: list[_Request] = []
+        self.coil.on_request = self._notify
+        self.counts = {"state": 0, "batch": 0, "events": 0, "clock": 0, "late": 0}
+        self._anchor: tuple[float, float] | None = None  # (wall, model) of the real-time schedule
+        self._next_status = 0.0
+        self._ahead: Chunk | None = None  # integrated, not yet published
+        self.exit_code = 0
+
+    # --- requests from the executor thread ---------------------------------------------------
+    def _notify(self) -> None:
+        with self._wake:
+            self._wake.notify_all()
+
+    def _submit(self, req: _Request, timeout: float = 30.0) -> _Request:
+        with self._wake:
+            self._requests.append(req)
+            self._wake.notify_all()
+        if not req.done.wait(timeout):
+            req.ok, req.message = False, "simulator busy: request not handled in time"
+        return req
+
+    def _on_pause(self, req: SetBool.Request, resp: SetBool.Response):
+        r = self._submit(_Request("pause", pause=bool(req.data)))
+        resp.success, resp.message = r.ok, r.message
+        return resp
+
+    def _on_step(self, req: StepSimulation.Request, resp: StepSimulation.Response):
+        if not (math.isfinite(req.duration) and 0.0 < req.duration <= 3600.0):
+            resp.success, resp.message = False, f"duration = {req.duration!r}: allowed (0, 3600] s"
+            resp.model_time = self.runner.t
+            return resp
+        r = self._submit(_Request("step", duration=float(req.duration)), timeout=600.0)
+        resp.success, resp.message, resp.model_time = r.ok, r.message, r.model_time
+        return resp
+
+    def _on_reset(self, req: ResetSimulation.Request, resp: ResetSimulation.Response):
+        r = self._submit(_Request("reset", use_state=req.use_state, x_c=req.x_c, v_c=req.v_c,
+                                  x_r=req.x_r, v_r=req.v_r, fold=req.fold))
+        resp.success, resp.message = r.ok, r.message
+        return resp
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == "real_time_factor":
+                spec = PARAMETERS[p.name]
+                v = p.value
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not spec.lo <= v <= spec.hi:
+                    return SetParametersResult(successful=False, reason=f"real_time_factor = {v!r}: allowed {spec.allowed}")
+                self.rtf = float(v)
+                self._anchor = None
+        return SetParametersResult(successful=True)
+
+    def request_stop(self, drain: bool = True) -> None:
+        self.drain = self.drain and drain
+        self.stop_requested.set()
+        self._notify()
+
+    # --- simulation thread -----------------------------------------------------------------
+    def run(self) -> None:
+        try:
+            if not self._wait_for_subscribers():
+                return
+            mode = "fast" if self.fast else f"real-time x{self.rtf:g}"
+            log(f"running ({mode}, {len(self.config.folds)} fold(s), coil driver {self.runner.driver.name}, "
+                f"state {self.config['state_rate']:g} Hz, batch every {self.config['chunk'] * 1e3:g} ms)")
+            self._loop()
+        except Exception as exc:  # the node must not hang with a dead simulation thread
+            log(f"simulation stopped by an error: {exc!r}")
+            self.exit_code = 1
+            raise
+        finally:
+            self._finish()
+
+    def _wait_for_subscribers(self) -> bool:
+        n = self.config["required_subscribers"]
+        if n <= 0:
+            return True
+        pubs = (self.state_pub, self.batch_pub, self.events_pub)
+        timeout = self.config["subscriber_timeout"]
+        log(f"waiting for {n} subscriber(s) on " + ", ".join(p.topic_name for p in pubs))
+        start = time.monotonic()
+        while not self.stop_requested.is_set():
+            short = [p.topic_name for p in pubs if p.get_subscription_count() < n]
+            if not short:
+                time.sleep(0.2)  # let the subscribers' side of discovery match us too
+                return True
+            if timeout and time.monotonic() - start > timeout:
+                log(f"gave up after {timeout:g} s waiting for subscribers on {', '.join(short)}")
+                self.exit_code = 3
+                return False
+            time.sleep(0.01)
+        return False
+
+    def _loop(self) -> None:
+        duration = self.config["duration"]
+        while True:
+            self._handle_requests()
+            if self.stop_requested.is_set():
+                self._play_ahead()  # computed, so published: a run never ends mid-chunk
+                return
+            if duration and self.runner.t >= duration - 1e-12 and self._ahead is None:
+                log(f"duration {duration:g} s of model time reached")
+                return
+            if self.paused and self._ahead is None:
+                self._anchor = None
+                with self._wake:
+                    if not self._requests and not self.stop_requested.is_set() and not self.coil.pending():
+                        self._wake.wait(0.1)
+                continue
+            chunk = self._ahead if self._ahead is not None else self._compute()
+            self._ahead = None
+
+            def compute_ahead() -> None:
+                if not self.paused and not self.stop_requested.is_set() and not self._request_pending() \
+                        and not (duration and chunk.t1 >= duration - 1e-12):
+                    self._ahead = self._compute()
+
+            self._play(chunk, compute_ahead)
+
+    def _play_ahead(self) -> None:
+        if self._ahead is not None:
+            chunk, self._ahead = self._ahead, None
+            self._play(chunk, None)
+
+    def _request_pending(self) -> bool:
+        with self._wake:
+            return any(r.kind in ("reset", "pause", "step") for r in self._requests)
+
+    def _wait_for_clients(self) -> None:
+        """Fast mode: a controller on sim time stamps its commands with the model time it has
+        seen; do not integrate further than fast_max_lead beyond that, or the controller acts
+        on a stale state and its watchdog sees silence it never made. A client whose stamps
+        stop advancing is waited for at most fast_lead_timeout (wall), then left behind."""
+        lead, patience = self.config["fast_max_lead"], self.config["fast_lead_timeout"]
+        if not self.fast or lead <= 0.0:
+            return
+        c = self.coil
+        with self._wake:
+            while (self.runner.t - c.client_time > lead and time.monotonic() - c.client_wall < patience
+                   and not self.stop_requested.is_set() and not self._requests):
+                self._wake.wait(0.01)
+
+    def _compute(self, limit: float = 0.0, wait: bool = True) -> Chunk:
+        if wait:
+            self._wait_for_clients()
+        self.coil.apply_pending(self.runner.driver)
+        duration = self.config["duration"]
+        if duration and (not limit or duration < limit):
+            limit = duration
+        return self.runner.step(self.runner.next_boundary(limit))
+
+    def _handle_requests(self) -> None:
+        if self.coil.apply_pending(self.runner.driver):
+            self._publish_status()
+        with self._wake:
+            reqs, self._requests = self._requests, []
+        for r in reqs:
+            if r.kind == "pause":
+                self._play_ahead()
+                self.paused = r.args["pause"]
+                r.finish(True, f"{'paused' if self.paused else 'running'} at t = {self.runner.t:.6f} s", self.runner.t)
+            elif r.kind == "step":
+                if not self.paused:
+                    r.finish(False, "step needs a paused simulator (call sim/pause true first)", self.runner.t)
+                    continue
+                target = self.runner.t + r.args["duration"]
+                while self.runner.t < target - 1e-12 and not self.stop_requested.is_set():
+                    self._play(self._compute(limit=target, wait=False), None, paced=False)
+                r.finish(True, f"stepped to t = {self.runner.t:.6f} s", self.runner.t)
+            elif r.kind == "reset":
+                self._reset(r)
+        if self.runner.t >= self._next_status:
+            self._publish_status()
+
+    def _reset(self, r: _Request) -> None:
+        self._ahead = None  # integrated but never published: dropping it leaves no trace
+        a = r.args
+        model = None
+        if a["fold"]:
+            try:
+                model = build_config({**{k: v for k, v in self.config.values.items() if PARAMETERS[k].default != v},
+                                      "fold": a["fold"], "folds": []}).model
+            except ConfigError as exc:
+                r.finish(False, str(exc), self.runner.t)
+                return
+        try:
+            if a["use_state"]:
+                self.runner.reset(a["x_c"], a["v_c"], a["x_r"], a["v_r"], model=model)
+            else:
+                self.runner.reset(0.0, 0.0, 0.0, 0.0, model=model)
+        except ValueError as exc:
+            r.finish(False, str(exc), self.runner.t)
+            return
+        self._anchor = None
+        self._next_status = 0.0
+        self.coil.cancel_pending("simulator reset: driver replaced", self.runner.driver)
+        r.finish(True, f"reset to t = 0 (fold: {a['fold'] or 'unchanged'})", 0.0)
+
+    def _publish_status(self) -> None:
+        self.coil.publish_status(self.runner.driver, self.runner.t)
+        self._next_status = self.runner.t + 1.0 / self.config["status_rate"] - 1e-12
+
+    # --- publishing one chunk --------------------------------------------------------------------
+    def _play(self, chunk: Chunk, midway: Callable[[], None] | None, paced: bool | None = None) -> None:
+        """Publish the chunk's messages in model-time order; call `midway` halfway through
+        (the next chunk is integrated there, away from the batch at the chunk's end)."""
+        seg = chunk.seg
+        c = self.config
+        paced = (not self.fast) if paced is None else paced
+        seq = seg.seq
+        se, ce = c.state_every, c.clock_every
+        idx_state = np.nonzero(seq % se == 0)[0] if se else np.empty(0, dtype=np.int64)
+        idx_clock = set(np.nonzero(seq % ce == 0)[0].tolist())
+        idx = sorted(set(idx_state.tolist()) | idx_clock)
+        state_set = set(idx_state.tolist())
+        mid = len(idx) // 2
+        for n, i in enumerate(idx):
+            t = float(seg.t[i])
+            if paced:
+                self._pace(t)
+            if i in state_set:
+                self.state_pub.publish(state_msg(seg, i, int(seq[i]) // se))
+                self.counts["state"] += 1
+            if i in idx_clock:
+                clk = Clock()
+                clk.clock = stamp(t)
+                self.clock_pub.publish(clk)
+                self.counts["clock"] += 1
+            if midway is not None and n == mid:
+                midway()
+                midway = None
+        if paced:
+            self._pace(chunk.t1)
+        if midway is not None:
+            midway()
+        self.batch_pub.publish(batch_msg(chunk, self.dt))
+        self.events_pub.publish(events_msg(chunk))
+        self.counts["batch"] += 1
+        self.counts["events"] += len(seg.events)
+        if chunk.t1 >= self._next_status:
+            self.coil.publish_status(self.runner.driver, chunk.t1)
+            self._next_status = chunk.t1 + 1.0 / c["status_rate"] - 1e-12
+
+    def _pace(self, t: float) -> None:
+        now = time.monotonic()
+        if self._anchor is None:
+            self._anchor = (now, t)
+            return
+        wall0, model0 = self._anchor
+        deadline = wall0 + (t - model0) / self.rtf
+        delay = deadline - now
+        if delay > 0:
+            time.sleep(delay)
+        elif delay < -LATE_REANCHOR:
+            self.counts["late"] += 1
+            self._anchor = (now, t)
+
+    def _finish(self) -> None:
+        c = self.counts
+        if self.drain:
+            timeout = self.config["drain_timeout"]
+            for pub in (self.state_pub, self.batch_pub, self.events_pub):
+                if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=timeout)):
+                    log(f"{pub.topic_name}: subscribers did not acknowledge everything within {timeout:g} s")
+        log(f"stopped at t = {self.runner.t:.6f} s model time: {c['state']} state, {c['batch']} batches, "
+            f"{c['events']} events, {c['clock']} clock; real-time schedule restarted {c['late']} time(s)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the node until SIGINT/SIGTERM or `duration`; exit 2 on a refused parameter."""
+    args = sys.argv if argv is None else argv
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # rcl refuses an unreadable params file here
+        print(f"{NODE_NAME}: cannot start: {exc}", file=sys.stderr)
+        return 2
+    node = None
+    try:
+        try:
+            node = SimNode()
+        except ConfigError as exc:
+            print(f"{NODE_NAME}: refused to start: {exc}", file=sys.stderr, flush=True)
+            return 2
+        sim_thread = threading.Thread(target=node.run, name="simulation", daemon=True)
+
+        def on_signal(signum, frame) -> None:
+            # first signal: finish the chunk, let lossless subscribers catch up, exit;
+            # second: finish the chunk and exit without waiting.
+            node.request_stop(drain=not node.stop_requested.is_set())
+
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        sim_thread.start()
+        while sim_thread.is_alive():
+            executor.spin_once(timeout_sec=0.05)
+        sim_thread.join()
+        return node.exit_code
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
