@@ -1,13 +1,16 @@
 """How fast `./capsule record` writes with zero loss: per-sample CapsuleState vs batched
 CapsuleStateBatch, same machine, same run.
 
-A producer process publishes N messages as fast as RELIABLE + KEEP_ALL lets it (so the
-recorder's pace, by back-pressure, is what is measured), waits until all are acknowledged; the
-recorder (a separate process, as in a real run) is then stopped and its bag checked: every
-sequence number present, no gap. Throughput is the message count over the wall time the
-recorder spent taking them (first take to last). Prints messages/s, samples/s, MB/s and the batched/per-sample ratio.
+A producer process publishes pre-serialized messages paced at a given rate (RELIABLE,
+KEEP_ALL), waits until all are acknowledged; the recorder (a separate process, as in a real
+run) is then stopped and its bag checked: every sequence number present, no gap. A rate is
+sustained if, in addition, the recorder took the messages as fast as they came (its first-to-
+last take span no longer than the producer's publishing span): beyond that a queue builds up
+in the middleware, and taking from a long queue gets slower and slower. Rates go up a ladder
+until one is not sustained; prints the highest sustained messages/s, samples/s and MB/s for
+per-sample and for batched state, and the batched/per-sample ratio. About 90 s.
 
-    python bench/recorder.py [--n-state 20000] [--n-batch 2000] [--batch 100]
+    python bench/recorder.py [--seconds 2] [--batch 100]
 
 Keep discovery on loopback (the venv's Python sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST);
 pick a ROS_DOMAIN_ID of your own.
@@ -29,7 +32,7 @@ REPO = Path(__file__).resolve().parent.parent
 CLI = REPO / "tools" / "capsule_cli.py"
 
 
-def produce(kind: str, n: int, batch: int) -> None:
+def produce(kind: str, n: int, batch: int, rate: float = 0.0) -> None:
     """Publish n pre-serialized messages as fast as possible (sequence fields patched)."""
     import rclpy
     from rclpy.duration import Duration
@@ -68,6 +71,10 @@ def produce(kind: str, n: int, batch: int) -> None:
     retries = 0
     t0 = time.perf_counter()
     for i in range(n):
+        if rate:
+            delay = t0 + i / rate - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
         if kind == "state":
             struct.pack_into("<Q", template, off, i)
         else:
@@ -87,14 +94,16 @@ def produce(kind: str, n: int, batch: int) -> None:
     rclpy.try_shutdown()
 
 
-def run_case(kind: str, n: int, batch: int, tmp: Path) -> dict:
+def run_case(kind: str, rate: float, seconds: float, batch: int, tmp: Path) -> dict:
+    """One rung: the producer paced at `rate` msg/s for `seconds`; did the recorder keep up?"""
     sys.path.insert(0, str(REPO / "capsule_bag"))
     from capsule_bag.info import bag_info
     from capsule_bag.reader import BagReader
 
     topic = {"state": "/bench/state:capsule_msgs/msg/CapsuleState",
              "batch": "/bench/state_batch:capsule_msgs/msg/CapsuleStateBatch"}[kind]
-    out = tmp / kind
+    n = max(2, int(rate * seconds))
+    out = tmp / f"{kind}_{int(rate)}"
     rec = subprocess.Popen([sys.executable, str(CLI), "record", "-o", str(out), topic],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            start_new_session=True)
@@ -103,59 +112,78 @@ def run_case(kind: str, n: int, batch: int, tmp: Path) -> dict:
         if not line.startswith("READY"):
             raise RuntimeError(f"recorder not ready: {line!r} {rec.stderr.read()}")
         prod = subprocess.run([sys.executable, __file__, "--produce", kind, "--n", str(n),
-                               "--batch", str(batch)], capture_output=True, text=True,
-                              timeout=300)
+                               "--batch", str(batch), "--rate", str(rate)],
+                              capture_output=True, text=True, timeout=300)
         if prod.returncode != 0:
             raise RuntimeError(f"producer failed: {prod.stdout}{prod.stderr}")
     finally:
         os.killpg(rec.pid, signal.SIGINT)
         _, err = rec.communicate(timeout=60)
     m = re.search(r"taken in ([0-9.]+) s", err)
-    if not m:
-        raise RuntimeError(f"recorder summary missing: {err}")
-    took = float(m.group(1))
-    times, size = [], 0
-    for m in BagReader(out).messages():
-        times.append(m.log_time)
-        size += len(m.data)
-    seq = bag_info(out).seq
-    s = next(iter(seq.values()))
-    # Throughput = what the recorder took and wrote per second of its own wall time (the
-    # receive stamps would flatter it: DDS queues ahead of a slow taker).
-    span = took
-    return {"kind": kind, "sent": n, "recorded": len(times), "gaps": len(s["gaps"]),
-            "complete": len(times) == n and not s["gaps"] and s["last"].get(
-                "seq", s["last"].get("batch_seq")) == n - 1,
-            "msg_s": (len(times) - 1) / span, "mb_s": size / span / 1e6,
-            "samples_s": (len(times) - 1) / span * (batch if kind == "batch" else 1),
-            "msg_bytes": size // max(1, len(times)), "producer": prod.stdout.strip()}
+    took = float(m.group(1)) if m else 0.0
+    pm = re.search(r"PRODUCED \d+ in ([0-9.]+) s", prod.stdout)
+    published = float(pm.group(1))
+    size = sum(len(x.data) for x in BagReader(out).messages())
+    s = next(iter(bag_info(out).seq.values()))
+    last = s["last"].get("seq", s["last"].get("batch_seq"))
+    complete = s["count"] == n and not s["gaps"] and last == n - 1
+    return {"kind": kind, "rate": rate, "sent": n, "recorded": s["count"], "complete": complete,
+            # kept up: it took the messages as fast as they came (no growing backlog)
+            "kept_up": complete and took <= published * 1.05 + 0.05,
+            "producer_ok": published <= seconds * 1.05 + 0.05,
+            "msg_s": (n - 1) / max(took, published), "mb_s": size / max(took, published) / 1e6,
+            "samples": batch if kind == "batch" else 1, "msg_bytes": size // max(1, n)}
+
+
+def ladder(kind: str, rates: list[float], seconds: float, batch: int, tmp: Path) -> dict | None:
+    """Highest rung the recorder sustains with zero loss (stops at the first it does not)."""
+    best = None
+    for rate in rates:
+        r = run_case(kind, rate, seconds, batch, tmp)
+        verdict = ("kept up, zero loss" if r["kept_up"] else
+                   "zero loss, fell behind" if r["complete"] else "LOSS")
+        if not r["producer_ok"]:
+            verdict += " (producer could not publish that fast)"
+        print(f"  {kind:>5} @ {rate:7.0f} msg/s: {r['recorded']}/{r['sent']}, {verdict}",
+              flush=True)
+        if not r["kept_up"] or not r["producer_ok"]:
+            break
+        best = r
+    return best
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--n-state", type=int, default=20000)
-    p.add_argument("--n-batch", type=int, default=2000)
+    p.add_argument("--seconds", type=float, default=2.0, help="length of each rung")
     p.add_argument("--batch", type=int, default=100, help="samples per batch message")
+    p.add_argument("--state-rates", type=float, nargs="+",
+                   default=[2000, 5000, 8000, 12000, 16000, 20000])
+    p.add_argument("--batch-rates", type=float, nargs="+",
+                   default=[200, 500, 1000, 2000, 4000, 8000, 12000])
     p.add_argument("--produce", choices=["state", "batch"], help=argparse.SUPPRESS)
     p.add_argument("--n", type=int, help=argparse.SUPPRESS)
+    p.add_argument("--rate", type=float, default=0.0, help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.produce:
-        produce(a.produce, a.n, a.batch)
+        produce(a.produce, a.n, a.batch, a.rate)
         return 0
+    load = os.getloadavg()[0]
     print(f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')} "
-          f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}")
+          f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')} "
+          f"cores={os.cpu_count()} loadavg={load:.1f}")
     with tempfile.TemporaryDirectory(prefix="bench-recorder-") as d:
-        res = [run_case("state", a.n_state, 1, Path(d)),
-               run_case("batch", a.n_batch, a.batch, Path(d))]
-    for r in res:
-        print(f"{r['kind']:>6}: {r['recorded']}/{r['sent']} messages "
-              f"({'zero loss' if r['complete'] else 'LOSS/GAPS: %d gaps' % r['gaps']}), "
-              f"{r['msg_s']:9.0f} msg/s, {r['samples_s']:10.0f} samples/s, "
-              f"{r['mb_s']:6.2f} MB/s, {r['msg_bytes']} B/msg  [{r['producer']}]")
-    st, bt = res
-    print(f"ratio batched/per-sample: {bt['samples_s'] / st['samples_s']:.1f}x samples/s, "
-          f"{bt['mb_s'] / st['mb_s']:.1f}x MB/s, {bt['msg_s'] / st['msg_s']:.2f}x msg/s")
-    return 0 if all(r["complete"] for r in res) else 1
+        st = ladder("state", a.state_rates, a.seconds, 1, Path(d))
+        bt = ladder("batch", a.batch_rates, a.seconds, a.batch, Path(d))
+    if st is None or bt is None:
+        print("no rung sustained")
+        return 1
+    for r in (st, bt):
+        print(f"{r['kind']:>6}: sustained {r['msg_s']:8.0f} msg/s = "
+              f"{r['msg_s'] * r['samples']:9.0f} samples/s, {r['mb_s']:6.2f} MB/s "
+              f"({r['msg_bytes']} B/msg), zero loss")
+    print(f"ratio batched/per-sample: {bt['msg_s'] * bt['samples'] / st['msg_s']:.1f}x "
+          f"samples/s, {bt['mb_s'] / st['mb_s']:.1f}x MB/s")
+    return 0
 
 
 if __name__ == "__main__":

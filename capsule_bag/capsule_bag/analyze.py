@@ -201,7 +201,11 @@ def figures(run: Run, sm: Summary, out: Path) -> list[Path]:
     if len(t) >= 16 and dt > 0:
         f, pxx = welch(s["v_c"] - np.mean(s["v_c"]), fs=1.0 / dt,
                        nperseg=min(len(t), 1 << 14))
-        ax.semilogy(f[1:], pxx[1:])
+        if np.any(pxx[1:] > 0):
+            ax.semilogy(f[1:], pxx[1:])
+        else:
+            ax.text(0.5, 0.5, "v_c is constant: no spectrum", ha="center",
+                    transform=ax.transAxes)
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("PSD of v_c [(m/s)^2/Hz]")
     ax.set_title("capsule velocity spectrum (Welch)")
