@@ -73,7 +73,7 @@ def _out_dir(arg: str | None, default: str) -> Path:
 
 
 def _common_sweep_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", help="output directory (default results/<kind>-<f>Hz-<fold>)")
+    p.add_argument("--out", help="output directory (default out/<kind>-<f>Hz-<fold>)")
     p.add_argument("--scheduler", help="Dask scheduler address (tcp://host:8786); default: local process pool")
     p.add_argument("--workers", type=int, default=None, help="local pool size (default: usable cores)")
     p.add_argument("--transient", type=float, default=3.0, help="transient skipped per point [s] (default 3)")
@@ -105,6 +105,8 @@ def _sweep(args: list[str]) -> int:
     c.add_argument("--fold", required=True, help="fold preset: case2..case5 or paper-fig2")
     c.add_argument("--amplitude", required=True, help="START:STOP:STEP in N (or with mN suffixes)")
     c.add_argument("--frequency", required=True, help="START:STOP:STEP in Hz, or one value")
+    c.add_argument("--overlay", help="CSV with amplitude_N,frequency_Hz columns drawn on the map "
+                                     "(e.g. the v_avg_zero_curve.csv of `capsule continue --two-parameter`)")
     _common_sweep_args(c)
     a = p.parse_args(args)
 
@@ -116,6 +118,12 @@ def _sweep(args: list[str]) -> int:
         freqs = parse_range(a.frequency, "frequency", "Hz")
     _check_grid(amps, freqs)
     model, fold = _model(a.fold)
+    curve = None
+    if getattr(a, "overlay", None):
+        try:
+            curve = np.loadtxt(a.overlay, delimiter=",", skiprows=1, usecols=(0, 1), ndmin=2)
+        except (OSError, ValueError) as exc:
+            raise SweepInputError(f"--overlay {a.overlay!r}: {exc}") from None
     settings = PointSettings(transient=a.transient, periods=a.periods, max_time=a.max_time)
     if a.transient < 0 or a.periods < 1 or a.max_time <= 0:
         raise SweepInputError("--transient must be >= 0, --periods >= 1, --max-time > 0")
@@ -123,10 +131,10 @@ def _sweep(args: list[str]) -> int:
         raise SweepInputError(f"--workers {a.workers}: must be at least 1")
     if a.kind == "bifurcation":
         tasks = bifurcation.plan(model, amps, float(a.frequency), a.both_directions, settings, a.chain_length)
-        default = f"results/bifurcation-{a.frequency:g}Hz-{a.fold}"
+        default = f"out/bifurcation-{a.frequency:g}Hz-{a.fold}"
     else:
         tasks = crossing_map.plan(model, amps, freqs, settings)
-        default = f"results/crossing-map-{a.fold}"
+        default = f"out/crossing-map-{a.fold}"
     meta = {"command": "capsule sweep " + " ".join(args), "kind": a.kind, "fold": a.fold,
             "amplitudes_N": [float(amps[0]), float(amps[-1]), len(amps)],
             "frequencies_Hz": [float(f) for f in freqs], "transient_s": a.transient, "periods": a.periods,
@@ -155,7 +163,7 @@ def _sweep(args: list[str]) -> int:
         g = crossing_map.grid(writer.results, amps, freqs)
         np.savez_compressed(out / "crossing_grid.npz", **g)
         png = out / "crossing_map.png"
-        crossing_map_png(g, png, title + ("" if complete else " (partial)"))
+        crossing_map_png(g, png, title + ("" if complete else " (partial)"), curve)
     print(f"{'complete' if complete else 'PARTIAL'}: {len(writer.results)} points in {wall:.1f} s; "
           f"wrote {writer.npz_path}, {out / 'points.csv'}, {out / 'poincare.csv'}, {png}")
     return 0 if complete else 130
@@ -179,7 +187,7 @@ def _continue(args: list[str]) -> int:
     p.add_argument("--two-parameter", metavar="F_MIN:F_MAX",
                    help="also follow V_avg = 0 in (A, f) for f in [F_MIN, F_MAX] Hz (Fig. 11a)")
     p.add_argument("--transient", type=float, default=3.0, help="transient of the direct simulation [s]")
-    p.add_argument("--out", help="output directory (default results/continue-<f>Hz-<A>mN)")
+    p.add_argument("--out", help="output directory (default out/continue-<f>Hz-<A>mN)")
     p.add_argument("--json", action="store_true", help="last line: a JSON object with the special points")
     a = p.parse_args(args)
     A0 = _amplitude_value(a.amplitude)
@@ -195,7 +203,7 @@ def _continue(args: list[str]) -> int:
         if not f_range[0] < a.frequency < f_range[1]:
             raise SweepInputError(f"--two-parameter {a.two_parameter!r}: must contain f = {a.frequency:g} Hz")
     model, fold = _model(a.fold)
-    out = _out_dir(a.out, f"results/continue-{a.frequency:g}Hz-{A0 * 1e3:g}mN-{a.fold}")
+    out = _out_dir(a.out, f"out/continue-{a.frequency:g}Hz-{A0 * 1e3:g}mN-{a.fold}")
 
     def log(msg):
         print(msg, file=sys.stderr, flush=True)
@@ -250,7 +258,9 @@ def _continue(args: list[str]) -> int:
             two_parameter_png(curve, out / "v_avg_zero_curve.png", f"from P0 at {p0.amplitude * 1e3:.3f} mN")
             log(f"two-parameter: {len(curve)} points, f from {arr[:, 1].min():.3f} to {arr[:, 1].max():.3f} Hz, "
                 f"A from {arr[:, 0].min() * 1e3:.3f} to {arr[:, 0].max() * 1e3:.3f} mN")
-            result["v_avg_zero_curve"] = [[float(x), float(y)] for x, y in arr[:, :2]]
+            result["v_avg_zero_curve"] = {"points": len(arr), "file": str(out / "v_avg_zero_curve.csv"),
+                                          "amplitude_N": [float(arr[:, 0].min()), float(arr[:, 0].max())],
+                                          "frequency_Hz": [float(arr[:, 1].min()), float(arr[:, 1].max())]}
     log(f"wrote {out}/branch.csv, branch.png in {time.perf_counter() - t0:.1f} s")
     if a.json:
         print(json.dumps(result))

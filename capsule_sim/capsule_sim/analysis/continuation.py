@@ -359,6 +359,8 @@ def _detect(arc, prob, branch, w, t, ds, a: OrbitPoint, b: OrbitPoint):
         "period_doubling": lambda p: _det_plus_one(p.multipliers),
         "v_avg_zero": lambda p: p.v_avg,
     }
+    if not prob.translation_invariant:
+        tests.pop("v_avg_zero")        # an orbit held by the fold has V_avg = 0 identically
     for name, phi in tests.items():
         fa, fb = phi(a), phi(b)
         if fa == 0.0 or fa * fb >= 0.0:

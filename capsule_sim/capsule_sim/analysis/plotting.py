@@ -11,8 +11,8 @@ from matplotlib.patches import Patch  # noqa: E402
 
 # Background per motion, as in the paper: red backward, green forward, yellow forward stopped
 # by the fold, blue backward stopped by the fold.
-MOTION_COLOURS = {"backward": "#f4a6a6", "forward": "#a8dba8", "forward_stopped": "#f6e58d",
-                  "backward_stopped": "#a6c8f4", "stopped": "#dddddd", "undecided": "#ffffff"}
+MOTION_COLOURS = {"backward": "#f9cccc", "forward": "#cdeccd", "forward_stopped": "#fbf1b0",
+                  "backward_stopped": "#cbdff9", "stopped": "#e6e6e6", "undecided": "#ffffff"}
 MOTION_LABELS = {"backward": "backward", "forward": "forward", "forward_stopped": "forward, stopped by the fold",
                  "backward_stopped": "backward, stopped by the fold", "stopped": "stuck",
                  "undecided": "undecided"}

@@ -96,7 +96,7 @@ class PointResult:
     direction: str
     motion: str                   # one of MOTIONS
     crossed: bool | None          # with a fold: x_c passed its far end at some time
-    crossing_time: float | None
+    crossing_time: float | None   # [s] after the point's start (skipped periods included)
     x_c_final: float
     model_time: float             # model time simulated (skipped periods included) [s]
     poincare_v_r: np.ndarray
@@ -111,13 +111,12 @@ def _fold_extent(model: Model) -> tuple[float, float] | None:
     return float(b[0]), float(b[-1])
 
 
-def _shift(state: HybridState, dx: float, periods: int, f: float) -> HybridState:
-    """The same phase of the same periodic orbit `periods` excitation periods later, moved by
+def _shift(state: HybridState, dx: float) -> HybridState:
+    """The same phase of the same periodic orbit a whole number of orbit periods later, moved by
     dx: exact for a periodic orbit away from the fold (the flow is invariant under shifts of x_c
-    there)."""
-    t = state.t + periods / f
-    return replace(state, x_c=state.x_c + dx, t=t, period=state.period + periods,
-                   sample=int(math.ceil(t / DT_OUT - 1e-9)))
+    there). The clock is not moved (the phase is what the dynamics sees): model time stays
+    small, where the integrator's event location has its full resolution."""
+    return replace(state, x_c=state.x_c + dx)
 
 
 def settle(model: Model, amplitude: float, frequency: float, state: HybridState | None = None,
@@ -142,16 +141,25 @@ def settle(model: Model, amplitude: float, frequency: float, state: HybridState 
     g_b, far = extent
     crossed, t_cross = bool(c.crossed), c.crossing_time
     motion = "undecided"
+    skipped = 0.0         # [s] of orbit periods skipped by translation
+    windows = 1
+    settled = False       # the last window followed a transient with the fold out of reach
     while True:
         s = c.final_state
         x = s.x_c
         periodic = c.period is not None
         in_contact = 0 <= s.seg < model.fold.contact.shape[0] and model.fold.contact[s.seg] == 1
-        if c.direction == "forward" and x > far + FOLD_MARGIN:
-            motion = "forward"
-            break
-        if c.direction == "backward" and x < g_b - FOLD_MARGIN:
-            motion = "backward"
+        free = ((c.direction == "forward" and x > far + FOLD_MARGIN)
+                or (c.direction == "backward" and x < g_b - FOLD_MARGIN))
+        if free and not settled and (crossed or windows > 1):
+            # the window may hold the transient of leaving the fold: skip one more transient
+            c = classify(model, amplitude, frequency, settings.transient, settings.periods, state=s,
+                         fold_far_end=far, dt_out=DT_OUT)
+            settled = True
+            windows += 1
+            continue
+        if free:
+            motion = c.direction
             break
         if c.direction == "stopped" and periodic:
             if in_contact or g_b - FOLD_MARGIN < x < far + FOLD_MARGIN:
@@ -159,29 +167,33 @@ def settle(model: Model, amplitude: float, frequency: float, state: HybridState 
             else:
                 motion = "stopped"
             break
-        if s.t - t0 > settings.max_time:
+        if s.t - t0 > settings.max_time:     # simulated time only: skipped periods are free
             break
-        if periodic and c.v_avg != 0.0:
+        if periodic and c.v_avg != 0.0 and settings.periods % c.period == 0:
             step = c.v_avg * c.period / frequency          # displacement per orbit period
             if c.direction == "forward" and x + FOLD_MARGIN < g_b:
                 n = int((g_b - FOLD_MARGIN - x) / step)
-                if n > 0:
-                    s = _shift(s, n * step, n * c.period, frequency)
             elif c.direction == "backward" and x - FOLD_MARGIN > far:
                 n = int((x - FOLD_MARGIN - far) / -step)
-                if n > 0:
-                    s = _shift(s, n * step, n * c.period, frequency)
+            else:
+                n = 0
+            if n > 0:
+                s = _shift(s, n * step)
+                skipped += n * c.period / frequency
         c = classify(model, amplitude, frequency, 0.0, settings.periods, state=s, fold_far_end=far,
                      dt_out=DT_OUT)
+        windows += 1
+        settled = False
         if c.crossed and not crossed:
-            crossed, t_cross = True, c.crossing_time
-    return _result(c, sweep, motion, crossed, t_cross, t0)
+            crossed, t_cross = True, c.crossing_time + skipped
+    return _result(c, sweep, motion, crossed, t_cross, t0, skipped)
 
 
-def _result(c, sweep, motion, crossed, t_cross, t0) -> PointResult:
+def _result(c, sweep, motion, crossed, t_cross, t0, skipped=0.0) -> PointResult:
     s = c.final_state
+    t_cross = None if t_cross is None else t_cross - t0
     return PointResult(c.amplitude, c.frequency, sweep, c.label, c.period, c.v_avg, c.direction, motion,
-                       crossed, t_cross, s.x_c, s.t - t0, np.asarray(c.poincare_v_r), s)
+                       crossed, t_cross, s.x_c, s.t - t0 + skipped, np.asarray(c.poincare_v_r), s)
 
 
 @dataclass
