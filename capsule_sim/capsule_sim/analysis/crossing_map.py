@@ -39,8 +39,8 @@ def grid(results, amplitudes: np.ndarray, frequencies: np.ndarray) -> dict[str, 
     t_cross = np.full(crossed.shape, np.nan)
     for r in results:
         j, i = jf.get(round(r.frequency, 9)), ia.get(round(r.amplitude, 12))
-        if i is None or j is None:
-            continue
+        if i is None or j is None or r.label == "error":
+            continue          # an integration failure is no answer: left missing (-1, white)
         crossed[j, i] = int(bool(r.crossed))
         v_avg[j, i] = r.v_avg
         motion[j, i] = MOTIONS.index(r.motion)
