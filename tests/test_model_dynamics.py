@@ -205,3 +205,18 @@ def test_bad_input_names_the_parameter_and_range(make, name):
         make()
     assert err.value.name == name
     assert "allowed" in str(err.value) and name in str(err.value)
+
+
+def test_no_zeno_chatter_at_fold_breakpoints():
+    """A capsule sliding back off the fold right at g_b used to alternate fold-begin/fold-end at
+    one instant (45 Hz, 182 mN, case 5, t = 2.19 s). The breakpoint ahead can only be crossed
+    moving forward and the one behind only moving backward, and located states are put exactly
+    on their surface: the run completes and every fold event moves the way it says."""
+    model = Model.build(fold=load_fold("case5"))
+    st, seg = simulate(model, 0.182, 45.0, 3.0, dt_out=1e-3)
+    ev = seg.events
+    fold_ev = ev[np.isin(ev["kind"], [K.EV_FOLD_BEGIN, K.EV_FOLD_END, K.EV_FOLD_SEGMENT])]
+    assert len(fold_ev) > 0
+    begin = ev[ev["kind"] == K.EV_FOLD_BEGIN]
+    assert np.all(begin["v_c"] > 0)            # the fold (first piece) is entered moving forward
+    np.testing.assert_array_equal(begin["x_c"], model.fold.breaks[0])

@@ -126,12 +126,14 @@ def _event_value(k, y, h1, h2, slide, seg, P, breaks, coef):
             return -slide * y[1]
         f_net = interaction_force(y[2], y[3], h1, h2, P) + fold_force(y[0], seg, breaks, coef)
         return abs(f_net) - P[P_MUG]            # break-away from stick
+    # Fold breakpoints: while sliding forward (backward) x_c only increases (decreases), so only the
+    # breakpoint ahead (behind) can be crossed; the other side's sign is round-off and is ignored.
     nb = breaks.shape[0]
     if k == 3:                                  # next breakpoint ahead
-        if slide == 0 or nb < 2 or seg >= nb - 1:
+        if slide <= 0 or nb < 2 or seg >= nb - 1:
             return -1.0
         return y[0] - breaks[seg + 1]
-    if slide == 0 or nb < 2 or seg < 0:         # k == 4: breakpoint behind
+    if slide >= 0 or nb < 2 or seg < 0:         # k == 4: breakpoint behind
         return -1.0
     return breaks[seg] - y[0]
 
@@ -382,11 +384,15 @@ def apply_event(k_ev, y, d, P, breaks, coef, contact):
     h1, h2, slide, seg = d[0], d[1], d[2], d[3]
     contact_before = 1 if (seg >= 0 and seg < contact.shape[0] and contact[seg] == 1) else 0
     m_before = mode_index(h1, h2, slide, contact_before)
+    # The located state lies on the switching surface to round-off; put it exactly there so that
+    # the surface just left is not found again from the wrong side.
     if k_ev == 0:
         h1 = 1 - h1
+        y[2] = P[P_G1]
         kind = EV_K1_BEGIN if h1 == 1 else EV_K1_END
     elif k_ev == 1:
         h2 = 1 - h2
+        y[2] = -P[P_G2]
         kind = EV_K2_BEGIN if h2 == 1 else EV_K2_END
     elif k_ev == 2:
         f_net = interaction_force(y[2], y[3], h1, h2, P) + fold_force(y[0], seg, breaks, coef)
@@ -402,7 +408,12 @@ def apply_event(k_ev, y, d, P, breaks, coef, contact):
             slide = 1 if f_net > 0.0 else -1
             kind = EV_SLIP_FWD if slide > 0 else EV_SLIP_BWD
     else:
-        seg = seg + 1 if k_ev == 3 else seg - 1
+        if k_ev == 3:
+            y[0] = breaks[seg + 1]
+            seg = seg + 1
+        else:
+            y[0] = breaks[seg]
+            seg = seg - 1
         kind = EV_FOLD_SEGMENT
     contact_after = 1 if (seg >= 0 and seg < contact.shape[0] and contact[seg] == 1) else 0
     if k_ev >= 3 and contact_after != contact_before:
@@ -473,7 +484,7 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
                 _lin_eval(tb, L, slide, P[P_MM], ynew)
                 _rhs(tau + tb, ynew, A0, 0.0, ph0, f0, 0.0, h1, h2, slide, seg, P, breaks, coef, dyb)
                 for k in range(5):
-                    if k >= 3 and (slide == 0 or nb_all < 2 or (k == 3 and seg >= nb_all - 1) or (k == 4 and seg < 0)):
+                    if k >= 3 and (slide == 0 or nb_all < 2 or (k == 3 and (slide < 0 or seg >= nb_all - 1)) or (k == 4 and (slide > 0 or seg < 0))):
                         continue
                     g_b = _event_value(k, ynew, h1, h2, slide, seg, P, breaks, coef)
                     g_a = _event_value(k, ya, h1, h2, slide, seg, P, breaks, coef)
@@ -597,7 +608,7 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
         nb = breaks.shape[0]
         for k in range(5):
             # skip switching functions that cannot fire in this discrete state
-            if k >= 3 and (slide == 0 or nb < 2 or (k == 3 and seg >= nb - 1) or (k == 4 and seg < 0)):
+            if k >= 3 and (slide == 0 or nb < 2 or (k == 3 and (slide < 0 or seg >= nb - 1)) or (k == 4 and (slide > 0 or seg < 0))):
                 continue
             th_prev = 0.0
             for q in range(1, 5):
