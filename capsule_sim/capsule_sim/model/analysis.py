@@ -95,6 +95,10 @@ def classify(model: Model, amplitude: float, frequency: float, transient: float 
     l = find_period(pts, max_period)
     duration = st.t - st0.t
     v_avg = (st.x_c - st0.x_c) / duration if duration > 0 else 0.0
+    if l is not None and len(pc) >= l and periods % l:
+        # average over whole orbit periods only, so that V_avg does not depend on the window's phase
+        j = (len(pc) // l) * l - 1
+        v_avg = (pc["x_c"][j] - st0.x_c) / (pc["t"][j] - st0.t)
     if l is None:
         label, m, n = "irregular", None, None
     else:
