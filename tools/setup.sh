@@ -96,7 +96,11 @@ stale_packages() {
   done
 }
 
-is_set_up() { venv_ok && deps_ok && hook_ok && [ -f "$WS/install/capsule_env" ] && [ -z "$(stale_packages)" ]; }
+NUMBA_DIR="$ROOT/.cache/numba"
+kernel_hash() { cat "$ROOT"/capsule_sim/capsule_sim/model/*.py | sha256sum | cut -d' ' -f1; }
+kernel_ok() { [ "$(cat "$NUMBA_DIR/.kernel.stamp" 2>/dev/null)" = "$(kernel_hash)" ]; }
+
+is_set_up() { venv_ok && deps_ok && hook_ok && [ -f "$WS/install/capsule_env" ] && [ -z "$(stale_packages)" ] && kernel_ok; }
 
 if is_set_up; then
   [ "$QUIET" = 1 ] || say "up to date (venv $VENV, workspace $WS/install)"
@@ -210,6 +214,19 @@ if [ "${#stale[@]}" -gt 0 ] || [ ! -f "$WS/install/capsule_env" ]; then
 
   mkdir -p "$STAMP_DIR"
   for pkg in "${stale[@]}"; do pkg_hash "$pkg" > "$STAMP_DIR/$pkg"; done
+fi
+
+# --- 4. the model's numba kernel, compiled once into .cache/numba ------------------------
+# The kernel is compiled with cache=True; doing it here keeps the first test, node or demo
+# from paying the compile (tens of seconds). Redone only when the model's source changes.
+if ! kernel_ok; then
+  say "compiling the model's kernel (numba, cached in .cache/numba)"
+  mkdir -p "$NUMBA_DIR"
+  env -u CAPSULE_NO_WS_HOOK NUMBA_CACHE_DIR="$NUMBA_DIR" "$VENV/bin/python" -c '
+from capsule_sim.model import Model, load_fold, simulate
+simulate(Model.build(fold=load_fold("case3")), 0.2, 45.0, 0.05)
+simulate(Model.build(closed_form=False), 0.2, 45.0, 0.05)' || die "compiling the model kernel"
+  kernel_hash > "$NUMBA_DIR/.kernel.stamp"
 fi
 
 say "done in $((SECONDS - t_start)) s"
