@@ -423,6 +423,18 @@ def apply_event(k_ev, y, d, P, breaks, coef, contact):
 
 
 @njit(cache=True)
+def _switch(k_ev, t, y, d, P, breaks, coef, contact, ev_buf, n_ev):
+    """apply_event, and its record in row n_ev of ev_buf (t, kind, state, mode before, mode after)."""
+    kind, m_before, m_after = apply_event(k_ev, y, d, P, breaks, coef, contact)
+    ev_buf[n_ev, 0] = t
+    ev_buf[n_ev, 1] = kind
+    for i in range(4):
+        ev_buf[n_ev, 2 + i] = y[i]
+    ev_buf[n_ev, 6] = m_before
+    ev_buf[n_ev, 7] = m_after
+
+
+@njit(cache=True)
 def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, contact,
                      rtol, atol, h_max, dt_out, k_next,
                      out_t, out_y, out_disc, ev_buf, pc_buf, counts, h_init, closed=True):
@@ -552,22 +564,13 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
                 tau = T
                 break
             tau += seg_len
-            if seg_len < 1e-12:
-                zeno += 1
-                if zeno > 100:
-                    status = ST_ZENO
-                    break
-            else:
-                zeno = 0
+            zeno = zeno + 1 if seg_len < 1e-12 else 0
+            if zeno > 100:
+                status = ST_ZENO
+                break
             dd[0], dd[1], dd[2], dd[3] = h1, h2, slide, seg
-            kind, m_before, m_after = apply_event(k_ev, y, dd, P, breaks, coef, contact)
+            _switch(k_ev, t0 + tau, y, dd, P, breaks, coef, contact, ev_buf, n_ev)
             h1, h2, slide, seg = dd[0], dd[1], dd[2], dd[3]
-            ev_buf[n_ev, 0] = t0 + tau
-            ev_buf[n_ev, 1] = kind
-            for i in range(4):
-                ev_buf[n_ev, 2 + i] = y[i]
-            ev_buf[n_ev, 6] = m_before
-            ev_buf[n_ev, 7] = m_after
             n_ev += 1
             continue
         if need_k0:
@@ -693,22 +696,13 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
             zeno = 0
             continue
         # --- handle the event: switch the discrete state ---
-        if h_step < 1e-12:
-            zeno += 1
-            if zeno > 100:
-                status = ST_ZENO
-                break
-        else:
-            zeno = 0
+        zeno = zeno + 1 if h_step < 1e-12 else 0
+        if zeno > 100:
+            status = ST_ZENO
+            break
         dd[0], dd[1], dd[2], dd[3] = h1, h2, slide, seg
-        kind, m_before, m_after = apply_event(k_ev, y, dd, P, breaks, coef, contact)
+        _switch(k_ev, t0 + tau, y, dd, P, breaks, coef, contact, ev_buf, n_ev)
         h1, h2, slide, seg = dd[0], dd[1], dd[2], dd[3]
-        ev_buf[n_ev, 0] = t0 + tau
-        ev_buf[n_ev, 1] = kind
-        for i in range(4):
-            ev_buf[n_ev, 2 + i] = y[i]
-        ev_buf[n_ev, 6] = m_before
-        ev_buf[n_ev, 7] = m_after
         n_ev += 1
         _rhs(tau, y, A0, dA, ph0, f0, df, h1, h2, slide, seg, P, breaks, coef, K[0])
     disc[0], disc[1], disc[2], disc[3] = h1, h2, slide, seg
