@@ -55,6 +55,7 @@ class Probe(Node):
         self.t_model = -1.0
         self.next_cmd = 0.0
         self.next_progress = 0.0
+        self.received = 0  # lossless messages so far
         self.done = False
         self.state: list[tuple] = []
         self.state_wall: list[float] = []
@@ -116,6 +117,7 @@ class Probe(Node):
         self.sent.append((self.t_model, m.amplitude, m.frequency, m.ramp_time))
 
     def on_state(self, m: CapsuleState) -> None:
+        self.received += 1
         self.state_wall.append(time.monotonic())
         self.state.append((ns(m.header.stamp), *(getattr(m, f) for f in STATE_FIELDS)))
         self.reached["state"] = ns(m.header.stamp) * 1e-9
@@ -123,10 +125,12 @@ class Probe(Node):
         self.check_done()
 
     def on_batch(self, m: CapsuleStateBatch) -> None:
+        self.received += 1
         b = {f: np.frombuffer(getattr(m, f), dtype=np.float64).copy() for f in BATCH_FIELDS}
         b["mode"] = np.frombuffer(bytes(m.mode), dtype=np.uint8).copy()
         b["fold_contact"] = np.array(m.fold_contact, dtype=bool)
         b["batch_seq"], b["first_seq"], b["dt"], b["stamp"] = m.batch_seq, m.first_seq, m.dt, ns(m.header.stamp)
+        b["wall"] = time.monotonic()
         self.batches.append(b)
         if len(m.t):
             self.reached["batch"] = m.t[-1]
@@ -134,6 +138,7 @@ class Probe(Node):
             self.check_done()
 
     def on_events(self, m: HybridEventArray) -> None:
+        self.received += 1
         self.event_batches.append(m.batch_seq)
         self.reached["events"] = ns(m.header.stamp) * 1e-9
         self.check_done()
@@ -159,7 +164,7 @@ class Probe(Node):
         for f in (*BATCH_FIELDS, "mode", "fold_contact"):
             parts = [b[f] for b in self.batches]
             out[f"batch_{f}"] = np.concatenate(parts) if parts else np.empty(0)
-        for f in ("batch_seq", "first_seq", "dt", "stamp"):
+        for f in ("batch_seq", "first_seq", "dt", "stamp", "wall"):
             out[f"batches_{f}"] = np.array([b[f] for b in self.batches])
         out["batches_len"] = np.array([len(b["t"]) for b in self.batches], dtype=np.int64)
         ev = np.array(self.events, dtype=np.float64).reshape(-1, 11)
@@ -199,10 +204,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         while not node.done and not stop:
             rclpy.spin_once(node, timeout_sec=0.05)
-        # what is already queued in this process belongs to the run: take it too
-        end = time.monotonic() + 0.3
-        while time.monotonic() < end and not stop:
-            rclpy.spin_once(node, timeout_sec=0.02)
+        # what has already reached this process belongs to the run: take it too, until the
+        # topics have been quiet for a moment
+        while True:
+            before = node.received
+            rclpy.spin_once(node, timeout_sec=0.3)
+            if node.received == before:
+                break
         node.save(a.out)
         print(f"DONE state={len(node.state)} batches={len(node.batches)} events={len(node.events)} "
               f"clock={len(node.clock)} status={len(node.status)} sent={len(node.sent)}", flush=True)

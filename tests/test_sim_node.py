@@ -213,14 +213,14 @@ BAD = [[0.20, "NaN", 45.0, 0.0], [0.22, "Infinity", 45.0, 0.0], [0.24, -0.1, 45.
 def test_bad_commands_refused_counted_never_applied_and_watchdog_zeroes_force(ros_procs, tmp_path):
     schedule = [[0.0, 0.15, 45.0, 0.0], [0.6, None], [1.3, 0.15, 45.0, 0.0]]
     once = [[t, float(A), float(f), float(r)] for t, A, f, r in BAD]
-    d = run_pair(ros_procs, tmp_path, {"fast": True}, 1.5, schedule, once)
+    d = run_pair(ros_procs, tmp_path, {"fast": True}, 1.8, schedule, once)
     A, t = d["batch_amplitude"], d["batch_t"]
     # never applied: the amplitude only ever is the valid command's, ramping, or zero
     assert np.all(np.isfinite(A)) and A.max() == pytest.approx(0.15, abs=1e-15)  # (interpolation ulp)
     assert np.all(np.isfinite(d["batch_frequency"])) and set(np.unique(d["batch_frequency"])) <= {10.0, 45.0}
     st = d["status_stamp"] * 1e-9
     refused = d["status_commands_refused"]
-    quiet = (st > 0.4) & (st < 0.6)
+    quiet = (st > 0.5) & (st < 1.2)  # after the bad ones arrived, before the next commands
     assert np.all(refused[quiet] == len(BAD))
     reasons = set(d["status_last_refusal"].tolist())
     assert "ramp_time = -1 is negative" in reasons
@@ -244,16 +244,17 @@ def test_bad_commands_refused_counted_never_applied_and_watchdog_zeroes_force(ro
 # --- the RL coil, swapped in by configuration; the probe is the same -------------------------
 def test_rl_coil_swapped_by_configuration_controller_untouched(ros_procs, tmp_path):
     params = {"fast": True, "coil.driver": "rl_coil"}
-    d = run_pair(ros_procs, tmp_path, params, 0.5, [[0.0, 0.2, 45.0, 0.0]])
+    d = run_pair(ros_procs, tmp_path, params, 1.0, [[0.0, 0.2, 45.0, 0.0]])
     assert set(d["status_driver"].tolist()) == {"rl_coil"}
     A, t = d["batch_amplitude"], d["batch_t"]
-    on = t[np.nonzero(A > 0)[0][0]]
+    on = t[np.nonzero(A > 0)[0][0]]  # the first command may arrive late (fast mode runs free until then)
+    assert on < 0.6
     # the ideal coil would be at 0.2 N 40 ms after the start (5 N/s); the RL coil (tau 20 ms)
     # is still below, and close to it after ~10 tau
     assert A[np.searchsorted(t, on + 0.045)] < 0.19
     assert A[np.searchsorted(t, on + 0.3)] == pytest.approx(0.2, abs=1e-4)
     assert np.all(np.diff(A[t >= on]) >= -1e-15)  # no overshoot-and-back
-    segs, _ = replay(params, d, [(0.2, 45.0, 0.0)], 0.5)
+    segs, _ = replay(params, d, [(0.2, 45.0, 0.0)], 1.0)
     assert_equal_to_model(d, segs)
 
 
@@ -293,3 +294,124 @@ def test_repo_param_files_are_accepted(name):
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-v"]))
+
+
+# --- services: step, pause/resume, reset (a client in this process, the simulator in its own) --
+@pytest.fixture
+def ros_client():
+    """An rclpy node of this test process, spun in a background thread; shut down after."""
+    import threading
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = rclpy.create_node("sim_test_client", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+    try:
+        yield node
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        th.join(timeout=5)
+
+
+def call(node, srv_type, name, request, timeout=30.0):
+    cli = node.create_client(srv_type, name)
+    assert cli.wait_for_service(timeout_sec=timeout), f"{name} not offered"
+    fut = cli.call_async(request)
+    import time
+    end = time.monotonic() + timeout
+    while not fut.done() and time.monotonic() < end:
+        time.sleep(0.01)
+    assert fut.done(), f"{name}: no response"
+    return fut.result()
+
+
+def wait_until(pred, timeout=30.0):
+    import time
+    end = time.monotonic() + timeout
+    while not pred():
+        assert time.monotonic() < end, "timed out"
+        time.sleep(0.01)
+
+
+def test_step_pause_resume_and_reset_services(ros_procs, ros_client):
+    from capsule_msgs.msg import CapsuleState
+    from capsule_msgs.srv import ResetSimulation, StepSimulation
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from std_srvs.srv import SetBool
+    got: list[tuple[int, int, float]] = []
+    qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
+    sub = ros_client.create_subscription(
+        CapsuleState, "capsule/state",
+        lambda m: got.append((m.seq, m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.x_c)), qos)
+    sim = ros_procs.start_python([*SIM, *ros_params({"start_paused": True, "real_time_factor": 2.0})], name="sim")
+    sim.wait_for_line("running", timeout=START_TIMEOUT)
+    wait_until(lambda: sub.get_publisher_count() >= 1)  # paused: nothing is published before the step
+
+    r = call(ros_client, StepSimulation, "sim/step", StepSimulation.Request(duration=0.05))
+    assert r.success and r.model_time == pytest.approx(0.05, abs=1e-12), r.message
+    wait_until(lambda: len(got) >= 51)
+    assert [g[0] for g in got] == list(range(51)) and got[-1][1] == 50_000_000
+    r = call(ros_client, StepSimulation, "sim/step", StepSimulation.Request(duration=0.0305))
+    assert r.success and r.model_time == pytest.approx(0.0805, abs=1e-12)  # a step may end mid-chunk
+    wait_until(lambda: len(got) >= 81)
+    assert not call(ros_client, StepSimulation, "sim/step", StepSimulation.Request(duration=-1.0)).success
+
+    assert call(ros_client, SetBool, "sim/pause", SetBool.Request(data=False)).success  # resume, paced x2
+    wait_until(lambda: got[-1][1] >= 300_000_000)
+    r = call(ros_client, StepSimulation, "sim/step", StepSimulation.Request(duration=0.01))
+    assert not r.success and "paused" in r.message  # stepping a running simulator is refused
+    r = call(ros_client, SetBool, "sim/pause", SetBool.Request(data=True))
+    assert r.success and "paused" in r.message
+    t_paused = float(r.message.split("t = ")[1].split()[0])
+    wait_until(lambda: got[-1][1] >= round(t_paused * 1e9))  # everything up to the pause arrives
+    n = len(got)
+    stamps = np.array([g[1] for g in got])
+    assert np.array_equal([g[0] for g in got], np.arange(n)) and np.all(np.diff(stamps) == 1_000_000)
+    assert stamps[-1] == round(t_paused * 1e9)  # nothing published beyond the pause
+    assert call(ros_client, SetBool, "sim/pause", SetBool.Request(data=True)).success  # idempotent
+
+    r = call(ros_client, ResetSimulation, "sim/reset",
+             ResetSimulation.Request(use_state=True, x_c=0.001, fold="case2"))
+    assert r.success, r.message
+    bad = call(ros_client, ResetSimulation, "sim/reset", ResetSimulation.Request(fold="case9"))
+    assert not bad.success and "case9" in bad.message
+    got.clear()
+    assert call(ros_client, StepSimulation, "sim/step", StepSimulation.Request(duration=0.02)).model_time == \
+        pytest.approx(0.02, abs=1e-12)
+    wait_until(lambda: len(got) >= 21)
+    assert got[0][:2] == (0, 0) and got[0][2] == 0.001  # seq and time start again, from the given state
+    assert sim.stop() == 0  # SIGINT: clean exit
+    assert "stopped at t = 0.020000 s" in sim.output()
+
+
+# --- stopping mid-run leaves no half chunk and lets the lossless subscriber catch up --------
+def test_sigint_mid_run_finishes_the_chunk_and_drains(ros_procs, tmp_path):
+    import re
+    import signal
+    out = tmp_path / "probe.npz"
+    probe = ros_procs.start_python([PROBE, "--out", out, "--progress", "0.1",
+                                    "--schedule", json.dumps([[0.0, 0.1, 40.0, 0.0]])], name="probe")
+    probe.wait_for_line("READY", timeout=60)
+    sim = ros_procs.start_python([*SIM, *ros_params({"required_subscribers": 1, "fast": True})], name="sim")
+    sim.wait_for_line("running", timeout=START_TIMEOUT)
+    probe.wait_for_line(r"AT 0\.[3-9]", timeout=120)
+    sim.send_signal(signal.SIGINT)
+    assert sim.wait(timeout=60) == 0, sim.output()
+    t_end = float(re.search(r"stopped at t = ([0-9.]+) s", sim.output()).group(1))
+    probe.send_signal(signal.SIGINT)
+    assert probe.wait(timeout=30) == 0, probe.output()
+    d = dict(np.load(out))
+    n_batches = len(d["batches_len"])
+    assert np.array_equal(d["batches_batch_seq"], np.arange(n_batches))
+    assert d["batch_t"][-1] == pytest.approx(t_end, abs=1e-9)  # the last chunk is whole
+    assert round(t_end / 0.01, 6).is_integer()
+    assert len(d["batch_t"]) == round(t_end / 1e-4) + 1  # every sample up to the stop
+    assert np.array_equal(d["state_seq"], np.arange(round(t_end * 1000) + 1))  # and every state
+    assert len(d["events_batch_seq"]) == n_batches

@@ -372,6 +372,10 @@ class CoilDriverBase:
         pieces: list[Piece] = []
         tick = self.limits.tick
         while self.t < t:
+            end = self._steady_until(t)
+            if end is not None:
+                pieces.append(self._hold(end))
+                continue
             # Ticks fall on multiples of `tick` whatever the callers' intervals, so the applied
             # excitation does not depend on how a run was cut into update() calls.
             k = math.floor(self.t / tick + 1e-9) + 1
@@ -382,6 +386,42 @@ class CoilDriverBase:
                 t1 = t
             pieces.append(self._tick(t1))
         return _merge(pieces)
+
+    def _steady_until(self, t: float) -> float | None:
+        """If nothing can change before t but the watchdog, the end of that stretch (a tick
+        boundary, as the tick-by-tick path would reach it); None otherwise. Lets a chunk at
+        constant excitation cost one step instead of one per tick."""
+        lim = self.limits
+        if self._state != DriverState.ACTIVE:
+            return t if (self.A == 0.0 and self.A_sp == 0.0) else None
+        if not (self.A == self.A_sp == self.cmd_A and self.f == self.cmd_f):
+            return None
+        if self.A > lim.continuous_amplitude or (self.A_sp == 0.0 and self.f != self.cmd_f):
+            return None
+        if lim.watchdog_timeout > 0.0 and self.t_command is not None:
+            due = lim.watchdog_timeout - 1e-12
+            k = math.ceil((self.t_command + due) / lim.tick)
+            while k * lim.tick - self.t_command < due:
+                k += 1
+            while (k - 1) * lim.tick - self.t_command >= due:
+                k -= 1
+            trip = k * lim.tick
+            if trip <= self.t + 1e-9 * lim.tick:
+                return None  # trips now: take the tick path
+            return min(t, trip)
+        return t
+
+    def _hold(self, t1: float) -> Piece:
+        lim = self.limits
+        t0, dt = self.t, t1 - self.t
+        if lim.boost_time > 0.0:
+            refill = lim.boost_time / (lim.boost_window - lim.boost_time)
+            self.boost_budget = min(lim.boost_time, self.boost_budget + refill * dt)
+            if self._boost_blocked and self.boost_budget >= lim.boost_time:
+                self._boost_blocked = False
+        self.phase = (self.phase + TWO_PI * self.f * dt) % TWO_PI
+        self.t = t1
+        return Piece(t0, t1, self.A, self.f, self.A, self.f)
 
     def _tick(self, t1: float) -> Piece:
         lim = self.limits

@@ -59,6 +59,8 @@ RUN: dict[str, Spec] = {
                               "whose command stamps have not advanced for this wall time"),
     "start_paused": Spec(False, meaning="start paused (use /sim/step or /sim/pause false)"),
     "required_subscribers": Spec(0, 0, 1000, "", "wait until every lossless topic has this many subscribers"),
+    "required_topics": Spec(["capsule/state", "capsule/state_batch", "capsule/events"],
+                            meaning="the lossless topics required_subscribers applies to"),
     "subscriber_timeout": Spec(0.0, 0.0, 3600.0, "s", "give up waiting for subscribers after this wall time; 0: never"),
     "chunk": Spec(0.01, 1e-4, 1.0, "s", "model time integrated per step (one state batch per chunk)"),
     "sample_period": Spec(1e-4, 1e-6, 1e-4, "s", "integrator output sample spacing (>= 10 kHz)"),
@@ -127,7 +129,13 @@ def check_value(name: str, value: Any) -> Any:
             value = [value]
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
             raise ConfigError(name, value, f"a list of strings: {spec.meaning}")
-        return [v for v in value if v.strip()]
+        value = [v for v in value if v.strip()]
+        if name == "required_topics":
+            allowed = PARAMETERS["required_topics"].default
+            bad = [v for v in value if v.lstrip("/") not in allowed]
+            if bad:
+                raise ConfigError(name, bad[0], f"some of {', '.join(allowed)}")
+        return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(name, value, f"a number in {spec.allowed}")
     if isinstance(d, int) and not float(value).is_integer():

@@ -73,19 +73,35 @@ def batch_msg(chunk: Chunk, dt: float) -> CapsuleStateBatch:
     return m
 
 
-def state_msg(seg, i: int, seq: int) -> CapsuleState:
-    m = CapsuleState()
-    m.header.stamp = stamp(float(seg.t[i]))
-    m.header.frame_id = FRAME_ID
-    m.seq = seq
-    x_c, x_r, v_c, v_r = float(seg.x_c[i]), float(seg.x_r[i]), float(seg.v_c[i]), float(seg.v_r[i])
-    m.x_c, m.v_c, m.x_r, m.v_r = x_c, v_c, x_r, v_r
-    m.x_m, m.v_m = float(seg.x_m[i]), float(seg.v_m[i])
-    m.f_e, m.f_i, m.f_b, m.f_f = float(seg.f_e[i]), float(seg.f_i[i]), float(seg.f_b[i]), float(seg.f_f[i])
-    m.amplitude, m.frequency, m.phase = float(seg.amplitude[i]), float(seg.frequency[i]), float(seg.phase[i])
-    m.mode = int(seg.mode[i])
-    m.fold_contact = bool(seg.fold_contact[i])
-    return m
+STATE_FIELDS = ("x_c", "v_c", "x_r", "v_r", "x_m", "v_m", "f_e", "f_i", "f_b", "f_f", "amplitude",
+                "frequency", "phase")
+
+
+class StateWriter:
+    """Per-sample CapsuleState messages of one chunk. One message object is refilled for each
+    sample (publish() serializes at once), from plain Python lists taken once per chunk:
+    building a message from numpy scalars costs ~30 times more."""
+
+    def __init__(self) -> None:
+        self.msg = CapsuleState()
+        self.msg.header.frame_id = FRAME_ID
+        self.cols: dict[str, list] = {}
+
+    def load(self, seg, idx: np.ndarray) -> None:
+        self.cols = {f: getattr(seg, f)[idx].tolist() for f in (*STATE_FIELDS, "t")}
+        self.cols["mode"] = seg.mode[idx].tolist()
+        self.cols["fold_contact"] = seg.fold_contact[idx].tolist()
+
+    def fill(self, k: int, seq: int) -> CapsuleState:
+        m, c = self.msg, self.cols
+        ns = int(round(c["t"][k] * 1e9))
+        m.header.stamp.sec, m.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        m.seq = seq
+        for f in STATE_FIELDS:
+            setattr(m, f, c[f][k])
+        m.mode = c["mode"][k]
+        m.fold_contact = c["fold_contact"][k]
+        return m
 
 
 def events_msg(chunk: Chunk) -> HybridEventArray:
@@ -93,15 +109,19 @@ def events_msg(chunk: Chunk) -> HybridEventArray:
     m.header.stamp = stamp(chunk.t1)
     m.header.frame_id = FRAME_ID
     m.batch_seq = chunk.batch_seq
+    ev = chunk.seg.events
+    cols = {n: ev[n].tolist() for n in ev.dtype.names}
     out = []
-    for k, ev in enumerate(chunk.seg.events):
+    for k in range(len(ev)):
         e = HybridEvent()
-        e.header.stamp = stamp(float(ev["t"]))
+        t = cols["t"][k]
+        ns = int(round(t * 1e9))
+        e.header.stamp.sec, e.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
         e.header.frame_id = FRAME_ID
         e.seq = chunk.first_event_seq + k
-        e.kind = int(ev["kind"])
-        e.t, e.x_c, e.v_c, e.x_r, e.v_r = (float(ev[n]) for n in ("t", "x_c", "v_c", "x_r", "v_r"))
-        e.mode_before, e.mode_after = int(ev["mode_before"]), int(ev["mode_after"])
+        e.kind = cols["kind"][k]
+        e.t, e.x_c, e.v_c, e.x_r, e.v_r = t, cols["x_c"][k], cols["v_c"][k], cols["x_r"][k], cols["v_r"][k]
+        e.mode_before, e.mode_after = cols["mode_before"][k], cols["mode_after"][k]
         out.append(e)
     m.events = out
     return m
@@ -158,6 +178,7 @@ class SimNode(Node):
         self.batch_pub = self.create_publisher(CapsuleStateBatch, "capsule/state_batch", LOSSLESS_QOS)
         self.events_pub = self.create_publisher(HybridEventArray, "capsule/events", LOSSLESS_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self.writer = StateWriter()
         self.coil = CoilEndpoint(self)
         self.create_service(SetBool, "sim/pause", self._on_pause)
         self.create_service(StepSimulation, "sim/step", self._on_step)
@@ -172,6 +193,8 @@ class SimNode(Node):
         self._requests: list[_Request] = []
         self.coil.on_request = self._notify
         self.counts = {"state": 0, "batch": 0, "events": 0, "clock": 0, "late": 0}
+        self.timing = {k: 0.0 for k in ("integrate", "build_batch", "publish_batch", "wait_client")}
+        self.t_start = time.perf_counter()
         self._anchor: tuple[float, float] | None = None  # (wall, model) of the real-time schedule
         self._next_status = 0.0
         self._ahead: Chunk | None = None  # integrated, not yet published
@@ -246,7 +269,9 @@ class SimNode(Node):
         n = self.config["required_subscribers"]
         if n <= 0:
             return True
-        pubs = (self.state_pub, self.batch_pub, self.events_pub)
+        by_topic = {"capsule/state": self.state_pub, "capsule/state_batch": self.batch_pub,
+                    "capsule/events": self.events_pub}
+        pubs = [by_topic[t.lstrip("/")] for t in self.config["required_topics"]]
         timeout = self.config["subscriber_timeout"]
         log(f"waiting for {n} subscriber(s) on " + ", ".join(p.topic_name for p in pubs))
         start = time.monotonic()
@@ -305,11 +330,15 @@ class SimNode(Node):
         lead, patience = self.config["fast_max_lead"], self.config["fast_lead_timeout"]
         if not self.fast or lead <= 0.0:
             return
+        # the client cannot have seen more than the chunk before the one being published
+        lead += 2 * self.config["chunk"]
         c = self.coil
+        t0 = time.perf_counter()
         with self._wake:
             while (self.runner.t - c.client_time > lead and time.monotonic() - c.client_wall < patience
                    and not self.stop_requested.is_set() and not self._requests):
                 self._wake.wait(0.01)
+        self.timing["wait_client"] += time.perf_counter() - t0
 
     def _compute(self, limit: float = 0.0, wait: bool = True) -> Chunk:
         if wait:
@@ -318,7 +347,10 @@ class SimNode(Node):
         duration = self.config["duration"]
         if duration and (not limit or duration < limit):
             limit = duration
-        return self.runner.step(self.runner.next_boundary(limit))
+        t0 = time.perf_counter()
+        chunk = self.runner.step(self.runner.next_boundary(limit))
+        self.timing["integrate"] += time.perf_counter() - t0
+        return chunk
 
     def _handle_requests(self) -> None:
         if self.coil.apply_pending(self.runner.driver):
@@ -374,27 +406,34 @@ class SimNode(Node):
     # --- publishing one chunk --------------------------------------------------------------------
     def _play(self, chunk: Chunk, midway: Callable[[], None] | None, paced: bool | None = None) -> None:
         """Publish the chunk's messages in model-time order; call `midway` halfway through
-        (the next chunk is integrated there, away from the batch at the chunk's end)."""
+        (the next chunk is integrated there, away from the batch at the chunk's end).
+        Lossless topics nobody subscribes to are not built (no one could receive them)."""
         seg = chunk.seg
         c = self.config
         paced = (not self.fast) if paced is None else paced
         seq = seg.seq
         se, ce = c.state_every, c.clock_every
-        idx_state = np.nonzero(seq % se == 0)[0] if se else np.empty(0, dtype=np.int64)
-        idx_clock = set(np.nonzero(seq % ce == 0)[0].tolist())
-        idx = sorted(set(idx_state.tolist()) | idx_clock)
-        state_set = set(idx_state.tolist())
+        want_state = se and self.state_pub.get_subscription_count() > 0
+        idx_state = np.nonzero(seq % se == 0)[0] if want_state else np.empty(0, dtype=np.int64)
+        idx_clock = np.nonzero(seq % ce == 0)[0]
+        idx = np.union1d(idx_state, idx_clock).tolist()
+        is_state = np.isin(idx, idx_state).tolist()
+        is_clock = np.isin(idx, idx_clock).tolist()
+        times = seg.t[idx].tolist()
+        seqs = seq[idx].tolist()
+        self.writer.load(seg, np.asarray(idx, dtype=np.int64))
         mid = len(idx) // 2
-        for n, i in enumerate(idx):
-            t = float(seg.t[i])
+        clk = Clock()
+        for n in range(len(idx)):
+            t = times[n]
             if paced:
                 self._pace(t)
-            if i in state_set:
-                self.state_pub.publish(state_msg(seg, i, int(seq[i]) // se))
+            if is_state[n]:
+                self.state_pub.publish(self.writer.fill(n, seqs[n] // se))
                 self.counts["state"] += 1
-            if i in idx_clock:
-                clk = Clock()
-                clk.clock = stamp(t)
+            if is_clock[n]:
+                ns = int(round(t * 1e9))
+                clk.clock.sec, clk.clock.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
                 self.clock_pub.publish(clk)
                 self.counts["clock"] += 1
             if midway is not None and n == mid:
@@ -404,10 +443,17 @@ class SimNode(Node):
             self._pace(chunk.t1)
         if midway is not None:
             midway()
-        self.batch_pub.publish(batch_msg(chunk, self.dt))
-        self.events_pub.publish(events_msg(chunk))
-        self.counts["batch"] += 1
-        self.counts["events"] += len(seg.events)
+        t0 = time.perf_counter()
+        if self.batch_pub.get_subscription_count():
+            msg = batch_msg(chunk, self.dt)
+            t1 = time.perf_counter()
+            self.batch_pub.publish(msg)
+            self.timing["publish_batch"] += time.perf_counter() - t1
+            self.timing["build_batch"] += t1 - t0
+            self.counts["batch"] += 1
+        if self.events_pub.get_subscription_count():
+            self.events_pub.publish(events_msg(chunk))
+            self.counts["events"] += len(seg.events)
         if chunk.t1 >= self._next_status:
             self.coil.publish_status(self.runner.driver, chunk.t1)
             self._next_status = chunk.t1 + 1.0 / c["status_rate"] - 1e-12
@@ -435,6 +481,8 @@ class SimNode(Node):
                     log(f"{pub.topic_name}: subscribers did not acknowledge everything within {timeout:g} s")
         log(f"stopped at t = {self.runner.t:.6f} s model time: {c['state']} state, {c['batch']} batches, "
             f"{c['events']} events, {c['clock']} clock; real-time schedule restarted {c['late']} time(s)")
+        wall = time.perf_counter() - self.t_start
+        log(f"wall {wall:.3f} s: " + ", ".join(f"{k} {v:.3f} s" for k, v in self.timing.items()))
 
 
 def main(argv: list[str] | None = None) -> int:

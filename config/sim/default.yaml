@@ -1,15 +1,19 @@
 # Simulator parameters: every parameter with its default (paper Table 1 for capsule.*).
 # ROS parameter YAML: ./capsule sim --params config/sim/default.yaml, or
 # python -m capsule_sim.sim_node --ros-args --params-file config/sim/default.yaml
-# Ranges are enforced at start-up; a value outside them stops the node with a message.
+# Ranges are enforced at start-up; a value outside them stops the node with a message
+# naming the parameter, the value and the range. Later files override earlier ones.
 capsule_sim:
   ros__parameters:
     # --- run
     real_time_factor: 1.0                   # model seconds per wall second in real-time mode; [0.001, 1000]
     fast: false                             # true: as fast as the lossless subscribers allow (no pacing)
     duration: 0.0                           # model time to run, then exit cleanly; 0: until stopped; [0, 1e+07] s
+    fast_max_lead: 0.1                      # fast mode: stay within this model time of the newest /coil/command stamp while a client commands on sim time; 0: off; [0, 3600] s
+    fast_lead_timeout: 1.0                  # fast mode: stop waiting for a commanding client whose command stamps have not advanced for this wall time; [0, 3600] s
     start_paused: false                     # start paused (use /sim/step or /sim/pause false)
     required_subscribers: 0                 # wait until every lossless topic has this many subscribers; [0, 1000]
+    required_topics: ["capsule/state", "capsule/state_batch", "capsule/events"]  # the lossless topics required_subscribers applies to
     subscriber_timeout: 0.0                 # give up waiting for subscribers after this wall time; 0: never; [0, 3600] s
     chunk: 0.01                             # model time integrated per step (one state batch per chunk); [0.0001, 1] s
     sample_period: 0.0001                   # integrator output sample spacing (>= 10 kHz); [1e-06, 0.0001] s
@@ -21,7 +25,7 @@ capsule_sim:
     v_c0: 0.0                               # initial capsule velocity; [-10, 10] m/s
     x_r0: 0.0                               # initial relative displacement x_m - x_c; [-0.05, 0.05] m
     v_r0: 0.0                               # initial relative velocity; [-10, 10] m/s
-    rtol: 1.0e-10                            # integrator relative tolerance; [1e-14, 0.001]
+    rtol: 1.0e-10                           # integrator relative tolerance; [1e-14, 0.001]
     max_step: 0.002                         # integrator maximum step; (0, 1] s
     fold: "none"                            # fold preset: none, case1, case2, case3, case4, case5, paper-fig2, preset@x_b (moved), or a YAML file
     folds: [""]                             # more folds of a train: entries like 'case3@0.05' or 'x_b=0.05,h=1.6e-3,w=1.665e-3,E=25e3'
