@@ -161,10 +161,10 @@ def test_sigkilled_recorder_leaves_every_completed_chunk_recoverable(ros_procs, 
     assert c == {"/capsule/state": len(seq), "/capsule/state_batch": n_batch}
 
 
-def _record_original(ros_procs, tmp_path) -> Path:
+def _record_original(ros_procs, tmp_path, *realtime: str) -> Path:
     bag = tmp_path / "orig"
-    rec = start_recorder(ros_procs, bag)
-    run_producer(ros_procs, "--duration", "1.5", "--decimate", "50")
+    rec = start_recorder(ros_procs, bag, *realtime)
+    run_producer(ros_procs, "--duration", "1.5", "--decimate", "50", *realtime)
     assert rec.stop() == 0
     return bag
 
@@ -177,10 +177,11 @@ def _timeline(bag: Path):
 
 def test_replay_rerecorded_is_the_same_messages_in_the_same_order_within_1ms(
         ros_procs, tmp_path):
-    orig = _record_original(ros_procs, tmp_path)
-    again = tmp_path / "again"
     # --realtime (SCHED_FIFO, when permitted): on a 2-core machine that other processes keep
-    # busy, ordinary wake-ups come milliseconds late; the tolerance is about the player.
+    # busy, ordinary wake-ups come milliseconds late. For the original too: a producer that
+    # stalls, then catches up, leaves bursts denser than any Python publisher can replay.
+    orig = _record_original(ros_procs, tmp_path, "--realtime")
+    again = tmp_path / "again"
     rec = start_recorder(ros_procs, again, "--realtime")
     play = ros_procs.start_python([CLI, "play", str(orig), "--wait-for-subscribers", "30",
                                    "--realtime"], name="player")
@@ -283,3 +284,28 @@ def test_play_of_damaged_or_foreign_files_fails_clearly_and_plays_what_is_readab
         assert p.wait(timeout=60) == 2, p.output()
         assert f"{path}" in p.output() and why in p.output()
         assert "Traceback" not in p.output()
+
+
+def test_play_options_topics_remap_start_offset_clock(ros_procs, tmp_path):
+    orig = _record_original(ros_procs, tmp_path)
+    src = load(orig)
+    state = src["/capsule/state"]
+    start = src.start_ns + 500_000_000                         # --start-offset 0.5
+    expected = state["seq"][state.log_time >= start]
+    again = tmp_path / "again"
+    rec = start_recorder(ros_procs, again, topics=[
+        "/replayed/state:capsule_msgs/msg/CapsuleState", "/clock", "/capsule/state_batch"])
+    play = ros_procs.start_python(
+        [CLI, "play", str(orig), "--topics", "/capsule/state", "--remap",
+         "/capsule/state:=/replayed/state", "--start-offset", "0.5", "--clock", "50",
+         "--rate", "2", "--wait-for-subscribers", "30"], name="player")
+    assert play.wait(timeout=120) == 0, play.output()
+    assert rec.stop() == 0
+    run = load(again)
+    assert set(run) == {"/replayed/state", "/clock"}          # only the chosen topic, renamed
+    np.testing.assert_array_equal(run["/replayed/state"]["seq"], expected)
+    c = run["/clock"]
+    clock_ns = c["clock.sec"].astype(np.int64) * 1_000_000_000 + c["clock.nanosec"]
+    assert c.count >= 2 and np.all(np.diff(clock_ns) > 0)
+    # /clock carries bag time: from the offset on, within the bag's time span
+    assert start <= clock_ns[0] and clock_ns[-1] <= src.end_ns + 100_000_000

@@ -11,6 +11,7 @@ microseconds. Services (node `capsule_player`):
 """
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 import threading
@@ -192,6 +193,20 @@ class Player:
         first = (self.contents.start or 0) + self.start_offset_ns
         queue = [(m.log_time - first, self.pubs[m.topic], m.data)
                  for m in BagReader(self.path).messages_by_time(want) if m.log_time >= first]
+        # A full collection can take milliseconds: none while playing (little is allocated).
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        try:
+            self._play(queue)
+        finally:
+            gc.enable()
+            gc.unfreeze()
+        for p in self.pubs.values():
+            p.wait_for_all_acked(Duration(seconds=5))
+
+    def _play(self, queue: list) -> None:
+        first = (self.contents.start or 0) + self.start_offset_ns
         while not self.stop.is_set():
             self.clock.reset(0)
             period = 1.0 / self.clock_hz if self.clock_hz else None
@@ -215,8 +230,6 @@ class Player:
                 self.published += 1
             if not self.loop or not queue:
                 break
-        for p in self.pubs.values():
-            p.wait_for_all_acked(Duration(seconds=5))
 
 
 def play_main(args) -> int:

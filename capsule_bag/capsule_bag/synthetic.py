@@ -163,7 +163,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--wait-subs", type=int, default=1,
                    help="subscribers each topic needs before publishing starts")
     p.add_argument("--wait-timeout", type=float, default=30.0)
+    p.add_argument("--realtime", action="store_true",
+                   help="SCHED_FIFO (if permitted): publish on time on a loaded machine")
     a = p.parse_args(argv)
+    if a.realtime:
+        from .recorder import realtime_scheduling
+        why = realtime_scheduling(10)
+        if why:
+            print(f"synthetic: --realtime not applied ({why})", file=sys.stderr)
 
     import rclpy
     from rclpy.duration import Duration
