@@ -86,7 +86,7 @@ def run(params: dict, probe_args: list[str], until: float, env: dict, tmp: Path)
 
 
 def realtime(args, env, tmp) -> None:
-    d, _ = run({"fold": args.fold, "real_time_factor": 1.0, "required_topics": '["capsule/state"]',
+    d, sim_out = run({"fold": args.fold, "real_time_factor": 1.0, "required_topics": '["capsule/state"]',
                 "chunk": args.chunk}, ["--topics", "state"], args.rt_seconds, env, tmp)
     seq, stamp, wall = d["state_seq"], d["state_stamp"] * 1e-9, d["state_wall"]
     lost = int(seq[-1] - seq[0] + 1 - len(seq)) + int(seq[0])
@@ -100,12 +100,13 @@ def realtime(args, env, tmp) -> None:
     print(f"  state period          p50 {np.percentile(period, 50) * 1e3:.3f} ms")
     print(f"  period jitter |T-1ms| p50 {np.percentile(jitter, 50) * 1e3:.3f} ms, p99 "
           f"{np.percentile(jitter, 99) * 1e3:.3f} ms, max {jitter.max() * 1e3:.3f} ms   (goal p99 < 1 ms)")
+    print("  sender side: " + [l for l in sim_out.splitlines() if "lateness" in l][-1].split(": ", 1)[1])
 
 
 def baseline(args) -> float:
     from capsule_sim.sim_config import build_config
     from capsule_sim.sim_runner import SimRunner
-    r = SimRunner(build_config({"fold": args.fold, "chunk": args.fast_chunk}))
+    r = SimRunner(build_config({"fold": args.fold, "fast": True, "fast_chunk": args.fast_chunk}))
     r.warm_up()
     t0 = time.perf_counter()
     while r.t < min(args.fast_seconds, 5.0):
@@ -116,7 +117,7 @@ def baseline(args) -> float:
 
 def fast(args, env, tmp) -> None:
     d, sim_out = run({"fold": args.fold, "fast": "true", "required_topics": '["capsule/state_batch"]',
-                      "chunk": args.fast_chunk}, ["--topics", "batch"], args.fast_seconds, env, tmp)
+                      "fast_chunk": args.fast_chunk}, ["--topics", "batch"], args.fast_seconds, env, tmp)
     bseq, first, n = d["batches_batch_seq"], d["batches_first_seq"], d["batches_len"]
     lost_batches = int(bseq[-1] + 1 - len(bseq))
     expected = np.concatenate([[0], np.cumsum(n)[:-1]])
@@ -129,7 +130,7 @@ def fast(args, env, tmp) -> None:
           f"RELIABLE KEEP_ALL batch subscriber:")
     print(f"  model time / wall time  {ratio:.1f}x   (goal >= 20x)")
     print(f"  loop alone (no ROS)     {base:.1f}x   -> ROS side costs {100 * (1 - ratio / base):.0f}% of it")
-    print("  " + [l for l in sim_out.splitlines() if "wall" in l][-1])
+    print("  " + [l for l in sim_out.splitlines() if "since start-up" in l][-1])
     print(f"  received {len(bseq)} batches, {int(n.sum())} samples; lost batches {lost_batches}, "
           f"lost samples {lost_samples}, seq gaps {gaps}")
 
@@ -141,7 +142,7 @@ def main() -> int:
     ap.add_argument("--fast-seconds", type=float, default=30.0)
     ap.add_argument("--fold", default="case3")
     ap.add_argument("--chunk", type=float, default=0.01, help="chunk in real-time mode [s]")
-    ap.add_argument("--fast-chunk", type=float, default=0.01, help="chunk in fast mode [s]")
+    ap.add_argument("--fast-chunk", type=float, default=0.05, help="chunk in fast mode [s] (fast_chunk)")
     ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "61")))
     ap.add_argument("--skip-rt", action="store_true")
     ap.add_argument("--skip-fast", action="store_true")

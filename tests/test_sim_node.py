@@ -415,3 +415,10 @@ def test_sigint_mid_run_finishes_the_chunk_and_drains(ros_procs, tmp_path):
     assert len(d["batch_t"]) == round(t_end / 1e-4) + 1  # every sample up to the stop
     assert np.array_equal(d["state_seq"], np.arange(round(t_end * 1000) + 1))  # and every state
     assert len(d["events_batch_seq"]) == n_batches
+
+
+def test_default_param_file_lists_every_parameter_with_its_default():
+    from capsule_sim.model.presets import repo_root
+    from capsule_sim.sim_config import defaults_yaml
+    assert (repo_root() / "config" / "sim" / "default.yaml").read_text() == defaults_yaml(), \
+        "regenerate: python -m capsule_sim.sim_config > config/sim/default.yaml"

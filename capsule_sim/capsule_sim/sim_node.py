@@ -27,6 +27,7 @@ from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, HybridEvent, Hybri
 from capsule_msgs.srv import ResetSimulation, StepSimulation
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -192,9 +193,11 @@ class SimNode(Node):
         self._wake = threading.Condition()
         self._requests: list[_Request] = []
         self.coil.on_request = self._notify
-        self.counts = {"state": 0, "batch": 0, "events": 0, "clock": 0, "late": 0}
+        self.counts = {"state": 0, "batch": 0, "events": 0, "clock": 0, "late": 0, "blocked": 0, "dropped": 0}
         self.timing = {k: 0.0 for k in ("integrate", "build_batch", "publish_batch", "wait_client")}
         self.t_start = time.perf_counter()
+        # real-time mode: histogram of publish time - deadline, 10 us bins up to 100 ms
+        self.lateness = np.zeros(10001, dtype=np.int64)
         self._anchor: tuple[float, float] | None = None  # (wall, model) of the real-time schedule
         self._next_status = 0.0
         self._ahead: Chunk | None = None  # integrated, not yet published
@@ -256,7 +259,7 @@ class SimNode(Node):
                 return
             mode = "fast" if self.fast else f"real-time x{self.rtf:g}"
             log(f"running ({mode}, {len(self.config.folds)} fold(s), coil driver {self.runner.driver.name}, "
-                f"state {self.config['state_rate']:g} Hz, batch every {self.config['chunk'] * 1e3:g} ms)")
+                f"state {self.config['state_rate']:g} Hz, batch every {self.config.chunk * 1e3:g} ms)")
             self._loop()
         except Exception as exc:  # the node must not hang with a dead simulation thread
             log(f"simulation stopped by an error: {exc!r}")
@@ -331,7 +334,7 @@ class SimNode(Node):
         if not self.fast or lead <= 0.0:
             return
         # the client cannot have seen more than the chunk before the one being published
-        lead += 2 * self.config["chunk"]
+        lead += 2 * self.config.chunk
         c = self.coil
         t0 = time.perf_counter()
         with self._wake:
@@ -429,7 +432,7 @@ class SimNode(Node):
             if paced:
                 self._pace(t)
             if is_state[n]:
-                self.state_pub.publish(self.writer.fill(n, seqs[n] // se))
+                self._publish(self.state_pub, self.writer.fill(n, seqs[n] // se))
                 self.counts["state"] += 1
             if is_clock[n]:
                 ns = int(round(t * 1e9))
@@ -447,16 +450,30 @@ class SimNode(Node):
         if self.batch_pub.get_subscription_count():
             msg = batch_msg(chunk, self.dt)
             t1 = time.perf_counter()
-            self.batch_pub.publish(msg)
+            self._publish(self.batch_pub, msg)
             self.timing["publish_batch"] += time.perf_counter() - t1
             self.timing["build_batch"] += t1 - t0
             self.counts["batch"] += 1
         if self.events_pub.get_subscription_count():
-            self.events_pub.publish(events_msg(chunk))
+            self._publish(self.events_pub, events_msg(chunk))
             self.counts["events"] += len(seg.events)
         if chunk.t1 >= self._next_status:
             self.coil.publish_status(self.runner.driver, chunk.t1)
             self._next_status = chunk.t1 + 1.0 / c["status_rate"] - 1e-12
+
+    def _publish(self, pub, msg) -> None:
+        """Publish on a RELIABLE KEEP_ALL topic. When a subscriber is behind and the history is
+        full for Fast DDS's max_blocking_time, rcl reports an error and the sample was not
+        taken: that is back-pressure, so wait and offer it again (a second Ctrl-C gives up)."""
+        while True:
+            try:
+                pub.publish(msg)
+                return
+            except RCLError:
+                self.counts["blocked"] += 1
+                if self.stop_requested.is_set() and not self.drain:
+                    self.counts["dropped"] += 1
+                    return
 
     def _pace(self, t: float) -> None:
         now = time.monotonic()
@@ -468,7 +485,9 @@ class SimNode(Node):
         delay = deadline - now
         if delay > 0:
             time.sleep(delay)
-        elif delay < -LATE_REANCHOR:
+            now = time.monotonic()
+        self.lateness[min(max(int((now - deadline) * 1e5), 0), 10000)] += 1
+        if delay < -LATE_REANCHOR:
             self.counts["late"] += 1
             self._anchor = (now, t)
 
@@ -480,9 +499,17 @@ class SimNode(Node):
                 if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=timeout)):
                     log(f"{pub.topic_name}: subscribers did not acknowledge everything within {timeout:g} s")
         log(f"stopped at t = {self.runner.t:.6f} s model time: {c['state']} state, {c['batch']} batches, "
-            f"{c['events']} events, {c['clock']} clock; real-time schedule restarted {c['late']} time(s)")
+            f"{c['events']} events, {c['clock']} clock; real-time schedule restarted {c['late']} time(s); "
+            f"publish blocked {c['blocked']} time(s), dropped {c['dropped']} (only on a forced stop)")
+        n = int(self.lateness.sum())
+        if n:
+            cum = np.cumsum(self.lateness)
+            p50, p99 = (int(np.searchsorted(cum, q * n)) * 0.01 for q in (0.5, 0.99))
+            worst = int(np.nonzero(self.lateness)[0][-1]) * 0.01
+            log(f"real-time schedule: lateness p50 {p50:.2f} ms, p99 {p99:.2f} ms, max {worst:.2f} ms"
+                f"{'+' if worst >= 100 else ''} over {n} deadlines")
         wall = time.perf_counter() - self.t_start
-        log(f"wall {wall:.3f} s: " + ", ".join(f"{k} {v:.3f} s" for k, v in self.timing.items()))
+        log(f"since start-up {wall:.3f} s wall: " + ", ".join(f"{k} {v:.3f} s" for k, v in self.timing.items()))
 
 
 def main(argv: list[str] | None = None) -> int:

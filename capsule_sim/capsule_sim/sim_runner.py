@@ -74,7 +74,7 @@ class SimRunner:
         """End of the next chunk: the next multiple of `chunk` (so chunks do not drift with
         float rounding), or `limit` (> 0) if that comes first."""
         t = self.state.t
-        chunk = self.config["chunk"]
+        chunk = self.config.chunk
         k = math.floor(t / chunk + 1e-9) + 1
         t1 = k * chunk
         if t1 - t < 1e-9 * chunk:
