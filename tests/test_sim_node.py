@@ -382,6 +382,14 @@ def test_step_pause_resume_and_reset_services(ros_procs, ros_client):
     assert r.success, r.message
     bad = call(ros_client, ResetSimulation, "sim/reset", ResetSimulation.Request(fold="case9"))
     assert not bad.success and "case9" in bad.message
+    # the coil driver's lifecycle over /coil/transition, served while paused
+    from capsule_msgs.srv import DriverTransition as DT
+    r = call(ros_client, DT, "coil/transition", DT.Request(transition=DT.Request.CONFIGURE))
+    assert not r.success and r.state == DriverState.ACTIVE and "only from unconfigured" in r.message
+    r = call(ros_client, DT, "coil/transition", DT.Request(transition=DT.Request.DEACTIVATE))
+    assert r.success and r.state == DriverState.INACTIVE
+    r = call(ros_client, DT, "coil/transition", DT.Request(transition=DT.Request.ACTIVATE))
+    assert r.success and r.state == DriverState.ACTIVE
     got.clear()
     assert call(ros_client, StepSimulation, "sim/step", StepSimulation.Request(duration=0.02)).model_time == \
         pytest.approx(0.02, abs=1e-12)
