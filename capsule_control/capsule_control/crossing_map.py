@@ -1,0 +1,110 @@
+"""The crossing map as data: what the controller reads (no model import here).
+
+A map file (YAML, written by `./capsule crossing-map`, see mapgen.py) holds
+- `flat`: robust flat-substrate speeds over an (A, f) grid: for every grid point the lowest
+  and highest V_avg over the friction coefficients and initial states tried (the cruise is
+  the point whose lowest speed is best, the back-off the one whose highest speed is most
+  negative);
+- `crossing`: crossing excitations, each evaluated in closed loop (this controller, the coil
+  driver and the model) from the states the capsule is in when it stalls at each fold case:
+  success rate, attempts and crossing time per case. The controller tries them best first.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+@dataclass(frozen=True)
+class FlatPoint:
+    amplitude: float      # [N]
+    frequency: float      # [Hz]
+    v_min: float          # lowest V_avg over the variants tried [m/s]
+    v_max: float          # highest [m/s]
+
+
+@dataclass(frozen=True)
+class CrossingEntry:
+    amplitude: float              # kick amplitude A [N]
+    frequency: float              # kick frequency f [Hz]
+    success: float                # fraction of (case, stall state) runs crossed, worst case
+    mean_time: float              # mean crossing time from engagement over successes [s]
+    per_case: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def key(self) -> tuple[float, float]:
+        return (self.amplitude, self.frequency)
+
+
+@dataclass
+class CrossingMap:
+    flat: list[FlatPoint]
+    crossing: list[CrossingEntry]
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    # --- choices ---------------------------------------------------------------------
+    def cruise(self, a_max: float, f_min: float, f_max: float) -> FlatPoint | None:
+        """Best robust forward speed with A <= a_max and f in the band."""
+        ok = [p for p in self.flat if p.amplitude <= a_max + 1e-12 and f_min <= p.frequency <= f_max
+              and p.v_min > 0]
+        return max(ok, key=lambda p: (p.v_min, -p.amplitude)) if ok else None
+
+    def back_off(self, a_max: float, f_min: float, f_max: float) -> FlatPoint | None:
+        """Most robust backward motion with A <= a_max and f in the band."""
+        ok = [p for p in self.flat if p.amplitude <= a_max + 1e-12 and f_min <= p.frequency <= f_max
+              and p.v_max < 0]
+        return min(ok, key=lambda p: (p.v_max, p.amplitude)) if ok else None
+
+    def candidates(self, a_max: float, f_min: float, f_max: float) -> list[CrossingEntry]:
+        """Crossing entries usable within the limits, best first (success, then time, then
+        lower amplitude)."""
+        ok = [e for e in self.crossing if e.amplitude <= a_max + 1e-12 and f_min <= e.frequency <= f_max
+              and e.success > 0]
+        return sorted(ok, key=lambda e: (-e.success, e.mean_time, e.amplitude))
+
+    # --- files -----------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "meta": self.meta,
+            "flat": [[p.amplitude, p.frequency, p.v_min, p.v_max] for p in self.flat],
+            "crossing": [{"amplitude": e.amplitude, "frequency": e.frequency, "success": e.success,
+                          "mean_time": e.mean_time, "per_case": e.per_case} for e in self.crossing],
+        }
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> "CrossingMap":
+        flat = [FlatPoint(*map(float, row)) for row in d.get("flat", [])]
+        crossing = [CrossingEntry(float(e["amplitude"]), float(e["frequency"]), float(e["success"]),
+                                  float(e["mean_time"]), dict(e.get("per_case", {})))
+                    for e in d.get("crossing", [])]
+        return CrossingMap(flat, crossing, dict(d.get("meta", {})))
+
+    def save(self, path: str | Path, header: str = "") -> None:
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_suffix(p.suffix + ".tmp")
+        with open(tmp, "w") as fh:
+            if header:
+                fh.write("".join(f"# {line}\n" for line in header.splitlines()))
+            yaml.safe_dump(self.to_dict(), fh, sort_keys=False, default_flow_style=None, width=110)
+        tmp.replace(p)
+
+    @staticmethod
+    def load(path: str | Path) -> "CrossingMap":
+        p = Path(path)
+        try:
+            data = yaml.safe_load(p.read_text())
+        except OSError as exc:
+            raise ValueError(f"cannot read crossing map {p}: {exc.strerror}") from None
+        except yaml.YAMLError as exc:
+            raise ValueError(f"crossing map {p} is not valid YAML: {exc}") from None
+        if not isinstance(data, dict) or "flat" not in data or "crossing" not in data:
+            raise ValueError(f"crossing map {p}: expected keys 'flat' and 'crossing' "
+                             f"(regenerate: ./capsule crossing-map)")
+        try:
+            return CrossingMap.from_dict(data)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"crossing map {p}: malformed entry ({exc})") from None

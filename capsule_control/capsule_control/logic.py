@@ -1,0 +1,443 @@
+"""The fold-crossing controller as a pure state machine: measured capsule position and
+velocity and the coil driver's status in, excitation commands and a status out. No ROS.
+
+What it may use: x_c, v_c (localisation) with their time stamps, and the driver's status
+(limits, boost budget, applied A and f). It never sees a fold flag or fold parameters; a fold
+is inferred from progress stalling or reversing, and its position is where that happened.
+
+Phases (capsule_msgs/ControllerStatus.PHASE_*):
+- IDLE: no state yet, or the driver is not active.
+- CRUISE: the map's best robust flat-substrate excitation within the continuous limit.
+  After `warmup_time`, progress over the last `stall_window` below `stall_speed` * window
+  (stall or reversal) -> ENGAGED; the fold is believed at the furthest x_c of that window.
+- ENGAGED -> CROSSING at once: an attempt is a kick from the crossing map. A stalled capsule
+  at a fold is in a periodic orbit locked to the drive, and whether a kick crosses depends on
+  the drive phase at which it starts, which nobody measures. So an attempt is made
+  repeatable and its phase varied: 'prep' asks for A = 0 at the kick frequency (the driver
+  lowers A at its slew limit and takes the new f while A is zero), 'dwell' waits a fraction of
+  a kick period that changes from attempt to attempt (golden-ratio steps), 'kick' applies the
+  kick amplitude (boost above the continuous limit only while the driver's budget covers
+  the kick and `boost_reserve`) for `kick_time`. A failed attempt returns to cruise until the
+  capsule stalls again ('reset'); after `attempts_per_candidate` failures the next map entry is
+  tried, which is how a fold of an unknown, harder case is handled.
+- CROSSED: x_c passed the fold position by `clear_distance`: cruise again, shown for
+  `crossed_hold_time`, then CRUISE (the next fold is met the same way).
+- ABORTED: engaged for `give_up_time` without crossing: back off (the map's most robust
+  backward excitation) for `back_off_time`, then amplitude zero; the message says why.
+- STALE: the state stream stopped (decided by the node on a wall clock): no commands at all,
+  so the driver's watchdog takes the coil to zero; on new state the controller cruises again.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Any, Mapping
+
+from .crossing_map import CrossingEntry, CrossingMap
+from .params import validate
+
+GOLDEN = 0.6180339887498949
+
+
+class Phase(IntEnum):
+    """Values equal capsule_msgs/ControllerStatus.PHASE_*."""
+
+    IDLE = 0
+    CRUISE = 1
+    ENGAGED = 2
+    CROSSING = 3
+    CROSSED = 4
+    ABORTED = 5
+    STALE = 6
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+@dataclass(frozen=True)
+class DriverInfo:
+    """The part of capsule_msgs/CoilDriverStatus the controller uses."""
+
+    active: bool
+    continuous_amplitude_limit: float
+    peak_amplitude_limit: float
+    boost_budget: float
+    frequency_min: float
+    frequency_max: float
+    applied_amplitude: float
+    applied_frequency: float
+    state_label: str = "active"
+    fault_reason: str = ""
+
+
+@dataclass(frozen=True)
+class Command:
+    amplitude: float
+    frequency: float
+    ramp_time: float = 0.0
+
+
+@dataclass
+class Status:
+    """The fields of capsule_msgs/ControllerStatus."""
+
+    phase: Phase
+    x_c: float
+    v_avg: float
+    fold_position: float
+    folds_crossed: int
+    commanded_amplitude: float
+    commanded_frequency: float
+    time_in_phase: float
+    boost_time_used: float
+    message: str
+    stamp: float = 0.0
+
+    @property
+    def phase_label(self) -> str:
+        return self.phase.label
+
+
+@dataclass
+class ControllerConfig:
+    """Validated controller settings (see params.PARAMETERS for meanings and ranges)."""
+
+    values: dict[str, Any]
+
+    @staticmethod
+    def from_mapping(values: Mapping[str, Any] | None = None) -> "ControllerConfig":
+        return ControllerConfig(validate(values or {}))
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self.__dict__["values"][name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+
+@dataclass
+class CrossingEvent:
+    """One fold met: where, when engaged, when crossed (None: not), attempts, boost used."""
+
+    fold_position: float
+    t_engaged: float
+    t_crossed: float | None = None
+    attempts: int = 0
+    boost_time: float = 0.0
+    entries: list[tuple[float, float]] = field(default_factory=list)
+
+
+class FoldCrossingController:
+    def __init__(self, config: ControllerConfig, cmap: CrossingMap) -> None:
+        self.cfg = config
+        self.map = cmap
+        self.driver: DriverInfo | None = None
+        self.phase = Phase.IDLE
+        self.message = "waiting for state and an active coil driver"
+        self.t = math.nan
+        self.x_c = math.nan
+        self.v_c = math.nan
+        self.t_phase = math.nan
+        self.folds_crossed = 0
+        self.boost_time_used = 0.0
+        self.events: list[CrossingEvent] = []
+        self._hist: deque[tuple[float, float]] = deque()   # (t, x_c) over max(stall, v_avg) window
+        self._cmd: Command | None = None
+        self._target: Command | None = None
+        self._fold = math.nan
+        self._sub = ""            # crossing sub-step: prep | dwell | kick | reset
+        self._t_sub = math.nan
+        self._attempt = 0         # attempts at this fold
+        self._cand_i = 0
+        self._cand_fail = 0
+        self._entry: CrossingEntry | None = None
+        self._dwell = 0.0
+        self._t_engaged = math.nan
+        self._t_cruise = math.nan
+        self._t_stall_ref = math.nan
+        self._cruise: Command | None = None
+        self._backoff: Command | None = None
+
+    # --- limits --------------------------------------------------------------------------
+    def limits(self) -> tuple[float, float, float, float]:
+        """(continuous A, peak A, f_min, f_max): the controller's own, narrowed by the driver's."""
+        c = self.cfg
+        a, p, lo, hi = c.amplitude_limit, c.peak_amplitude_limit, c.frequency_min, c.frequency_max
+        d = self.driver
+        if d is not None:
+            a, p = min(a, d.continuous_amplitude_limit), min(p, d.peak_amplitude_limit)
+            lo, hi = max(lo, d.frequency_min), min(hi, d.frequency_max)
+        return a, max(a, p), lo, hi
+
+    def _choose_cruise(self) -> None:
+        a, _, lo, hi = self.limits()
+        c = self.cfg
+        if c.cruise_amplitude > 0:
+            self._cruise = Command(min(c.cruise_amplitude, a), min(max(c.cruise_frequency, lo), hi), c.ramp_time)
+        else:
+            clo, chi = max(lo, c.cruise_frequency_min), min(hi, c.cruise_frequency_max)
+            pt = self.map.cruise(a, clo, chi)
+            if pt is None:
+                raise ValueError(f"crossing map has no forward flat-substrate point within "
+                                 f"A <= {a:g} N, f in [{clo:g}, {chi:g}] Hz")
+            self._cruise = Command(pt.amplitude, pt.frequency, c.ramp_time)
+        bo = self.map.back_off(a, lo, hi)
+        self._backoff = Command(bo.amplitude, bo.frequency, c.ramp_time) if bo else Command(0.0, self._cruise.frequency)
+
+    @property
+    def cruise_command(self) -> Command:
+        if self._cruise is None:
+            self._choose_cruise()
+        assert self._cruise is not None
+        return self._cruise
+
+    # --- inputs --------------------------------------------------------------------------
+    def on_driver_status(self, info: DriverInfo) -> None:
+        old = self.limits()
+        self.driver = info
+        if self.limits() != old:
+            self._cruise = None  # re-choose within the new limits
+        if not info.active and self.phase not in (Phase.IDLE, Phase.STALE, Phase.ABORTED):
+            self._enter(Phase.IDLE, f"coil driver {info.state_label}"
+                        + (f": {info.fault_reason}" if info.fault_reason else ""))
+
+    def on_stale(self, reason: str) -> None:
+        """The node saw no state for stale_timeout: stop commanding and say so."""
+        if self.phase != Phase.STALE:
+            self._enter(Phase.STALE, reason)
+        self._cmd = None
+
+    def on_state(self, t: float, x_c: float, v_c: float) -> Command | None:
+        """Advance the state machine with one measurement; returns the command to apply now
+        (None: command nothing)."""
+        if not (math.isfinite(t) and math.isfinite(x_c) and math.isfinite(v_c)):
+            return self._cmd
+        if math.isfinite(self.t) and t < self.t:   # time went back: a simulator reset
+            self._hist.clear()
+            if self.phase not in (Phase.IDLE, Phase.STALE):
+                self._enter(Phase.IDLE, "time went backwards (reset): starting over")
+        dt = t - self.t if math.isfinite(self.t) and t >= self.t else 0.0
+        if self._cmd is not None and self.driver is not None and \
+                self._cmd.amplitude > self.driver.continuous_amplitude_limit + 1e-12:
+            self.boost_time_used += dt
+            if self.events:
+                self.events[-1].boost_time += dt
+        self.t, self.x_c, self.v_c = t, x_c, v_c
+        self._hist.append((t, x_c))
+        keep = max(self.cfg.stall_window, self.cfg.v_avg_window) + 0.05
+        while self._hist and self._hist[0][0] < t - keep:
+            self._hist.popleft()
+        if self.phase == Phase.STALE:
+            self._hist.clear()
+            self._hist.append((t, x_c))
+            self._enter(Phase.IDLE, "state stream back")
+        self._step()
+        return self._cmd
+
+    # --- outputs -------------------------------------------------------------------------
+    @property
+    def command(self) -> Command | None:
+        return self._cmd
+
+    def status(self) -> Status:
+        cmd = self._cmd
+        return Status(self.phase, self.x_c, self.v_avg(), self._fold if self.phase in (
+            Phase.ENGAGED, Phase.CROSSING, Phase.CROSSED, Phase.ABORTED) else math.nan,
+            self.folds_crossed, cmd.amplitude if cmd else 0.0, cmd.frequency if cmd else 0.0,
+            (self.t - self.t_phase) if math.isfinite(self.t_phase) else 0.0,
+            self.boost_time_used, self.message, self.t)
+
+    def v_avg(self) -> float:
+        return self._rate(self.cfg.v_avg_window)
+
+    # --- internals -----------------------------------------------------------------------
+    def _rate(self, window: float) -> float:
+        """Average velocity over the last `window` s of history (nan if too short)."""
+        if len(self._hist) < 2:
+            return math.nan
+        t1, x1 = self._hist[-1]
+        for t0, x0 in self._hist:
+            if t0 >= t1 - window - 1e-9:
+                break
+        return (x1 - x0) / (t1 - t0) if t1 > t0 else math.nan
+
+    def _progress(self, window: float) -> tuple[float, float] | None:
+        """(progress over the last window, furthest x_c in it); None if history is short."""
+        if not self._hist or self._hist[-1][0] - self._hist[0][0] < window - 1e-9:
+            return None
+        t1, x1 = self._hist[-1]
+        x0, xmax = None, -math.inf
+        for t0, x in self._hist:
+            if t0 >= t1 - window - 1e-9:
+                if x0 is None:
+                    x0 = x
+                xmax = max(xmax, x)
+        return (x1 - (x0 if x0 is not None else x1), xmax)
+
+    def _enter(self, phase: Phase, message: str) -> None:
+        self.phase, self.message, self.t_phase = phase, message, self.t
+
+    def _set(self, cmd: Command | None) -> None:
+        """Ask for `cmd`. A change of frequency goes through zero amplitude: the driver slews f
+        slowly (200 Hz/s by default) but takes a new f at once while A is zero, and sweeping
+        through the frequencies in between at full amplitude can throw the capsule backwards
+        (the flat-substrate speed changes sign many times below 35 Hz)."""
+        self._target = cmd
+        d = self.driver
+        if cmd is not None and d is not None and cmd.amplitude > 0 and \
+                abs(d.applied_frequency - cmd.frequency) > 0.5 and d.applied_amplitude > 0:
+            cmd = Command(0.0, cmd.frequency, cmd.ramp_time)
+        elif cmd is not None and d is not None and abs(d.applied_frequency - cmd.frequency) > 0.5 \
+                and self._cmd is not None and self._cmd.amplitude == 0.0 and cmd.amplitude > 0:
+            cmd = Command(0.0, cmd.frequency, cmd.ramp_time)   # still waiting for the new f
+        self._cmd = cmd
+
+    def _stalled(self, since: float) -> float | None:
+        """Furthest x_c of the window if progress stalled (and the window lies after `since`)."""
+        w = self.cfg.stall_window
+        if self.t - since < w:
+            return None
+        pr = self._progress(w)
+        if pr is None:
+            return None
+        dx, xmax = pr
+        return xmax if dx < self.cfg.stall_speed * w else None
+
+    def _step(self) -> None:
+        c = self.cfg
+        if self.phase == Phase.STALE:
+            self._cmd = None
+            return
+        if self.phase == Phase.IDLE:
+            if self.driver is None or not self.driver.active:
+                self._set(None)
+                return
+            self._start_cruise("cruising at the best robust flat-substrate excitation")
+            return
+        if self.phase in (Phase.CRUISE, Phase.CROSSED):
+            self._set(self.cruise_command)
+            if self.phase == Phase.CROSSED and self.t - self.t_phase >= c.crossed_hold_time:
+                self._enter(Phase.CRUISE, f"cruising after crossing fold {self.folds_crossed}")
+            xs = None if c.fixed_cruise else self._stalled(self._t_cruise + c.warmup_time)
+            if xs is not None:
+                self._engage(xs)
+            return
+        if self.phase in (Phase.ENGAGED, Phase.CROSSING):
+            self._crossing_step()
+            return
+        if self.phase == Phase.ABORTED:
+            if self.t - self.t_phase < c.back_off_time:
+                self._set(self._backoff)
+            else:
+                self._set(Command(0.0, self.cruise_command.frequency, c.ramp_time))
+
+    def _start_cruise(self, message: str) -> None:
+        self._t_cruise = self.t
+        self._enter(Phase.CRUISE, message)
+        self._set(self.cruise_command)
+
+    def _engage(self, x_stall: float) -> None:
+        self._fold = x_stall
+        self._t_engaged = self.t
+        self._attempt = 0
+        self._cand_i = 0
+        self._cand_fail = 0
+        self.events.append(CrossingEvent(x_stall, self.t))
+        self._enter(Phase.ENGAGED, f"progress stalled at x_c = {x_stall * 1e3:.2f} mm: fold ahead")
+        self._begin_attempt()
+
+    def _candidates(self) -> tuple[list[CrossingEntry], list[CrossingEntry]]:
+        a, p, lo, hi = self.limits()
+        return self.map.candidates(p, lo, hi), self.map.candidates(a, lo, hi)
+
+    def _boost_ok(self, amplitude: float) -> bool:
+        a, _, _, _ = self.limits()
+        if amplitude <= a + 1e-12:
+            return True
+        d = self.driver
+        budget = d.boost_budget if d is not None else 0.0
+        return budget >= self.cfg.kick_time + self.cfg.boost_reserve
+
+    def _begin_attempt(self) -> None:
+        boosted, plain = self._candidates()
+        order = boosted or plain
+        if not order:
+            self._abort("the crossing map has no entry within the driver's limits")
+            return
+        entry = order[min(self._cand_i, len(order) - 1)]
+        if not self._boost_ok(entry.amplitude):
+            usable = [e for e in plain]
+            if not usable:
+                self._abort("boost budget exhausted and no crossing entry within the continuous limit")
+                return
+            entry = usable[min(self._cand_i, len(usable) - 1)]
+        self._entry = entry
+        self._attempt += 1
+        ev = self.events[-1]
+        ev.attempts = self._attempt
+        ev.entries.append(entry.key)
+        # golden-ratio steps through the kick period: the phase at which the kick starts
+        self._dwell = self.cfg.settle_time + ((self._attempt - 1) * GOLDEN % 1.0) / entry.frequency
+        self._sub, self._t_sub = "prep", self.t
+        self._enter(Phase.CROSSING, f"attempt {self._attempt}: kick A = {entry.amplitude:.3f} N at "
+                    f"f = {entry.frequency:.1f} Hz (map success {entry.success:.0%})")
+        self._set(Command(0.0, entry.frequency, self.cfg.ramp_time))
+
+    def _abort(self, why: str) -> None:
+        ev = self.events[-1] if self.events else None
+        self._enter(Phase.ABORTED, f"gave up on the fold at x_c = {self._fold * 1e3:.2f} mm: {why}; "
+                    f"backing off" + (f" after {ev.attempts} attempts" if ev else ""))
+        self._set(self._backoff)
+
+    def _crossing_step(self) -> None:
+        c = self.cfg
+        e = self._entry
+        assert e is not None
+        if self.x_c >= self._fold + c.clear_distance:
+            self.folds_crossed += 1
+            self.events[-1].t_crossed = self.t
+            self._t_cruise = self.t
+            self._enter(Phase.CROSSED, f"fold {self.folds_crossed} at x_c = {self._fold * 1e3:.2f} mm "
+                        f"crossed {self.t - self._t_engaged:.2f} s after engagement "
+                        f"({self._attempt} attempt{'s' if self._attempt > 1 else ''})")
+            self._set(self.cruise_command)
+            return
+        if self.t - self._t_engaged >= c.give_up_time:
+            self._abort(f"not crossed within give_up_time = {c.give_up_time:g} s")
+            return
+        since = self.t - self._t_sub
+        if self._sub == "prep":
+            d = self.driver
+            at_zero = d is not None and d.applied_amplitude <= 1e-9 and abs(d.applied_frequency - e.frequency) < 1e-6
+            if at_zero or since >= c.prep_timeout:
+                self._sub, self._t_sub = "dwell", self.t
+            since = self.t - self._t_sub
+        if self._sub == "dwell":
+            if since >= self._dwell - 1e-9:
+                if not self._boost_ok(e.amplitude):   # budget went since the attempt began
+                    self._begin_attempt()
+                    return
+                self._sub, self._t_sub = "kick", self.t
+                self._set(Command(e.amplitude, e.frequency, c.ramp_time))
+            return
+        if self._sub == "kick":
+            if since >= c.kick_time:
+                self._sub, self._t_sub = "reset", self.t
+                self._t_stall_ref = self.t
+                self._set(self.cruise_command)
+                self.message = f"attempt {self._attempt} did not cross: cruising until stalled again"
+            return
+        if self._sub == "reset":
+            self._set(self.cruise_command)
+            stalled = self._stalled(self._t_stall_ref + c.warmup_time)
+            if stalled is not None or since >= c.reset_timeout:
+                if stalled is not None:   # the fold does not move: keep the furthest stall point
+                    self._fold = max(self._fold, stalled)
+                self._cand_fail += 1
+                if self._cand_fail >= c.attempts_per_candidate:
+                    self._cand_fail = 0
+                    self._cand_i += 1
+                self._begin_attempt()

@@ -1,0 +1,143 @@
+"""`./capsule crossing-map`: compute the controller's crossing map offline from the model.
+
+Two parts, both from the model (capsule_sim.model) and the simulator's own driver and loop
+(capsule_sim.sim_runner), on a local process pool:
+1. flat: V_avg on the flat substrate over an (A, f) grid, from three initial states and with
+   the friction coefficient at 0.8, 1.0 and 1.2 times Table 1's; each point keeps the lowest
+   and highest V_avg (the cruise is chosen robustly from these);
+2. crossing: every kick candidate (A, f) runs in the closed loop (this controller, that
+   candidate alone) from rest before each Table-2 fold case 2-5; the controller cruises,
+   stalls at the fold and kicks from the state it is actually in. Start offsets of the
+   controller (a chunk apart) give different stall phases. Success = every fold's far end
+   passed within the give-up time; per case the success rate, attempts, crossing time and
+   boost time are kept. The controller tries entries best first, so a fold of a case not in
+   the map gets the entry that crossed all known cases, then the others.
+
+Regenerate: ./capsule crossing-map            (about 5 min on 2 cores)
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from .crossing_map import CrossingEntry, CrossingMap, FlatPoint
+from .params import repo_root
+
+CASES = ("case2", "case3", "case4", "case5")
+FLAT_AMPLITUDES = np.round(np.arange(0.10, 0.2001, 0.01), 3)
+FLAT_FREQUENCIES = np.arange(10.0, 80.01, 2.0)
+KICK_AMPLITUDES = (0.18, 0.20, 0.22, 0.25)
+KICK_FREQUENCIES = (12.0, 14.0, 16.0, 18.0, 20.0, 22.0)
+MU_FACTORS = (0.8, 1.0, 1.2)
+START_OFFSETS = (0.0, 0.01, 0.02, 0.03)   # controller start delays [s]: different stall phases
+EVAL_DURATION = 7.0
+
+
+def _flat_point(job):
+    from capsule_sim.model import CapsuleParams, Model, classify, initial_state
+    from capsule_sim.model.dynamics import IntegrationError
+
+    A, f = job
+    inits = (dict(), dict(phase=math.pi), dict(x_r=0.8e-3, v_r=0.05, phase=math.pi / 2))
+    out = []
+    for k in MU_FACTORS:
+        p = dataclasses.replace(CapsuleParams(), mu=CapsuleParams().mu * k)
+        m = Model.build(params=p, fold=None)
+        for ini in inits:
+            try:
+                st = initial_state(m, dt_out=1e-3, **ini)
+                c = classify(m, A, f, transient=1.5, periods=int(max(30, f)), state=st)
+                out.append(c.v_avg)
+            except IntegrationError:
+                out.append(-math.inf)   # unusable: counts against the point either way
+    v = [x for x in out if math.isfinite(x)]
+    return FlatPoint(float(A), float(f), min(out) if v else -math.inf, max(out) if v else math.inf)
+
+
+def _kick_run(job):
+    from .closed_loop import run
+
+    cmap_dict, A, f, case, offset, sim = job
+    cmap = CrossingMap.from_dict(cmap_dict)
+    cmap.crossing = [CrossingEntry(A, f, 1.0, 0.0)]
+    try:
+        r = run(cmap, EVAL_DURATION, fold=case, sim=sim, until_past=0.005, start_at=offset,
+                controller={"attempts_per_candidate": 100, "give_up_time": EVAL_DURATION})
+    except Exception as exc:  # noqa: BLE001 - an integration failure counts as not crossed
+        return A, f, case, offset, None, 0, 0.0, repr(exc)
+    tc = r.crossing_times()[0]
+    ev = r.events[0] if r.events else None
+    t_eng = ev.t_engaged if ev else math.nan
+    return (A, f, case, offset, (tc - t_eng) if tc is not None and ev else None,
+            ev.attempts if ev else 0, r.boost_time, "")
+
+
+def compute(workers: int = 2, progress=print, sim: dict | None = None) -> CrossingMap:
+    t0 = time.monotonic()
+    jobs = [(A, f) for A in FLAT_AMPLITUDES for f in FLAT_FREQUENCIES]
+    with ProcessPoolExecutor(workers) as ex:
+        flat = list(ex.map(_flat_point, jobs, chunksize=4))
+    progress(f"flat: {len(flat)} points in {time.monotonic() - t0:.0f} s")
+    base = CrossingMap(flat, [], {})
+    jobs2 = [(base.to_dict(), A, f, c, off, sim or {}) for A in KICK_AMPLITUDES for f in KICK_FREQUENCIES
+             for c in CASES for off in START_OFFSETS]
+    with ProcessPoolExecutor(workers) as ex:
+        res = list(ex.map(_kick_run, jobs2, chunksize=2))
+    progress(f"crossing: {len(res)} closed-loop runs in {time.monotonic() - t0:.0f} s")
+    entries = []
+    for A in KICK_AMPLITUDES:
+        for f in KICK_FREQUENCIES:
+            per_case, rates, times = {}, [], []
+            for c in CASES:
+                rows = [r for r in res if r[0] == A and r[1] == f and r[2] == c]
+                ok = [r for r in rows if r[4] is not None]
+                rates.append(len(ok) / len(rows))
+                times += [r[4] for r in ok]
+                per_case[c] = {"success": round(len(ok) / len(rows), 3),
+                               "crossing_time": [None if r[4] is None else round(r[4], 3) for r in rows],
+                               "attempts": [r[5] for r in rows],
+                               "boost_time": [round(r[6], 3) for r in rows]}
+            entries.append(CrossingEntry(A, f, round(min(rates), 3),
+                                         round(float(np.mean(times)), 3) if times else math.inf, per_case))
+    entries.sort(key=lambda e: (-e.success, e.mean_time))
+    return CrossingMap(flat, entries, {})
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="./capsule crossing-map", description=__doc__.split("\n\n")[0])
+    ap.add_argument("-o", "--output", default=str(repo_root() / "config" / "crossing_map.yaml"))
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args(argv[1:])
+    cmap = compute(args.workers, progress=lambda s: print(s, file=sys.stderr))
+    from capsule_sim.model import CapsuleParams
+
+    cmap.meta = {
+        "generated_by": "./capsule crossing-map",
+        "model": "capsule_sim.model, Table 1 parameters " + str(dataclasses.asdict(CapsuleParams())),
+        "driver": "capsule_sim simulated coil, default limits",
+        "flat_grid": {"amplitude": [float(FLAT_AMPLITUDES[0]), float(FLAT_AMPLITUDES[-1]), 0.01],
+                      "frequency": [float(FLAT_FREQUENCIES[0]), float(FLAT_FREQUENCIES[-1]), 2.0],
+                      "mu_factors": list(MU_FACTORS), "initial_states": 3},
+        "crossing_grid": {"amplitude": list(KICK_AMPLITUDES), "frequency": list(KICK_FREQUENCIES),
+                          "cases": list(CASES), "start_offsets": list(START_OFFSETS),
+                          "duration": EVAL_DURATION},
+        "units": "SI (N, Hz, m/s, s)",
+    }
+    cmap.save(args.output, header="Crossing map of the fold-crossing controller (capsule_control).\n"
+              "Regenerate: ./capsule crossing-map   (see capsule_control/mapgen.py)")
+    best = cmap.crossing[:5]
+    for e in best:
+        print(f"A = {e.amplitude:.3f} N  f = {e.frequency:4.1f} Hz  success {e.success:.0%}  "
+              f"mean crossing time {e.mean_time:.2f} s")
+    print(f"wrote {args.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))

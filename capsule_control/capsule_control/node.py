@@ -1,0 +1,220 @@
+"""The controller node: /capsule/state and /coil/status in, /coil/command and
+/controller/status out (docs/ros-graph.md). The work is done by logic.FoldCrossingController.
+
+- Parameters: params.PARAMETERS, declared with descriptors and ranges. A parameter file
+  (`--params FILE`, ROS layout) is validated before rclpy starts: an invalid one is refused
+  with the parameter's name and allowed range, and nothing is started.
+- Time: use_sim_time true; the logic runs on the state's stamps (model time). Commands are
+  sent on every change and re-sent every `command_period` of model time, stamped with the
+  newest state's time (the simulator's fast mode bounds its lead on these stamps).
+- Staleness is judged on the wall clock (sim time stops with the simulator): no state for
+  `stale_timeout` -> no more commands (the driver's watchdog takes the coil to zero) and a
+  STALE status saying so.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from typing import Any
+
+import rclpy
+from builtin_interfaces.msg import Time
+from capsule_msgs.msg import CapsuleState, CoilDriverStatus, ControllerStatus, ExcitationCommand
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .crossing_map import CrossingMap
+from .logic import ControllerConfig, DriverInfo, FoldCrossingController, Phase
+from .params import NODE_NAME, PARAMETERS, ParamError, check, load_file, resolve, validate
+
+LOSSLESS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
+CONTROL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+
+
+def log(msg: str) -> None:
+    print(f"{NODE_NAME}: {msg}", flush=True)
+
+
+def to_stamp(t: float) -> Time:
+    ns = int(round(max(t, 0.0) * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def descriptor(name: str) -> ParameterDescriptor:
+    s = PARAMETERS[name]
+    d = ParameterDescriptor(name=name, description=f"{s.meaning} [{s.unit}]" if s.unit else s.meaning)
+    if s.kind is float:
+        d.floating_point_range = [FloatingPointRange(from_value=float(s.lo), to_value=float(s.hi), step=0.0)]
+    elif s.kind is int:
+        d.integer_range = [IntegerRange(from_value=int(s.lo), to_value=int(s.hi), step=1)]
+    return d
+
+
+def build_controller(values: dict[str, Any]) -> FoldCrossingController:
+    """The logic with its map; raises ValueError if the map is missing or has no cruise."""
+    cmap = CrossingMap.load(resolve(values["crossing_map"]))
+    ctrl = FoldCrossingController(ControllerConfig(values), cmap)
+    ctrl.cruise_command  # choose now: refuse a map without a usable cruise before starting
+    return ctrl
+
+
+class ControllerNode(Node):
+    def __init__(self, values: dict[str, Any]) -> None:
+        super().__init__(NODE_NAME, parameter_overrides=[Parameter("use_sim_time", value=True)])
+        self.values = dict(values)
+        for name, v in self.values.items():
+            self.declare_parameter(name, v, descriptor(name))
+        self.add_on_set_parameters_callback(self._on_set)
+        self.ctrl = build_controller(self.values)
+        c = self.ctrl.cfg
+        self.pub_cmd = self.create_publisher(ExcitationCommand, "coil/command", CONTROL_QOS)
+        self.pub_status = self.create_publisher(ControllerStatus, "controller/status", CONTROL_QOS)
+        self.create_subscription(CapsuleState, "capsule/state", self._on_state, LOSSLESS_QOS)
+        self.create_subscription(CoilDriverStatus, "coil/status", self._on_driver, CONTROL_QOS)
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.05, self._on_wall_timer, clock=self._wall)
+        self._last_state_wall: float | None = None
+        self._t_cmd = -math.inf
+        self._t_status = -math.inf
+        self._wall_status = 0.0
+        self._last_sent = None
+        self._phase_seen = None
+        cr = self.ctrl.cruise_command
+        log(f"cruise A = {cr.amplitude:.3f} N at f = {cr.frequency:.1f} Hz (map {c.crossing_map})")
+        log("controller ready")
+
+    # --- parameters ----------------------------------------------------------------------
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
+        new = dict(self.values)
+        try:
+            for p in params:
+                if p.name == "use_sim_time":
+                    continue
+                new[p.name] = check(p.name, p.value)
+            new = validate(new)
+        except ParamError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.values = new
+        if hasattr(self, "ctrl"):
+            self.ctrl.cfg = ControllerConfig(new)
+            self.ctrl._cruise = None
+        return SetParametersResult(successful=True)
+
+    # --- callbacks -----------------------------------------------------------------------
+    def _on_driver(self, m: CoilDriverStatus) -> None:
+        self.ctrl.on_driver_status(DriverInfo(
+            m.state == CoilDriverStatus.STATE_ACTIVE, m.continuous_amplitude_limit, m.peak_amplitude_limit,
+            m.boost_budget, m.frequency_min, m.frequency_max, m.applied_amplitude, m.applied_frequency,
+            m.state_label, m.fault_reason))
+
+    def _on_state(self, m: CapsuleState) -> None:
+        t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        self._last_state_wall = time.monotonic()
+        cmd = self.ctrl.on_state(t, m.x_c, m.v_c)
+        c = self.ctrl.cfg
+        if cmd is not None and (cmd != self._last_sent or t - self._t_cmd >= c.command_period - 1e-9):
+            out = ExcitationCommand()
+            out.header.stamp = to_stamp(t)
+            out.amplitude, out.frequency, out.ramp_time = cmd.amplitude, cmd.frequency, cmd.ramp_time
+            self.pub_cmd.publish(out)
+            self._last_sent, self._t_cmd = cmd, t
+        if t - self._t_status >= c.status_period - 1e-9 or self.ctrl.phase != self._phase_seen:
+            self._publish_status()
+            self._t_status = t
+
+    def _on_wall_timer(self) -> None:
+        now = time.monotonic()
+        c = self.ctrl.cfg
+        if self._last_state_wall is not None and now - self._last_state_wall > c.stale_timeout:
+            if self.ctrl.phase != Phase.STALE:
+                self.ctrl.on_stale(f"no /capsule/state for {c.stale_timeout:g} s (wall): stopped commanding; "
+                                   "the driver's watchdog takes the coil to zero")
+                self._last_sent = None
+                self._publish_status()
+                self._wall_status = now
+        if (self._last_state_wall is None or self.ctrl.phase == Phase.STALE) and now - self._wall_status >= 0.5:
+            self._publish_status()
+            self._wall_status = now
+
+    def _publish_status(self) -> None:
+        s = self.ctrl.status()
+        m = ControllerStatus()
+        m.header.stamp = to_stamp(s.stamp) if math.isfinite(s.stamp) else to_stamp(0.0)
+        m.phase, m.phase_label = int(s.phase), s.phase_label
+        m.x_c = s.x_c if math.isfinite(s.x_c) else math.nan
+        m.v_avg = s.v_avg if math.isfinite(s.v_avg) else math.nan
+        m.fold_position = s.fold_position
+        m.folds_crossed = s.folds_crossed
+        m.commanded_amplitude, m.commanded_frequency = s.commanded_amplitude, s.commanded_frequency
+        m.time_in_phase, m.boost_time_used, m.message = s.time_in_phase, s.boost_time_used, s.message
+        self.pub_status.publish(m)
+        if s.phase != self._phase_seen:
+            self._phase_seen = s.phase
+            log(f"phase {s.phase_label} t={s.stamp:.3f} x_c={s.x_c * 1e3:.2f}mm "
+                f"folds_crossed={s.folds_crossed} boost={s.boost_time_used:.3f}s: {s.message}")
+
+
+def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
+    ap = argparse.ArgumentParser(prog="./capsule control", description="the fold-crossing controller node")
+    ap.add_argument("--params", metavar="FILE", action="append", default=[],
+                    help="controller parameter file (ROS layout; later files win); default config/controller.yaml")
+    ap.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE", help="one parameter")
+    ap.add_argument("--check", action="store_true", help="validate the parameters and the map, then exit")
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        return ap.parse_args(argv[:i]), argv[i:]
+    return ap.parse_args(argv), []
+
+
+def load_values(args: argparse.Namespace) -> dict[str, Any]:
+    import yaml
+
+    files = args.params or [str(resolve("config/controller.yaml"))]
+    merged: dict[str, Any] = {}
+    for f in files:
+        p = resolve(f) if not f.startswith("/") and not __import__("os").path.exists(f) else f
+        vals = load_file(p)
+        merged.update({k: v for k, v in vals.items()})
+    for item in args.param:
+        name, sep, text = item.partition(":=")
+        if not sep:
+            raise ParamError(item, item, "NAME:=VALUE")
+        merged[name] = yaml.safe_load(text)
+    return validate(merged)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args, ros_args = parse_args(argv)
+    try:
+        values = load_values(args)
+        ctrl = build_controller(values)
+    except (ParamError, ValueError) as exc:
+        print(f"{NODE_NAME}: refused to start: {exc}", file=sys.stderr, flush=True)
+        return 2
+    if args.check:
+        cr = ctrl.cruise_command
+        print(f"{NODE_NAME}: parameters and map OK; cruise A = {cr.amplitude:.3f} N, f = {cr.frequency:.1f} Hz")
+        return 0
+    rclpy.init(args=["capsule_control", *ros_args])
+    node = None
+    try:
+        node = ControllerNode(values)
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

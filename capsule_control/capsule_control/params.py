@@ -1,0 +1,188 @@
+"""The controller's parameters: one table of names, defaults, ranges and meanings, and the
+loader that validates a parameter file before anything starts.
+
+The ROS node declares every entry of `PARAMETERS` with a descriptor carrying its range; the
+pure logic (`ControllerConfig`) is built from the same validated values, so the node, the
+offline closed loop and the tests share one definition.
+
+Default limits, chosen from the paper's regimes (Sections 3-4) and the simulated driver:
+- continuous amplitude 0.20 N: at 35 Hz forward motion below about 0.18 N is stopped by every
+  fold, and the fold-stopped forward regimes of Figs. 3-8 lie at or below 0.2 N;
+- peak (boost) amplitude 0.25 N, used only while the driver's boost budget lasts: the paper's
+  crossing excitations lie at 0.19-0.22 N and above (Figs. 10-12);
+- frequency band 10-80 Hz (the driver's) for crossing kicks, but cruise only in 35-55 Hz, the
+  regimes of the paper's Figs. 3-8. Below 35 Hz the model has faster robust flat-substrate
+  points (0.20 N at 28 Hz: 42 mm/s), but their big strokes run over every Table-2 fold from
+  rest: cruising there would make fold crossing moot, and the paper's crossing problem is
+  the one at 35-55 Hz, where forward motion is stopped by the folds.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+NODE_NAME = "capsule_controller"
+
+
+class ParamError(ValueError):
+    """A controller parameter is unknown, of the wrong type or outside its range."""
+
+    def __init__(self, name: str, value: Any, allowed: str):
+        self.name, self.value, self.allowed = name, value, allowed
+        super().__init__(f"invalid parameter {name} = {value!r}: allowed {allowed}")
+
+
+@dataclass(frozen=True)
+class Spec:
+    default: Any
+    lo: float | None
+    hi: float | None
+    unit: str
+    meaning: str
+
+    @property
+    def kind(self) -> type:
+        return type(self.default)
+
+    def allowed(self) -> str:
+        if self.kind is str:
+            return "a string"
+        if self.kind is bool:
+            return "true or false"
+        return f"[{self.lo:g}, {self.hi:g}] {self.unit}".rstrip()
+
+
+# name -> Spec. Times are model time [s] unless said otherwise.
+PARAMETERS: dict[str, Spec] = {
+    "crossing_map": Spec("config/crossing_map.yaml", None, None, "",
+                         "crossing map file (relative to the repo root or absolute)"),
+    "amplitude_limit": Spec(0.20, 0.0, 10.0, "N",
+                            "continuous amplitude the controller allows itself (min with the driver's)"),
+    "peak_amplitude_limit": Spec(0.25, 0.0, 10.0, "N",
+                                 "boost amplitude the controller allows itself (min with the driver's)"),
+    "frequency_min": Spec(10.0, 0.1, 2000.0, "Hz", "lowest frequency the controller commands"),
+    "frequency_max": Spec(80.0, 0.1, 2000.0, "Hz", "highest frequency the controller commands"),
+    "cruise_frequency_min": Spec(35.0, 0.1, 2000.0, "Hz",
+                                 "cruise band, low end: the paper's regimes are 35-55 Hz"),
+    "cruise_frequency_max": Spec(55.0, 0.1, 2000.0, "Hz", "cruise band, high end"),
+    "fixed_cruise": Spec(False, None, None, "",
+                         "true: only cruise, never engage (the 'no fold-crossing logic' baseline)"),
+    "cruise_amplitude": Spec(0.0, 0.0, 10.0, "N", "cruise A; 0: best robust flat speed from the map"),
+    "cruise_frequency": Spec(0.0, 0.0, 2000.0, "Hz", "cruise f; 0: from the map"),
+    "warmup_time": Spec(0.3, 0.0, 60.0, "s", "cruise time before stall detection starts"),
+    "stall_window": Spec(0.4, 0.02, 60.0, "s", "window over which progress is measured"),
+    "stall_speed": Spec(0.0025, 0.0, 1.0, "m/s",
+                        "progress rate below which the capsule is engaged with a fold"),
+    "clear_distance": Spec(0.007, 0.0005, 0.1, "m",
+                           "advance past the stall point that means the fold is crossed"),
+    "kick_time": Spec(0.08, 0.01, 10.0, "s", "crossing excitation time per attempt"),
+    "settle_time": Spec(0.3, 0.0, 10.0, "s", "time at zero amplitude before each kick (plus the phase step)"),
+    "reset_timeout": Spec(1.0, 0.05, 60.0, "s", "longest cruise between two attempts"),
+    "prep_timeout": Spec(0.3, 0.01, 10.0, "s", "longest wait for the driver to reach A = 0 before a kick"),
+    "attempts_per_candidate": Spec(3, 1, 100, "", "failed attempts before the next map entry"),
+    "give_up_time": Spec(8.0, 0.1, 600.0, "s", "time engaged with one fold before giving up"),
+    "back_off_time": Spec(1.0, 0.0, 60.0, "s", "backward excitation after giving up"),
+    "boost_reserve": Spec(0.1, 0.0, 60.0, "s", "boost budget kept unused"),
+    "crossed_hold_time": Spec(0.2, 0.0, 10.0, "s", "time the status shows 'crossed' before cruise"),
+    "v_avg_window": Spec(1.0, 0.01, 600.0, "s", "window of the reported average velocity"),
+    "command_period": Spec(0.02, 0.001, 0.25, "s",
+                           "steady re-send period of /coil/command (model time), well inside the "
+                           "driver's 0.5 s watchdog"),
+    "status_period": Spec(0.05, 0.001, 10.0, "s", "/controller/status period (model time)"),
+    "stale_timeout": Spec(0.25, 0.01, 60.0, "s (wall)",
+                          "no state for this long: stop commanding and report it"),
+    "ramp_time": Spec(0.0, 0.0, 10.0, "s", "ramp_time of each command (0: the driver's slew)"),
+}
+
+
+def check(name: str, value: Any) -> Any:
+    """The value converted to the parameter's type, or ParamError naming name and range."""
+    if name not in PARAMETERS:
+        raise ParamError(name, value, f"one of {', '.join(sorted(PARAMETERS))}")
+    spec = PARAMETERS[name]
+    if spec.kind is bool:
+        if not isinstance(value, bool):
+            raise ParamError(name, value, "true or false")
+        return value
+    if spec.kind is str:
+        if not isinstance(value, str) or not value:
+            raise ParamError(name, value, "a non-empty string")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParamError(name, value, spec.allowed())
+    v = float(value)
+    if not math.isfinite(v) or v < spec.lo or v > spec.hi:
+        raise ParamError(name, value, spec.allowed())
+    if spec.kind is int:
+        if v != int(v):
+            raise ParamError(name, value, "an integer in " + spec.allowed())
+        return int(v)
+    return v
+
+
+def defaults() -> dict[str, Any]:
+    return {n: s.default for n, s in PARAMETERS.items()}
+
+
+def validate(values: Mapping[str, Any]) -> dict[str, Any]:
+    """Defaults overridden by `values`, each checked; cross-checks between parameters."""
+    out = defaults()
+    for name, value in values.items():
+        out[name] = check(name, value)
+    if out["frequency_max"] <= out["frequency_min"]:
+        raise ParamError("frequency_max", out["frequency_max"],
+                         f"(frequency_min = {out['frequency_min']:g}, 2000] Hz")
+    if out["peak_amplitude_limit"] < out["amplitude_limit"]:
+        raise ParamError("peak_amplitude_limit", out["peak_amplitude_limit"],
+                         f"[amplitude_limit = {out['amplitude_limit']:g}, 10] N")
+    if out["cruise_frequency_max"] <= out["cruise_frequency_min"]:
+        raise ParamError("cruise_frequency_max", out["cruise_frequency_max"],
+                         f"(cruise_frequency_min = {out['cruise_frequency_min']:g}, 2000] Hz")
+    if (out["cruise_amplitude"] > 0) != (out["cruise_frequency"] > 0):
+        raise ParamError("cruise_frequency" if out["cruise_amplitude"] > 0 else "cruise_amplitude", 0.0,
+                         "both cruise_amplitude and cruise_frequency set (> 0), or both 0 (from the map)")
+    return out
+
+
+def load_file(path: str | Path) -> dict[str, Any]:
+    """Read and validate a parameter file. Accepts the ROS layout
+    (`capsule_controller: {ros__parameters: {...}}`, also `/**:`) or a plain mapping.
+    Raises ParamError (bad value) or ValueError (unreadable file)."""
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except OSError as exc:
+        raise ValueError(f"cannot read parameter file {p}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ValueError(f"parameter file {p} is not valid YAML: {exc}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ValueError(f"parameter file {p}: expected a mapping at the top level")
+    for key in (NODE_NAME, f"/{NODE_NAME}", "/**"):
+        if isinstance(data.get(key), dict) and "ros__parameters" in data[key]:
+            data = data[key]["ros__parameters"] or {}
+            break
+    else:
+        if any(isinstance(v, dict) and "ros__parameters" in v for v in data.values()):
+            raise ValueError(f"parameter file {p}: no section for node {NODE_NAME!r} "
+                             f"(found {', '.join(map(str, data))})")
+    return validate(data)
+
+
+def repo_root() -> Path:
+    here = Path(__file__).resolve()
+    for p in here.parents:
+        if (p / "config").is_dir() and (p / ".git").exists():
+            return p
+    import os
+    return Path(os.environ.get("CAPSULE_ROOT", here.parents[2]))
+
+
+def resolve(path: str) -> Path:
+    p = Path(path)
+    return p if p.is_absolute() else repo_root() / p

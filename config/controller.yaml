@@ -1,0 +1,35 @@
+# Fold-crossing controller (capsule_control): every parameter with its default.
+# ./capsule control --params config/controller.yaml   (the default file), or ./capsule demo.
+# Ranges are enforced before the node starts (capsule_control/params.py); a value outside
+# them, or an unknown name, is refused with the parameter's name and allowed range.
+capsule_controller:
+  ros__parameters:
+    crossing_map: config/crossing_map.yaml   # regenerate: ./capsule crossing-map
+    # Limits the controller allows itself; the driver's own (from /coil/status) narrow them.
+    amplitude_limit: 0.20         # continuous A [N]: forward motion below ~0.18 N at 35 Hz is stopped by every fold
+    peak_amplitude_limit: 0.25    # boost A [N], only while the driver's boost budget lasts
+    frequency_min: 10.0           # [Hz]
+    frequency_max: 80.0           # [Hz]
+    cruise_frequency_min: 35.0    # cruise band [Hz]: the paper's regimes (35-55 Hz)
+    cruise_frequency_max: 55.0
+    cruise_amplitude: 0.0         # 0: best robust flat-substrate point of the map
+    cruise_frequency: 0.0
+    fixed_cruise: false           # true: cruise only (baseline without fold-crossing logic)
+    warmup_time: 0.3              # [s] model time
+    stall_window: 0.4             # [s]
+    stall_speed: 0.0025           # [m/s] progress rate below which a fold is engaged
+    clear_distance: 0.007         # [m] past the stall point: crossed
+    kick_time: 0.08               # [s] per attempt
+    settle_time: 0.3              # [s] at zero amplitude before each kick
+    reset_timeout: 1.0            # [s]
+    prep_timeout: 0.3             # [s]
+    attempts_per_candidate: 3
+    give_up_time: 8.0             # [s] engaged with one fold, then back off
+    back_off_time: 1.0            # [s]
+    boost_reserve: 0.1            # [s] of the driver's boost budget left unused
+    crossed_hold_time: 0.2        # [s]
+    v_avg_window: 1.0             # [s]
+    command_period: 0.02          # [s] model time; the driver's watchdog is 0.5 s
+    status_period: 0.05           # [s] model time (20 Hz)
+    stale_timeout: 0.25           # [s] wall
+    ramp_time: 0.0                # [s] 0: the driver's slew limits
