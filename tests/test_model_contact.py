@@ -73,3 +73,17 @@ def test_presets_file_has_all_table2_folds():
     assert load_fold("case1") is None and load_fold("none") is None
     # Larger fold (case 4/5, h = 2.347 mm) is touched earlier than the 1.6 mm ones
     assert load_fold("case5").g_b < load_fold("case3").g_b
+
+
+def test_presets_are_refitted_when_the_tissue_changes():
+    """A stiffer substrate or fold changes F_b: the preset is refitted from Eq. 1-14, not reused."""
+    from capsule_sim.model.presets import preset_fold
+    nominal = load_fold("case3")
+    assert preset_fold("case3", CapsuleParams()) == nominal
+    stiff = preset_fold("case3", CapsuleParams(E=12e3), stiffness_scale=1.2)
+    soft = preset_fold("case3", CapsuleParams(E=8e3), stiffness_scale=0.8)
+    x = np.linspace(8e-3, 14e-3, 301)
+    peak = {k: -fold_force_b(x, f).min() for k, f in (("stiff", stiff), ("nominal", nominal), ("soft", soft))}
+    assert peak["soft"] < peak["nominal"] < peak["stiff"]
+    # a stiffer tissue carries the capsule higher: penetration is shallower, contact starts later
+    assert stiff.g_b >= nominal.g_b - 1e-4

@@ -69,24 +69,63 @@ def load_fold(name: str) -> FoldFit | None:
     return presets[key]
 
 
-def fold_from_spec(spec: Any, cp: CapsuleParams | None = None) -> FoldFit | None:
+# Capsule parameters that enter the contact model (Eq. 1-14); the stored presets assume Table 1.
+CONTACT_FIELDS = ("R", "L", "E", "H", "m_m", "m_c")
+_FIT_CACHE: dict[tuple, FoldFit] = {}
+
+
+def _contact_is_table1(cp: CapsuleParams | None) -> bool:
+    ref = CapsuleParams()
+    return cp is None or all(getattr(cp, f) == getattr(ref, f) for f in CONTACT_FIELDS)
+
+
+def fit_geometry(fold: Fold, cp: CapsuleParams | None = None, step: float = 0.05e-3) -> FoldFit:
+    """F_b (Eq. 15) fitted to F_x (Eq. 1-14) of a fold for this capsule and substrate (memoised)."""
+    cp = cp or CapsuleParams()
+    key = (fold, tuple(getattr(cp, f) for f in CONTACT_FIELDS), step)
+    if key not in _FIT_CACHE:
+        x, fx = tabulate_resistance(fold, cp, step=step)
+        _FIT_CACHE[key] = fit_fold_force(
+            x, fx, source=f"fitted from x_b={fold.x_b}, h={fold.h}, w={fold.w}, E={fold.E} "
+                          f"(substrate E={cp.E}, H={cp.H}, R={cp.R}, L={cp.L})")
+    return _FIT_CACHE[key]
+
+
+def preset_fold(name: str, cp: CapsuleParams | None = None, stiffness_scale: float = 1.0) -> FoldFit | None:
+    """A Table-2 preset for this capsule. With Table 1's contact parameters and scale 1 it is the
+    stored fit; otherwise the fold is refitted from its geometry (Eq. 1-15) with the capsule's
+    parameters and the fold's modulus times `stiffness_scale`, so that a stiffer or softer tissue,
+    a heavier or larger capsule really changes the fold force."""
+    key = str(name).strip().lower()
+    scale = float(stiffness_scale)
+    if not (0.0 < scale <= 100.0):
+        raise ParameterError("fold_stiffness_scale", stiffness_scale, "(0, 100]")
+    if key in ("paper-fig2",) or key not in FOLD_CASES or FOLD_CASES[key] is None:
+        return load_fold(key)
+    if _contact_is_table1(cp) and scale == 1.0:
+        return load_fold(key)
+    base = FOLD_CASES[key]
+    return fit_geometry(Fold(x_b=base.x_b, h=base.h, w=base.w, E=base.E * scale), cp)
+
+
+def fold_from_spec(spec: Any, cp: CapsuleParams | None = None, stiffness_scale: float = 1.0) -> FoldFit | None:
     """One fold of a train: a preset name; {preset: name, x_b: m} (preset moved so its centre is
-    at x_b); {x_b, h, w, E} (fitted from Eq. 1-14); or explicit Eq. 15 parameters."""
+    at x_b); {x_b, h, w, E} (fitted from Eq. 1-14); or explicit Eq. 15 parameters. Presets and
+    geometries are fitted for `cp` (see preset_fold); `stiffness_scale` multiplies fold moduli."""
     if isinstance(spec, str):
-        return load_fold(spec)
+        return preset_fold(spec, cp, stiffness_scale)
     if not isinstance(spec, dict):
         raise ParameterError("fold", spec, "a preset name or a mapping")
     if "preset" in spec:
-        base = load_fold(spec["preset"])
+        base = preset_fold(spec["preset"], cp, stiffness_scale)
         if base is None:
             return None
         if "x_b" in spec:
             return base.shifted(float(spec["x_b"]) - FOLD_CASES["case2"].x_b)
         return base
     if {"h", "w", "E"} <= set(spec):
-        fold = Fold(x_b=spec.get("x_b", 12.66e-3), h=spec["h"], w=spec["w"], E=spec["E"])
-        x, fx = tabulate_resistance(fold, cp or CapsuleParams(), step=0.05e-3)
-        return fit_fold_force(x, fx, source=f"fitted from x_b={fold.x_b}, h={fold.h}, w={fold.w}, E={fold.E}")
+        fold = Fold(x_b=spec.get("x_b", 12.66e-3), h=spec["h"], w=spec["w"], E=float(spec["E"]) * stiffness_scale)
+        return fit_geometry(fold, cp)
     return fit_from_dict(spec)
 
 
