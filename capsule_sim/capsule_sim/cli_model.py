@@ -83,14 +83,21 @@ def _simulate(args: list[str]) -> int:
     p.add_argument("--dt-out", type=float, default=1e-4, help="output sample spacing [s] (default 1e-4)")
     p.add_argument("--out", required=True, help="output .npz file")
     a = p.parse_args(args)
+    out = a.out if a.out.endswith(".npz") else a.out + ".npz"     # numpy appends .npz anyway
+    try:                                     # refuse an unwritable output before integrating
+        with open(out, "ab"):
+            pass
+    except OSError as exc:
+        print(f"capsule simulate: cannot write --out {out}: {exc.strerror}", file=sys.stderr)
+        return 2
     model = Model.build(fold=load_fold(a.fold))
     st0 = initial_state(model, x_c=a.x_c, dt_out=a.dt_out)
     st, seg = simulate(model, _amplitude(a), a.frequency, a.duration, state=st0, dt_out=a.dt_out)
     arrays = {f: getattr(seg, f) for f in seg.FIELDS}
     arrays.update(x_m=seg.x_m, v_m=seg.v_m, events=seg.events, poincare=seg.poincare,
                   mode_names=np.array(MODE_NAMES), event_names=np.array(EVENT_NAMES))
-    np.savez_compressed(a.out, **arrays)
-    print(f"wrote {a.out}: {len(seg.t)} samples, {len(seg.events)} events, {len(seg.poincare)} Poincare "
+    np.savez_compressed(out, **arrays)
+    print(f"wrote {out}: {len(seg.t)} samples, {len(seg.events)} events, {len(seg.poincare)} Poincare "
           f"points; x_c from {seg.x_c[0]:.6g} to {seg.x_c[-1]:.6g} m")
     return 0
 

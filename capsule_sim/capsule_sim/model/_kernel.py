@@ -378,6 +378,14 @@ def _lin_refine(k, lo, hi, g_lo, g_hi, L, slide, h1, h2, seg, P, breaks, coef, y
 
 
 @njit(cache=True)
+def slide_from_rest(f_net, P):
+    """Eq. (18) at v_c = 0: 0 (stick) if |F_i + F_x| < mu G, else the direction of break-away."""
+    if abs(f_net) < P[P_MUG]:
+        return 0
+    return 1 if f_net > 0.0 else -1
+
+
+@njit(cache=True)
 def apply_event(k_ev, y, d, P, breaks, coef, contact):
     """The discrete transition at switching surface k_ev (Eq. 17, 18, 22-24), in place on the state y
     and the discrete state d = (h1, h2, slide, seg). Returns (event kind, mode before, mode after)."""
@@ -398,12 +406,8 @@ def apply_event(k_ev, y, d, P, breaks, coef, contact):
         f_net = interaction_force(y[2], y[3], h1, h2, P) + fold_force(y[0], seg, breaks, coef)
         if slide != 0:
             y[1] = 0.0                          # v_c reached zero: stick or reverse (Eq. 18)
-            if abs(f_net) < P[P_MUG]:
-                slide = 0
-                kind = EV_STICK
-            else:
-                slide = 1 if f_net > 0.0 else -1
-                kind = EV_REVERSE
+            slide = slide_from_rest(f_net, P)
+            kind = EV_STICK if slide == 0 else EV_REVERSE
         else:                                   # break-away: |F_i + F_x| reached mu G
             slide = 1 if f_net > 0.0 else -1
             kind = EV_SLIP_FWD if slide > 0 else EV_SLIP_BWD

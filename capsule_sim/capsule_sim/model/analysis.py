@@ -112,11 +112,23 @@ def classify(model: Model, amplitude: float, frequency: float, transient: float 
                          x_c_final=st.x_c, poincare_v_r=[float(v) for v in pc["v_r"]], final_state=st)
     if fold_far_end is not None:
         all_parts = Segment.concat(parts + win)
-        past = np.nonzero(all_parts.x_c > fold_far_end)[0]
-        res.crossed = bool(len(past) > 0)
-        res.crossing_time = float(all_parts.t[past[0]]) if len(past) else None
+        res.crossed, res.crossing_time = crossing_time(all_parts, fold_far_end)
         res.fold_far_end = fold_far_end
     return res
+
+
+def crossing_time(seg: Segment, far_end: float) -> tuple[bool, float | None]:
+    """Whether x_c passed `far_end`, and when: the located fold event there (moving forward) if
+    the fold ends at far_end, else the first output sample beyond it."""
+    ev = seg.events
+    at_end = ev[(np.abs(ev["x_c"] - far_end) <= 1e-12) & (ev["v_c"] > 0)
+                & np.isin(ev["kind"], [K.EV_FOLD_END, K.EV_FOLD_SEGMENT])]
+    past = np.nonzero(seg.x_c > far_end)[0]
+    if len(at_end):
+        return True, float(at_end["t"][0])
+    if len(past):
+        return True, float(seg.t[past[0]])
+    return False, None
 
 
 def _chunks(t0: float, t1: float, chunk: float = 1.0):

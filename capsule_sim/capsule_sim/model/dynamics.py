@@ -111,9 +111,11 @@ def initial_state(model: Model, x_c: float = 0.0, v_c: float = 0.0, x_r: float =
                   v_r: float = 0.0, t: float = 0.0, phase: float = 0.0, dt_out: float = 1e-4) -> HybridState:
     """A hybrid state consistent with (x_c, v_c, x_r, v_r): contacts from x_r (Eq. 22-23), the
     fold piece from x_c, stick if v_c = 0 and |F_i + F_x| < mu G (Eq. 18)."""
+    dt_out = check_number("dt_out", dt_out, 1e-7, 1.0, lo_open=True, unit="s")
+    units = {"x_c": "m", "v_c": "m/s", "x_r": "m", "v_r": "m/s", "t": "s", "phase": "rad"}
     vals = {}
     for name, v in (("x_c", x_c), ("v_c", v_c), ("x_r", x_r), ("v_r", v_r), ("t", t), ("phase", phase)):
-        vals[name] = check_number(name, v, -1e3, 1e3)
+        vals[name] = check_number(name, v, -1e3, 1e3, unit=units[name])
     p = model.params
     h1 = 1 if vals["x_r"] >= p.g1 else 0
     h2 = 1 if vals["x_r"] <= -p.g2 else 0
@@ -123,7 +125,7 @@ def initial_state(model: Model, x_c: float = 0.0, v_c: float = 0.0, x_r: float =
     else:
         f_net = K.interaction_force(vals["x_r"], vals["v_r"], h1, h2, model.P) + \
             K.fold_force(vals["x_c"], seg, model.fold.breaks, model.fold.coef)
-        slide = 0 if abs(f_net) < p.mu * p.G else (1 if f_net > 0 else -1)
+        slide = int(K.slide_from_rest(f_net, model.P))
     ph = vals["phase"] % TWO_PI
     return HybridState(vals["t"], vals["x_c"], vals["v_c"], vals["x_r"], vals["v_r"], h1, h2, slide,
                        seg, ph, 0, int(math.ceil(vals["t"] / dt_out - 1e-9)))
