@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from ..model import _kernel as K
-from ..model.dynamics import HybridState, Model, Segment, advance, initial_state
+from ..model.dynamics import HybridState, Model, Segment, advance, decode_mode, initial_state
 
 # Central-difference steps for the Jacobian of _rhs per state component (x_c, v_c, x_r, v_r).
 _FD_STEP = np.array([1e-8, 1e-6, 1e-8, 1e-6])
@@ -165,27 +165,11 @@ class GrazingError(ArithmeticError):
     """An event was met tangentially: the flow map is not differentiable there."""
 
 
-def _apply_event(disc: list[int], kind: int, v_c: float) -> list[int]:
-    h1, h2, slide, seg = disc
-    if kind == K.EV_K1_BEGIN:
-        h1 = 1
-    elif kind == K.EV_K1_END:
-        h1 = 0
-    elif kind == K.EV_K2_BEGIN:
-        h2 = 1
-    elif kind == K.EV_K2_END:
-        h2 = 0
-    elif kind == K.EV_STICK:
-        slide = 0
-    elif kind == K.EV_SLIP_FWD:
-        slide = 1
-    elif kind == K.EV_SLIP_BWD:
-        slide = -1
-    elif kind == K.EV_REVERSE:
-        slide = -slide
-    else:   # fold piece change: forward when sliding forward
-        seg = seg + 1 if slide > 0 else seg - 1
-    return [h1, h2, slide, seg]
+def _after_event(disc: list[int], e) -> list[int]:
+    """Discrete state after a recorded event, read from the kernel's record (mode_after is the
+    Table 3 mode the kernel switched to), not re-derived here."""
+    h1, h2, slide, _ = decode_mode(int(e["mode_after"]))
+    return [h1, h2, slide, disc[3]]
 
 
 def _stuck_projection() -> np.ndarray:
@@ -240,7 +224,7 @@ def _monodromy(model: Model, A: float, f: float, st0: HybridState, st1: HybridSt
                 M = expm(J * dt) @ M
         if e is None:
             break
-        after = _apply_event(disc, int(e["kind"]), float(e["v_c"]))
+        after = _after_event(disc, e)
         # fold-piece events: the kernel knows the direction, we take it from the velocity sign
         if int(e["kind"]) in (K.EV_FOLD_BEGIN, K.EV_FOLD_END, K.EV_FOLD_SEGMENT):
             after[3] = int(K.segment_of(float(e["x_c"]) + (1e-12 if disc[2] > 0 else -1e-12),

@@ -22,6 +22,13 @@ TWO_PI = 2.0 * math.pi
 # Table 3 names, index = 6 sigma + 2 delta + theta.
 MODE_NAMES = tuple(f"{s}-{d}-{t}" for s in ("Nck", "Ck1", "Ck2") for d in ("Vc0", "Vcp", "Vcn")
                    for t in ("Ncb", "Cb"))
+def decode_mode(mode: int) -> tuple[int, int, int, int]:
+    """(h1, h2, slide, fold contact) of a Table 3 mode index (6 sigma + 2 delta + theta)."""
+    sigma, rest = divmod(int(mode), 6)
+    delta, theta = divmod(rest, 2)
+    return int(sigma == 1), int(sigma == 2), (0, 1, -1)[delta], theta
+
+
 EVENT_NAMES = ("impact_k1_begin", "impact_k1_end", "impact_k2_begin", "impact_k2_end", "stick",
                "slip_forward", "slip_backward", "reverse", "fold_contact_begin", "fold_contact_end",
                "fold_segment")
