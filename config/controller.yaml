@@ -18,7 +18,12 @@ capsule_controller:
     warmup_time: 0.3              # [s] model time
     stall_window: 0.4             # [s]
     stall_speed: 0.0025           # [m/s] progress rate below which a fold is engaged
-    clear_distance: 0.007         # [m] past the stall point: crossed
+    min_progress: 0.002           # [m] forward advance since cruise began before a stall counts as a fold
+                                  #     (backward drift from rest or a capsule that never moved is no fold)
+    # [m] past the stall point: crossed. The capsule's whole body must move past the obstacle:
+    # >= L + 2R + 2 w_max = 15 + 11 + 3.3 mm (capsule length, cap radii, fold width); for the
+    # Table-2 folds contact runs from g_b ~ 8 mm to the far end ~ 32 mm, so 7 mm was a phantom.
+    clear_distance: 0.03
     kick_time: 0.08               # [s] per attempt
     settle_time: 0.3              # [s] at zero amplitude before each kick
     reset_timeout: 1.0            # [s]

@@ -134,10 +134,31 @@ def test_crossing_is_recognised_from_progress_and_cruise_resumes():
     ctrl = FoldCrossingController(ControllerConfig.from_mapping(), small_map())
     feed(ctrl, 0.0, 1.6, lambda t: min(0.02 * t, 0.008), info=follow)
     assert ctrl.phase == Phase.CROSSING
-    feed(ctrl, 1.6, 2.0, lambda t: 0.008 + 0.1 * (t - 1.6), info=follow)   # past 8 + 7 mm
+    feed(ctrl, 1.6, 2.0, lambda t: 0.008 + 0.1 * (t - 1.6), info=follow)   # past 8 + 30 mm
     assert ctrl.folds_crossed == 1 and ctrl.events[-1].t_crossed is not None
     assert ctrl.phase in (Phase.CROSSED, Phase.CRUISE)
     assert ctrl.command.frequency == 50.0
+
+
+def test_backward_drift_from_rest_is_not_a_fold():
+    ctrl = FoldCrossingController(ControllerConfig.from_mapping(), small_map())
+    feed(ctrl, 0.0, 2.0, lambda t: -0.01 * t, info=follow)          # backwards from rest
+    assert ctrl.phase == Phase.CRUISE and not ctrl.events
+    feed(ctrl, 2.0, 3.0, lambda t: -0.02, info=follow)               # then standing still
+    assert ctrl.phase == Phase.CRUISE and not ctrl.events
+    # forward by more than min_progress (2 mm) since cruise began, then a stall: a fold
+    feed(ctrl, 3.0, 4.5, lambda t: min(-0.02 + 0.02 * (t - 3.0), -0.015), info=follow)
+    assert ctrl.events and ctrl.phase == Phase.CROSSING
+
+
+def test_crossing_needs_the_whole_capsule_past_the_fold_not_7_mm():
+    ctrl = FoldCrossingController(ControllerConfig.from_mapping(), small_map())
+    assert ctrl.cfg.clear_distance == pytest.approx(0.03)            # >= L + 2R + 2 w_max
+    feed(ctrl, 0.0, 1.6, lambda t: min(0.02 * t, 0.008), info=follow)
+    feed(ctrl, 1.6, 1.8, lambda t: 0.008 + 0.1 * (t - 1.6), info=follow)   # to 28 mm: on the fold
+    assert ctrl.folds_crossed == 0 and ctrl.phase == Phase.CROSSING
+    feed(ctrl, 1.8, 1.95, lambda t: 0.028 + 0.1 * (t - 1.8), info=follow)  # past 8 + 30 mm
+    assert ctrl.folds_crossed == 1
 
 
 def test_no_boost_when_the_budget_is_short():

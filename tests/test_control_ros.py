@@ -1,14 +1,18 @@
-"""The controller on the running ROS system: recorder, simulator (fast mode) and controller as
-separate processes over DDS, brought up by `./capsule demo`, judged from the recorded bag.
+"""The controller on the running ROS system: recorder, simulator (real time, the demo's default)
+and controller as separate processes over DDS, brought up by `./capsule demo`, judged from the
+recorded bag; and the state-stream stop on a live simulator + controller.
 
 Model-time budget: from rest at x_c = 0 before a Table-2 fold (centre at 12.66 mm), the closed
-loop must have passed the fold's far end within 8 s of model time and be beyond it at the end.
+loop must have passed the fold's far end (~32 mm, where contact ends) within 8 s of model time,
+be beyond it at the end, and the controller itself must count the fold as crossed (it declares
+a crossing only 30 mm past the stall point: the whole capsule past the fold).
 """
 from __future__ import annotations
 
 import json
 import os
-import shutil
+import threading
+import time
 
 import pytest
 
@@ -18,21 +22,12 @@ pytestmark = pytest.mark.skipif(not (REPO_ROOT / "capsule_sim" / "capsule_sim" /
                                 reason="needs capsule_sim.sim_node")
 
 BUDGET = 8.0   # [s] model time for one fold
-
-# Known gap (issue 7): offline (closed_loop.py, same driver and model, deterministic command
-# timing) the controller crosses 16/16 nominal runs and 63/64 with mu and substrate E +-20 %;
-# over DDS the command timing relative to the drive phase differs run to run, and a failed
-# kick can leave the capsule on a backward attractor of the cruise excitation (runs to
-# -100..-300 mm were seen). Measured 2026-12-13: cases 3 and 5 crossed, 2 and 4 not; fold
-# train not; robustness 2/4. Kept as non-strict xfail so the suite stays green and the
-# numbers stay visible; remove the marks when fixed.
-KNOWN_GAP = pytest.mark.xfail(strict=False, reason="kick success depends on the drive phase over DDS; "
-                              "backward runaway after a failed kick (see KNOWN_GAP note)")
+PHASE_STALE = 6
 
 
 def demo(ros_procs, tmp_path, *args: str, timeout: float = 150) -> dict:
     bag = tmp_path / "bag"
-    p = ros_procs.start(["./capsule", "demo", "--fast", "--json", "-o", str(bag), *args], name="demo")
+    p = ros_procs.start(["./capsule", "demo", "--json", "-o", str(bag), *args], name="demo")
     rc = p.wait(timeout=timeout)
     assert rc == 0, p.output(tail=60)
     res = json.loads(p.lines[-1])
@@ -41,19 +36,26 @@ def demo(ros_procs, tmp_path, *args: str, timeout: float = 150) -> dict:
     return res
 
 
-@KNOWN_GAP
+def assert_crossed_all(res: dict, n_folds: int) -> None:
+    assert len(res["fold_far_ends"]) == n_folds
+    assert res["crossed"], res
+    assert all(t is not None and t < res["model_time"] for t in res["crossing_times"]), res
+    assert res["x_c_max"] > res["fold_far_ends"][-1] and res["x_c_final"] > res["fold_far_ends"][-1], res
+    assert res["folds_crossed_by_controller"] == n_folds, res
+
+
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("case", ["case2", "case3", "case4", "case5"])
 def test_closed_loop_crosses_each_table2_fold_and_continues(ros_procs, tmp_path, case):
     res = demo(ros_procs, tmp_path, "--fold", case, "--duration", f"{BUDGET:g}")
-    assert res["crossed"], res
+    print(f"CROSS {case}: t = {res['crossing_time']} s, boost {res['boost_time_used']:.3f} s")
+    assert_crossed_all(res, 1)
     assert res["crossing_time"] < BUDGET
-    assert res["continued_forward"] and res["x_c_final"] > res["fold_far_ends"][-1]
-    assert res["folds_crossed_by_controller"] >= 1
+    assert res["continued_forward"]
     assert "crossing" in res["phases"]
     # the simulator exits at the end of its budget: the state stream stops and the controller
     # says so (it stops commanding; judged on the wall clock, sim time having stopped)
-    assert res["phases"][-1:] == ["stale"] or "stale" in res["phases"]
+    assert res["phase_sequence"][-1] == "stale", res["phase_sequence"]
 
 
 @pytest.mark.timeout(120)
@@ -61,36 +63,43 @@ def test_fixed_cruise_without_the_logic_does_not_cross(ros_procs, tmp_path):
     res = demo(ros_procs, tmp_path, "--fold", "case2", "--duration", f"{BUDGET:g}",
                "--controller-param", "fixed_cruise:=true")
     assert not res["crossed"], res
-    assert res["x_c_final"] < res["fold_far_ends"][0]
-    assert res["phases"] == ["cruise", "idle"] or set(res["phases"]) <= {"cruise", "idle", "stale"}
+    assert res["x_c_max"] >= res["fold_starts"][0], res      # it did reach the fold
+    assert res["x_c_max"] < res["fold_far_ends"][0], res
+    # cruise throughout (idle before the driver is active, stale after the simulator exits)
+    assert [p for p in res["phase_sequence"] if p not in ("idle", "stale")] == ["cruise"], res["phase_sequence"]
+    assert res["folds_crossed_by_controller"] == 0
 
 
-@KNOWN_GAP
 @pytest.mark.timeout(150)
 def test_fold_train_of_three_mixed_folds_is_crossed_end_to_end(ros_procs, tmp_path):
     train = tmp_path / "train.yaml"
     train.write_text("folds:\n  - {preset: case2, x_b: 0.01266}\n  - {preset: case5, x_b: 0.045}\n"
                      "  - {preset: case3, x_b: 0.077}\n")
     res = demo(ros_procs, tmp_path, "--fold-train", str(train), "--duration", "16")
-    assert len(res["fold_far_ends"]) == 3
-    assert res["crossed"], res
-    assert all(t is not None for t in res["crossing_times"])
-    assert res["folds_crossed_by_controller"] >= 3
+    print(f"TRAIN crossing times {res['crossing_times']}, boost {res['boost_time_used']:.3f} s")
+    assert_crossed_all(res, 3)
 
 
-@KNOWN_GAP
 @pytest.mark.timeout(300)
 def test_robust_to_friction_and_tissue_stiffness_off_by_20_percent(ros_procs, tmp_path):
+    """mu by 0.8 / 1.2; tissue stiffness by 0.8 / 1.2: substrate E and the fold stiffness
+    (fold_stiffness_scale, the Table-2 fold refitted) together."""
     mu, E = 0.2293, 10e3
-    variants = [("capsule.mu", mu * 0.8), ("capsule.mu", mu * 1.2), ("capsule.E", E * 0.8), ("capsule.E", E * 1.2)]
+    variants = [("case5", [f"capsule.mu:={mu * 0.8:.6g}"]), ("case3", [f"capsule.mu:={mu * 1.2:.6g}"]),
+                ("case4", [f"capsule.E:={E * 0.8:.6g}", "fold_stiffness_scale:=0.8"]),
+                ("case2", [f"capsule.E:={E * 1.2:.6g}", "fold_stiffness_scale:=1.2"])]
     crossed = []
-    for i, (name, value) in enumerate(variants):
-        case = ("case5", "case3", "case4", "case2")[i]
+    for i, (case, params) in enumerate(variants):
         d = tmp_path / f"v{i}"
         d.mkdir()
-        res = demo(ros_procs, d, "--fold", case, "--duration", f"{BUDGET:g}", "--sim-param", f"{name}:={value:.6g}")
-        crossed.append(res["crossed"])
-        print(f"ROBUST {case} {name}={value:.6g}: crossed={res['crossed']} t={res['crossing_time']}")
+        args = ["--fold", case, "--duration", f"{BUDGET:g}"]
+        for p in params:
+            args += ["--sim-param", p]
+        res = demo(ros_procs, d, *args)
+        ok = res["crossed"] and res["folds_crossed_by_controller"] == 1 and res["x_c_final"] > res["fold_far_ends"][-1]
+        crossed.append(ok)
+        print(f"ROBUST {case} {' '.join(params)}: crossed={ok} t={res['crossing_time']} "
+              f"boost={res['boost_time_used']:.3f}")
     print(f"ROBUST crossing rate {sum(crossed)}/{len(crossed)}")
     assert all(crossed), crossed
 
@@ -100,10 +109,111 @@ def test_invalid_controller_parameter_file_is_refused_before_anything_starts(ros
     bad = tmp_path / "bad.yaml"
     bad.write_text("capsule_controller:\n  ros__parameters:\n    stall_speed: -3.0\n")
     out = tmp_path / "never"
-    p = ros_procs.start(["./capsule", "demo", "--fast", "-o", str(out), "--controller-params", str(bad)], name="demo")
+    p = ros_procs.start(["./capsule", "demo", "-o", str(out), "--controller-params", str(bad)], name="demo")
     assert p.wait(timeout=60) == 2
     assert "stall_speed" in p.output() and "allowed" in p.output()
     assert not out.exists()          # the recorder never started
     q = ros_procs.start(["./capsule", "control", "--params", str(bad)], name="control")
     assert q.wait(timeout=60) == 2
     assert "refused to start: invalid parameter stall_speed = -3.0: allowed [0, 1] m/s" in q.output()
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("fold", ["none", "case1"])
+def test_demo_without_a_fold_is_refused(ros_procs, tmp_path, fold):
+    out = tmp_path / "never"
+    p = ros_procs.start(["./capsule", "demo", "--json", "-o", str(out), "--fold", fold], name="demo")
+    assert p.wait(timeout=60) == 2, p.output()
+    assert "has no fold" in p.output()
+    assert not out.exists()
+
+
+# --- state-stream stop on the live system ---------------------------------------------------
+@pytest.fixture
+def ros_client():
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = rclpy.create_node("control_test_client", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+    try:
+        yield node
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        th.join(timeout=5)
+
+
+def call(node, srv_type, name, request, timeout=30.0):
+    cli = node.create_client(srv_type, name)
+    assert cli.wait_for_service(timeout_sec=timeout), f"{name} not offered"
+    fut = cli.call_async(request)
+    end = time.monotonic() + timeout
+    while not fut.done() and time.monotonic() < end:
+        time.sleep(0.01)
+    assert fut.done(), f"{name}: no response"
+    return fut.result()
+
+
+def wait_until(pred, timeout=30.0, what="condition"):
+    end = time.monotonic() + timeout
+    while not pred():
+        assert time.monotonic() < end, f"timed out waiting for {what}"
+        time.sleep(0.01)
+
+
+@pytest.mark.timeout(90)
+def test_state_stream_stop_stops_commanding_and_the_watchdog_zeroes_the_coil(ros_procs, ros_client):
+    from capsule_msgs.msg import CoilDriverStatus, ControllerStatus, ExcitationCommand
+    from capsule_msgs.srv import StepSimulation
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from std_srvs.srv import SetBool
+
+    qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50)
+    lock = threading.Lock()
+    status: list[ControllerStatus] = []
+    cmds: list[float] = []          # wall arrival times
+    coil: list[CoilDriverStatus] = []
+
+    def keep(lst, item):
+        with lock:
+            lst.append(item)
+    ros_client.create_subscription(ControllerStatus, "controller/status", lambda m: keep(status, m), qos)
+    ros_client.create_subscription(ExcitationCommand, "coil/command", lambda m: keep(cmds, time.monotonic()), qos)
+    ros_client.create_subscription(CoilDriverStatus, "coil/status", lambda m: keep(coil, m), qos)
+
+    sim = ros_procs.start(["./capsule", "sim", "--fold", "case3"], name="sim")
+    ctl = ros_procs.start(["./capsule", "control"], name="control")
+    ctl.wait_for_line("controller ready", timeout=60)
+    sim.wait_for_line("running", timeout=60)
+    wait_until(lambda: len(cmds) > 20 and any(s.phase_label == "cruise" for s in status), 30, "cruise commands")
+    with lock:
+        assert coil and coil[-1].state == CoilDriverStatus.STATE_ACTIVE
+    r = call(ros_client, SetBool, "sim/pause", SetBool.Request(data=True))
+    assert r.success, r.message
+    wait_until(lambda: status and status[-1].phase == PHASE_STALE, 5, "stale status")
+    with lock:
+        msg = status[-1].message
+    assert "no /capsule/state" in msg and "stopped commanding" in msg, msg
+    time.sleep(0.3)                  # commands already in flight
+    with lock:
+        n = len(cmds)
+    time.sleep(1.5)
+    with lock:
+        assert len(cmds) == n, f"{len(cmds) - n} commands while the state stream was stopped"
+        assert status[-1].phase == PHASE_STALE
+    # model time advances (paused simulator stepped) with no command arriving: the driver's
+    # watchdog (0.5 s) faults and the coil goes to zero
+    r = call(ros_client, StepSimulation, "sim/step", StepSimulation.Request(duration=0.8))
+    assert r.success, r.message
+    wait_until(lambda: coil and coil[-1].state == CoilDriverStatus.STATE_FAULT, 10, "coil fault")
+    with lock:
+        last = coil[-1]
+    assert "watchdog" in last.fault_reason.lower(), last.fault_reason
+    assert last.applied_amplitude == 0.0
+    assert ctl.stop() == 0 and sim.stop() == 0

@@ -94,14 +94,19 @@ class Child:
         return self.p.wait()
 
 
-def fold_far_ends(fold: str, train: str | None, sim_params: dict) -> list[float]:
+def fold_extents(fold: str, train: str | None, sim_params: dict) -> list[tuple[float, float]]:
+    """(g_b, far_end) of each fold, in x_c, sorted: where contact starts and ends."""
     from capsule_sim.sim_config import build_config
 
     cfg = build_config({"fold": train or fold, **sim_params})
-    return sorted(f.far_end for f in cfg.folds)
+    return sorted((f.g_b, f.far_end) for f in cfg.folds)
 
 
-def outcome(bag: Path, far_ends: list[float]) -> dict:
+def fold_far_ends(fold: str, train: str | None, sim_params: dict) -> list[float]:
+    return [fe for _, fe in fold_extents(fold, train, sim_params)]
+
+
+def outcome(bag: Path, far_ends: list[float], fold_starts: list[float] | None = None) -> dict:
     import numpy as np
     from capsule_bag.loader import load
 
@@ -118,12 +123,16 @@ def outcome(bag: Path, far_ends: list[float]) -> dict:
     cs = run.get("/controller/status")
     boost = float(cs["boost_time_used"][-1]) if cs is not None and len(cs.get("boost_time_used", [])) else 0.0
     folds_ctrl = int(cs["folds_crossed"][-1]) if cs is not None and len(cs.get("folds_crossed", [])) else 0
-    phases = sorted(set(cs["phase_label"].tolist())) if cs is not None and "phase_label" in cs else []
+    labels = cs["phase_label"].tolist() if cs is not None and "phase_label" in cs else []
+    phases = sorted(set(labels))
+    sequence = [p for i, p in enumerate(labels) if i == 0 or labels[i - 1] != p]   # phases in order
     t_end = float(t[-1])
     return {"crossed": crossed, "crossing_time": times[-1] if crossed else None,
             "crossing_times": times, "v_avg": float((x[-1] - x[0]) / (t[-1] - t[0])),
-            "x_c_final": float(x[-1]), "model_time": t_end, "fold_far_ends": far_ends,
+            "x_c_final": float(x[-1]), "x_c_max": float(x.max()), "model_time": t_end,
+            "fold_starts": list(fold_starts or []), "fold_far_ends": far_ends,
             "folds_crossed_by_controller": folds_ctrl, "boost_time_used": boost, "phases": phases,
+            "phase_sequence": sequence,
             "continued_forward": bool(crossed and x[-1] > far_ends[-1]), "bag": str(bag)}
 
 
@@ -154,10 +163,16 @@ def demo_main(argv: list[str]) -> int:
             return 2
         sim_params[k] = yaml.safe_load(v)
     try:
-        far_ends = fold_far_ends(a.fold, a.fold_train, sim_params)
+        extents = fold_extents(a.fold, a.fold_train, sim_params)
     except Exception as exc:  # noqa: BLE001 - refuse before starting anything
         print(f"demo: {exc}", file=sys.stderr)
         return 2
+    if not extents:
+        print(f"demo: refused: {a.fold_train or a.fold!r} has no fold; the demo shows a capsule "
+              "crossing folds (use --fold case2..case5, preset@x_b, or --fold-train FILE)", file=sys.stderr)
+        return 2
+    far_ends = [fe for _, fe in extents]
+    fold_starts = [gb for gb, _ in extents]
     # the controller's parameters are checked before anything starts
     ctl_args = (["--params", a.controller_params] if a.controller_params else [])
     for item in a.controller_param:
@@ -215,7 +230,7 @@ def demo_main(argv: list[str]) -> int:
             if c.p.poll() is None:
                 c.stop()
     mcap = sorted(bag.glob("*.mcap"))
-    res = outcome(mcap[0] if mcap else bag, far_ends)
+    res = outcome(mcap[0] if mcap else bag, far_ends, fold_starts)
     res["bag"] = str(mcap[0] if mcap else bag)
     for line in ctl.lines:
         if "phase " in line:

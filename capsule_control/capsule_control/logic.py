@@ -8,7 +8,10 @@ is inferred from progress stalling or reversing, and its position is where that 
 Phases (capsule_msgs/ControllerStatus.PHASE_*):
 - IDLE: no state yet, or the driver is not active.
 - CRUISE: the map's best robust flat-substrate excitation within the continuous limit.
-  After `warmup_time`, progress over the last `stall_window` below `stall_speed` * window
+  After `warmup_time`, and only once the capsule has advanced at least `min_progress` (from its
+  lowest point) since
+  this cruise began (so backward drift from rest, or a capsule that never moved, is not
+  taken for a fold), progress over the last `stall_window` below `stall_speed` * window
   (stall or reversal) -> ENGAGED; the fold is believed at the furthest x_c of that window.
 - ENGAGED -> CROSSING at once: an attempt is a kick from the crossing map. A stalled capsule
   at a fold is in a periodic orbit locked to the drive, and whether a kick crosses depends on
@@ -20,7 +23,10 @@ Phases (capsule_msgs/ControllerStatus.PHASE_*):
   the kick and `boost_reserve`) for `kick_time`. A failed attempt returns to cruise until the
   capsule stalls again ('reset'); after `attempts_per_candidate` failures the next map entry is
   tried, which is how a fold of an unknown, harder case is handled.
-- CROSSED: x_c passed the fold position by `clear_distance`: cruise again, shown for
+- CROSSED: x_c passed the fold position (the stall point) by `clear_distance`, which must
+  cover the whole fold contact seen from the stall point: the capsule's body has to move past
+  the obstacle, so the default 30 mm >= L + 2R + 2 w_max (15 + 11 + 3.3 mm); for the Table-2
+  folds contact runs from g_b ~ 8 mm to the far end ~ 32 mm. Then cruise again, shown for
   `crossed_hold_time`, then CRUISE (the next fold is met the same way).
 - ABORTED: engaged for `give_up_time` without crossing: back off (the map's most robust
   backward excitation) for `back_off_time`, then amplitude zero; the message says why.
@@ -157,6 +163,8 @@ class FoldCrossingController:
         self._dwell = 0.0
         self._t_engaged = math.nan
         self._t_cruise = math.nan
+        self._x_cruise_min = math.nan   # lowest x_c since this cruise began
+        self._advance = math.nan        # largest forward advance from that lowest point
         self._t_stall_ref = math.nan
         self._cruise: Command | None = None
         self._backoff: Command | None = None
@@ -226,6 +234,9 @@ class FoldCrossingController:
             if self.events:
                 self.events[-1].boost_time += dt
         self.t, self.x_c, self.v_c = t, x_c, v_c
+        if math.isfinite(self._x_cruise_min):
+            self._x_cruise_min = min(self._x_cruise_min, x_c)
+            self._advance = max(self._advance, x_c - self._x_cruise_min)
         self._hist.append((t, x_c))
         keep = max(self.cfg.stall_window, self.cfg.v_avg_window) + 0.05
         while self._hist and self._hist[0][0] < t - keep:
@@ -321,7 +332,8 @@ class FoldCrossingController:
             self._set(self.cruise_command)
             if self.phase == Phase.CROSSED and self.t - self.t_phase >= c.crossed_hold_time:
                 self._enter(Phase.CRUISE, f"cruising after crossing fold {self.folds_crossed}")
-            xs = None if c.fixed_cruise else self._stalled(self._t_cruise + c.warmup_time)
+            advanced = self._advance >= c.min_progress - 1e-12
+            xs = None if c.fixed_cruise or not advanced else self._stalled(self._t_cruise + c.warmup_time)
             if xs is not None:
                 self._engage(xs)
             return
@@ -334,8 +346,12 @@ class FoldCrossingController:
             else:
                 self._set(Command(0.0, self.cruise_command.frequency, c.ramp_time))
 
-    def _start_cruise(self, message: str) -> None:
+    def _mark_cruise_start(self) -> None:
         self._t_cruise = self.t
+        self._x_cruise_min, self._advance = self.x_c, 0.0
+
+    def _start_cruise(self, message: str) -> None:
+        self._mark_cruise_start()
         self._enter(Phase.CRUISE, message)
         self._set(self.cruise_command)
 
@@ -399,7 +415,7 @@ class FoldCrossingController:
         if self.x_c >= self._fold + c.clear_distance:
             self.folds_crossed += 1
             self.events[-1].t_crossed = self.t
-            self._t_cruise = self.t
+            self._mark_cruise_start()
             self._enter(Phase.CROSSED, f"fold {self.folds_crossed} at x_c = {self._fold * 1e3:.2f} mm "
                         f"crossed {self.t - self._t_engaged:.2f} s after engagement "
                         f"({self._attempt} attempt{'s' if self._attempt > 1 else ''})")

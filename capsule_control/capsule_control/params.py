@@ -77,8 +77,12 @@ PARAMETERS: dict[str, Spec] = {
     "stall_window": Spec(0.4, 0.02, 60.0, "s", "window over which progress is measured"),
     "stall_speed": Spec(0.0025, 0.0, 1.0, "m/s",
                         "progress rate below which the capsule is engaged with a fold"),
-    "clear_distance": Spec(0.007, 0.0005, 0.1, "m",
-                           "advance past the stall point that means the fold is crossed"),
+    "min_progress": Spec(0.002, 0.0, 0.1, "m",
+                         "forward advance since cruise began before a stall counts as a fold "
+                         "(backward drift from rest is not a fold)"),
+    "clear_distance": Spec(0.03, 0.0005, 0.2, "m",
+                           "advance past the stall point that means the fold is crossed: the whole "
+                           "capsule past the obstacle, >= L + 2R + 2 w_max (15 + 11 + 3.3 mm)"),
     "kick_time": Spec(0.08, 0.01, 10.0, "s", "crossing excitation time per attempt"),
     "settle_time": Spec(0.3, 0.0, 10.0, "s", "time at zero amplitude before each kick (plus the phase step)"),
     "reset_timeout": Spec(1.0, 0.05, 60.0, "s", "longest cruise between two attempts"),

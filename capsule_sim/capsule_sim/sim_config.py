@@ -78,6 +78,9 @@ RUN: dict[str, Spec] = {
     "rtol": Spec(1e-10, 1e-14, 1e-3, "", "integrator relative tolerance"),
     "max_step": Spec(2e-3, 0.0, 1.0, "s", "integrator maximum step", lo_open=True),
     "fold": Spec("none", meaning=f"fold preset: {', '.join(FOLD_NAMES)}, preset@x_b (moved), or a YAML file"),
+    "fold_stiffness_scale": Spec(1.0, 0.0, 100.0, "", "multiplies the tissue (fold) stiffness of every fold; "
+                                 "!= 1 refits the Table-2 presets from the fold geometry (~5-10 s per fold)",
+                                 lo_open=True),
     "folds": Spec([""], meaning="more folds of a train: entries like 'case3@0.05' or 'x_b=0.05,h=1.6e-3,w=1.665e-3,E=25e3'"),
     "coil.driver": Spec("sim", meaning=f"coil driver implementation: {', '.join(DRIVERS)}"),
     "coil.auto_activate": Spec(True, meaning="configure and activate the coil driver at start"),
@@ -225,7 +228,7 @@ def build_folds(values: Mapping[str, Any], cp: CapsuleParams) -> list[FoldFit]:
     out = []
     for name, spec in specs:
         try:
-            f = fold_from_spec(spec, cp)
+            f = fold_from_spec(spec, cp, stiffness_scale=values["fold_stiffness_scale"])
         except ParameterError as exc:
             pname = exc.name if exc.name.startswith(("fold", "folds")) else f"{name}: {exc.name}"
             raise ConfigError(pname, exc.value, exc.allowed) from None

@@ -30,6 +30,7 @@ capsule_sim:
     rtol: 1.0e-10                             # integrator relative tolerance; [1e-14, 0.001]
     max_step: 0.002                           # integrator maximum step; (0, 1] s
     fold: "none"                              # fold preset: none, case1, case2, case3, case4, case5, paper-fig2, preset@x_b (moved), or a YAML file
+    fold_stiffness_scale: 1.0                 # multiplies the tissue (fold) stiffness of every fold; != 1 refits the Table-2 presets from the fold geometry (~5-10 s per fold); (0, 100]
     folds: [""]                               # more folds of a train: entries like 'case3@0.05' or 'x_b=0.05,h=1.6e-3,w=1.665e-3,E=25e3'
     coil.driver: "sim"                        # coil driver implementation: sim, rl_coil
     coil.auto_activate: true                  # configure and activate the coil driver at start
