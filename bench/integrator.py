@@ -6,7 +6,7 @@ Both use the model's own right-hand side, switching functions and discrete trans
 Accuracy: both at the same rtol/atol, each compared with a tight reference (our kernel with
 Runge-Kutta everywhere at rtol 1e-13) on x_c at the end of the horizon. Prints a ratio against the baseline.
 
-    ./capsule bench-integrator            or    python bench/integrator.py [--ivp-horizon S]
+    .venv/bin/python bench/integrator.py [--ivp-horizon S]
 """
 from __future__ import annotations
 

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import distributed
 import numpy as np
 import pytest
 
@@ -83,7 +84,6 @@ def _sweep(executor) -> dict:
 
 
 def test_dask_local_cluster_and_local_pool_give_identical_sweeps():
-    distributed = pytest.importorskip("distributed")
     with open_executor(workers=2) as ex:
         local = _sweep(ex)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
@@ -105,13 +105,18 @@ def test_interrupted_sweep_keeps_the_points_it_finished(tmp_path):
                           "--out", str(out), "--no-progress"], cwd=REPO, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     csv = out / "points.csv"
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline:
-        if csv.exists() and len(csv.read_text().splitlines()) >= 9:
-            break
-        time.sleep(0.2)
-    p.send_signal(signal.SIGINT)
-    stdout, stderr = p.communicate(timeout=60)
+    try:
+        # Wait for 8 finished points (header + 8 rows), however long that takes on a loaded
+        # machine: the only limit is pytest's per-test timeout. Stop early if the sweep died.
+        while not (csv.exists() and len(csv.read_text().splitlines()) >= 9):
+            assert p.poll() is None, p.communicate()[1]
+            time.sleep(0.2)
+        p.send_signal(signal.SIGINT)
+        stdout, stderr = p.communicate()
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
     assert p.returncode == 130, stderr
     data = load_results(out / "bifurcation.npz")
     assert data["meta"]["complete"] is False

@@ -1,9 +1,8 @@
 """A run of the real simulator (capsule_sim.sim_node), recorded by `./capsule record` and read
-back by rosbags, the mcap library and capsule_bag.load. Skipped while the simulator node is not
-in the tree; test_bag_ros.py proves the same with a synthetic producer."""
+back by rosbags, the mcap library and capsule_bag.load (test_bag_ros.py proves the same with a
+synthetic producer). Not skipped: a missing or broken simulator node is a failure."""
 from __future__ import annotations
 
-import importlib.util
 import re
 import warnings
 
@@ -16,11 +15,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from capsule_bag import load
 
-pytestmark = [
-    pytest.mark.timeout(300),
-    pytest.mark.skipif(importlib.util.find_spec("capsule_sim.sim_node") is None,
-                       reason="simulator node capsule_sim.sim_node not in the tree yet"),
-]
+pytestmark = pytest.mark.timeout(300)
 
 CLI = "tools/capsule_cli.py"
 LOSSLESS = ["/capsule/state", "/capsule/state_batch", "/capsule/events"]
