@@ -220,3 +220,17 @@ def test_no_zeno_chatter_at_fold_breakpoints():
     begin = ev[ev["kind"] == K.EV_FOLD_BEGIN]
     assert np.all(begin["v_c"] > 0)            # the fold (first piece) is entered moving forward
     np.testing.assert_array_equal(begin["x_c"], model.fold.breaks[0])
+
+
+def test_no_zeno_chatter_when_velocity_and_force_limit_meet():
+    """v_c reaching 0 exactly as |F_i + F_x| reaches mu G (48 Hz, 198 mN, Fig. 2 fold, t = 3.85 s)
+    used to repeat 'reverse' forever; the shell now sticks there and breaks away if |F| rises."""
+    from capsule_sim.model import PAPER_FIG2_FIT
+    model = Model.build(fold=PAPER_FIG2_FIT)
+    st, seg = simulate(model, 0.198, 48.0, 4.5, dt_out=1e-3)
+    ev = seg.events
+    rev = ev[ev["kind"] == K.EV_REVERSE]
+    # a reversal really reverses: the direction after differs from the one before
+    before = (rev["mode_before"] % 6) // 2
+    after = (rev["mode_after"] % 6) // 2
+    assert np.all(before != after)

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 
 from .model.analysis import classify
-from .model.dynamics import EVENT_NAMES, MODE_NAMES, Model, initial_state, simulate
+from .model.dynamics import EVENT_NAMES, MODE_NAMES, IntegrationError, Model, initial_state, simulate
 from .model.params import ParameterError
 from .model.presets import FOLD_NAMES, load_fold, regenerate
 
@@ -44,6 +44,9 @@ def main(argv: list[str]) -> int:
     except ParameterError as exc:
         print(f"capsule {name}: {exc}", file=sys.stderr)
         return 2
+    except IntegrationError as exc:
+        print(f"capsule {name}: {exc}", file=sys.stderr)
+        return 1
     print(f"capsule: no such model subcommand {name!r}", file=sys.stderr)
     return 2
 

@@ -406,7 +406,11 @@ def apply_event(k_ev, y, d, P, breaks, coef, contact):
         f_net = interaction_force(y[2], y[3], h1, h2, P) + fold_force(y[0], seg, breaks, coef)
         if slide != 0:
             y[1] = 0.0                          # v_c reached zero: stick or reverse (Eq. 18)
-            slide = slide_from_rest(f_net, P)
+            new = slide_from_rest(f_net, P)
+            # The shell decelerated to rest, so F_i + F_x was below mu G in the direction of
+            # motion; a value at or past mu G that way is the corner v_c = 0 with |F| = mu G
+            # met at once (round-off): the shell sticks, and breaks away if |F| keeps rising.
+            slide = 0 if new == slide else new
             kind = EV_STICK if slide == 0 else EV_REVERSE
         else:                                   # break-away: |F_i + F_x| reached mu G
             slide = 1 if f_net > 0.0 else -1
