@@ -20,6 +20,9 @@ capsule_controller:
     stall_speed: 0.0025           # [m/s] progress rate below which a fold is engaged
     min_progress: 0.002           # [m] forward advance since cruise began before a stall counts as a fold
                                   #     (backward drift from rest or a capsule that never moved is no fold)
+    reverse_distance: 0.004       # [m] lost over a stall window while cruising (a failed kick can leave the
+                                  #     capsule on a backward attractor of the cruise): rest, cruise from rest
+    near_distance: 0.005          # [m] kick again only this close behind the fold (stall point)
     # [m] past the stall point: crossed. The capsule's whole body must move past the obstacle:
     # >= L + 2R + 2 w_max = 15 + 11 + 3.3 mm (capsule length, cap radii, fold width); for the
     # Table-2 folds contact runs from g_b ~ 8 mm to the far end ~ 32 mm, so 7 mm was a phantom.

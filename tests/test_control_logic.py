@@ -214,9 +214,10 @@ def repo_map() -> CrossingMap:
 def test_closed_loop_crosses_case2_and_continues(repo_map):
     from capsule_control.closed_loop import run
 
-    r = run(repo_map, 6.0, fold="case2", until_past=0.005)
+    r = run(repo_map, 8.0, fold="case2", until_past=0.03)
     (tc,) = r.crossing_times()
-    assert tc is not None and tc < 6.0   # model-time budget (measured: 4.34 s, 3 attempts)
+    assert tc is not None and tc < 8.0   # model-time budget (measured: 6.48 s, 2 attempts: the
+    # failed first kick throws the capsule back to -50 mm, it rests and cruises back to the fold)
     assert r.x_c[-1] > r.fold_far_ends[0]
     assert r.events and r.events[0].t_crossed is not None
 

@@ -165,6 +165,7 @@ class FoldCrossingController:
         self._t_cruise = math.nan
         self._x_cruise_min = math.nan   # lowest x_c since this cruise began
         self._advance = math.nan        # largest forward advance from that lowest point
+        self._rest_until = math.nan     # cruise interrupted by a rest at A = 0 until then
         self._t_stall_ref = math.nan
         self._cruise: Command | None = None
         self._backoff: Command | None = None
@@ -329,7 +330,8 @@ class FoldCrossingController:
             self._start_cruise("cruising at the best robust flat-substrate excitation")
             return
         if self.phase in (Phase.CRUISE, Phase.CROSSED):
-            self._set(self.cruise_command)
+            if self._cruise_guarded():
+                return
             if self.phase == Phase.CROSSED and self.t - self.t_phase >= c.crossed_hold_time:
                 self._enter(Phase.CRUISE, f"cruising after crossing fold {self.folds_crossed}")
             advanced = self._advance >= c.min_progress - 1e-12
@@ -345,6 +347,34 @@ class FoldCrossingController:
                 self._set(self._backoff)
             else:
                 self._set(Command(0.0, self.cruise_command.frequency, c.ramp_time))
+
+    def _cruise_guarded(self) -> bool:
+        """Cruise, unless the capsule runs backwards under it: a failed kick (the fold throws
+        the capsule back) can leave it on a backward attractor of the cruise excitation, while
+        from rest the cruise goes forward. So on more than `reverse_distance` lost over a stall
+        window, rest at A = 0 for `settle_time` and start the cruise again from rest. True while
+        resting. Not in fixed_cruise (the baseline is the bare cruise excitation)."""
+        c = self.cfg
+        if c.fixed_cruise or c.reverse_distance <= 0:
+            self._set(self.cruise_command)
+            return False
+        if math.isfinite(self._rest_until):
+            if self.t < self._rest_until:
+                self._set(Command(0.0, self.cruise_command.frequency, c.ramp_time))
+                return True
+            self._rest_until = math.nan
+            self._mark_cruise_start()
+            self._t_stall_ref = self.t
+        if self.t - self._t_cruise >= c.stall_window:
+            pr = self._progress(c.stall_window)
+            if pr is not None and pr[0] < -c.reverse_distance:
+                self._rest_until = self.t + c.settle_time
+                self.message = (f"running backwards under cruise ({pr[0] * 1e3:.1f} mm in "
+                                f"{c.stall_window:g} s) at x_c = {self.x_c * 1e3:.2f} mm: rest, then cruise from rest")
+                self._set(Command(0.0, self.cruise_command.frequency, c.ramp_time))
+                return True
+        self._set(self.cruise_command)
+        return False
 
     def _mark_cruise_start(self) -> None:
         self._t_cruise = self.t
@@ -443,13 +473,21 @@ class FoldCrossingController:
             if since >= c.kick_time:
                 self._sub, self._t_sub = "reset", self.t
                 self._t_stall_ref = self.t
+                self._mark_cruise_start()
                 self._set(self.cruise_command)
                 self.message = f"attempt {self._attempt} did not cross: cruising until stalled again"
             return
         if self._sub == "reset":
-            self._set(self.cruise_command)
+            if self._cruise_guarded():
+                self._t_sub = self.t
+                return
             stalled = self._stalled(self._t_stall_ref + c.warmup_time)
-            if stalled is not None or since >= c.reset_timeout:
+            # the next kick only at the fold: a capsule thrown back cruises back to it first
+            near = self.x_c >= self._fold - c.near_distance
+            if stalled is not None and stalled < self._fold - c.near_distance:
+                stalled = None
+                self._t_stall_ref = self.t
+            if near and (stalled is not None or since >= c.reset_timeout):
                 if stalled is not None:   # the fold does not move: keep the furthest stall point
                     self._fold = max(self._fold, stalled)
                 self._cand_fail += 1

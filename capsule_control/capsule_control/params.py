@@ -80,6 +80,11 @@ PARAMETERS: dict[str, Spec] = {
     "min_progress": Spec(0.002, 0.0, 0.1, "m",
                          "forward advance since cruise began before a stall counts as a fold "
                          "(backward drift from rest is not a fold)"),
+    "reverse_distance": Spec(0.004, 0.0, 0.1, "m",
+                             "lost over a stall window while cruising: rest at A = 0 for settle_time, "
+                             "then cruise again from rest (0: off; never in fixed_cruise)"),
+    "near_distance": Spec(0.005, 0.0, 0.1, "m",
+                          "a new kick only within this distance behind the fold (stall point)"),
     "clear_distance": Spec(0.03, 0.0005, 0.2, "m",
                            "advance past the stall point that means the fold is crossed: the whole "
                            "capsule past the obstacle, >= L + 2R + 2 w_max (15 + 11 + 3.3 mm)"),
