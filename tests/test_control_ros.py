@@ -70,12 +70,12 @@ def test_fixed_cruise_without_the_logic_does_not_cross(ros_procs, tmp_path):
     assert res["folds_crossed_by_controller"] == 0
 
 
-# Measured 2026-12-13 (real time, two runs): crossing times [2.93, None, None] (stopped at
-# fold 2), then [1.45, 2.64, 11.40] s with folds_crossed_by_controller 1: fold 2 (case5 at
-# 45 mm, contact from ~40 mm) was run over in cruise right after fold 1 was declared crossed
-# at ~39.8 mm, so the controller never engaged it, and fold 3 was given up after 8 s.
+# Measured 2026-12-13 (real time, three runs): far ends passed at [2.93, None, None] s
+# (stopped at fold 2); [1.45, 2.64, 11.40] s with folds_crossed_by_controller 1 (fold 2, case5
+# at 45 mm with contact from ~40 mm, run over in cruise right after fold 1 was declared crossed
+# at ~39.8 mm, never engaged; fold 3 given up after 8 s); [8.91, 9.51, 10.64] s with 2 counted.
 @pytest.mark.xfail(strict=True, reason="fold train not crossed end to end by the controller "
-                   "(measured: 1/3 and 1/3 folds counted by the controller)")
+                   "(measured: 0/3, 1/3 and 2/3 folds counted by the controller in three runs)")
 @pytest.mark.timeout(150)
 def test_fold_train_of_three_mixed_folds_is_crossed_end_to_end(ros_procs, tmp_path):
     train = tmp_path / "train.yaml"
@@ -86,10 +86,13 @@ def test_fold_train_of_three_mixed_folds_is_crossed_end_to_end(ros_procs, tmp_pa
     assert_crossed_all(res, 3)
 
 
-# Measured 2026-12-13 (real time, two runs): 3/4 then 2/4. Failures: case4 with E and fold
-# stiffness x0.8 (thrown back by a failed kick, not crossed in 8 s, both runs); case5 with
-# mu x0.8 crossed at 3.71 s but the controller then counted a phantom second fold on the flat.
-@pytest.mark.xfail(strict=True, reason="robustness +-20 %: measured crossing rate 3/4 and 2/4")
+# Measured 2026-12-13 (real time, three runs): 3/4, 2/4, 1/4. Failures: a failed kick throws
+# the capsule back and it is not across in 8 s (case4, E and fold stiffness x0.8); from rest the
+# cruise ran backwards to -60 mm (case3, mu x1.2, once); and, most often, the fold crossed but
+# a phantom second fold counted: right after the crossing the capsule stalls on the flat ~35 mm
+# past the stall point, which is where a real next fold of a train would be (case5 mu x0.8,
+# case4 and case2 at stiffness x0.8 / x1.2).
+@pytest.mark.xfail(strict=True, reason="robustness +-20 %: measured crossing rate 3/4, 2/4, 1/4")
 @pytest.mark.timeout(300)
 def test_robust_to_friction_and_tissue_stiffness_off_by_20_percent(ros_procs, tmp_path):
     """mu by 0.8 / 1.2; tissue stiffness by 0.8 / 1.2: substrate E and the fold stiffness
