@@ -75,7 +75,7 @@ def test_fixed_cruise_without_the_logic_does_not_cross(ros_procs, tmp_path):
 # at 45 mm with contact from ~40 mm, run over in cruise right after fold 1 was declared crossed
 # at ~39.8 mm, never engaged; fold 3 given up after 8 s); [8.91, 9.51, 10.64] s with 2 counted.
 @pytest.mark.xfail(strict=True, reason="fold train not crossed end to end by the controller "
-                   "(measured: 0/3, 1/3 and 2/3 folds counted by the controller in three runs)")
+                   "(measured: at most 1/3, 1/3 and 2/3 folds counted by the controller in three runs)")
 @pytest.mark.timeout(150)
 def test_fold_train_of_three_mixed_folds_is_crossed_end_to_end(ros_procs, tmp_path):
     train = tmp_path / "train.yaml"
