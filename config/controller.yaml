@@ -32,7 +32,7 @@ capsule_controller:
     reset_timeout: 1.0            # [s]
     prep_timeout: 0.3             # [s]
     attempts_per_candidate: 3
-    give_up_time: 8.0             # [s] engaged with one fold, then back off
+    give_up_time: 11.0            # [s] engaged with one fold, then back off
     back_off_time: 1.0            # [s]
     boost_reserve: 0.1            # [s] of the driver's boost budget left unused
     crossed_hold_time: 0.2        # [s]

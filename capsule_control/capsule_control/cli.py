@@ -143,7 +143,7 @@ def demo_main(argv: list[str]) -> int:
     g.add_argument("--fold-train", metavar="FILE", help="fold YAML file (`folds: [...]`), e.g. config/sim/fold_train.yaml")
     ap.add_argument("--fast", action="store_true", help="simulator fast mode (model time as fast as possible)")
     ap.add_argument("--json", action="store_true", help="last line: the outcome as one JSON object")
-    ap.add_argument("--duration", type=float, help="model time budget [s] (default 2.5 + 3.5 per fold)")
+    ap.add_argument("--duration", type=float, help="model time budget [s] (default 2.5 + 10 per fold)")
     ap.add_argument("-o", "--output", help="bag directory (default bags/demo-<time>)")
     ap.add_argument("--sim-param", action="append", default=[], metavar="NAME:=VALUE",
                     help="simulator parameter (repeatable), e.g. capsule.mu:=0.25")
@@ -183,7 +183,7 @@ def demo_main(argv: list[str]) -> int:
     if chk.returncode != 0:
         print((chk.stderr or chk.stdout).strip(), file=sys.stderr)
         return 2
-    duration = a.duration or 2.5 + 3.5 * max(1, len(far_ends))
+    duration = a.duration or 2.5 + 10.0 * max(1, len(far_ends))
     bag = Path(a.output) if a.output else repo_root() / "bags" / time.strftime("demo-%Y%m%d-%H%M%S")
     if not bag.is_absolute():
         bag = repo_root() / bag

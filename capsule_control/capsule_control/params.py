@@ -93,7 +93,7 @@ PARAMETERS: dict[str, Spec] = {
     "reset_timeout": Spec(1.0, 0.05, 60.0, "s", "longest cruise between two attempts"),
     "prep_timeout": Spec(0.3, 0.01, 10.0, "s", "longest wait for the driver to reach A = 0 before a kick"),
     "attempts_per_candidate": Spec(3, 1, 100, "", "failed attempts before the next map entry"),
-    "give_up_time": Spec(8.0, 0.1, 600.0, "s", "time engaged with one fold before giving up"),
+    "give_up_time": Spec(11.0, 0.1, 600.0, "s", "time engaged with one fold before giving up"),
     "back_off_time": Spec(1.0, 0.0, 60.0, "s", "backward excitation after giving up"),
     "boost_reserve": Spec(0.1, 0.0, 60.0, "s", "boost budget kept unused"),
     "crossed_hold_time": Spec(0.2, 0.0, 10.0, "s", "time the status shows 'crossed' before cruise"),
