@@ -187,4 +187,7 @@ def test_state_stream_stop_stops_commanding_and_the_watchdog_zeroes_the_coil(ros
         last = coil[-1]
     assert "watchdog" in last.fault_reason.lower(), last.fault_reason
     assert last.applied_amplitude == 0.0
-    assert ctl.stop() == 0 and sim.stop() == 0
+    rc_ctl = ctl.stop()
+    assert rc_ctl == 0, ctl.output(tail=30)
+    rc_sim = sim.stop()
+    assert rc_sim == 0, sim.output(tail=30)

@@ -27,6 +27,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+# Subcommands that run a ROS node until SIGINT (exit 0 when stopped that way, as ROS nodes do).
+NODE_SUBCOMMANDS = {"sim", "control", "record", "play"}
+
+
 def usage() -> str:
     width = max(len(n) for n in SUBCOMMANDS)
     lines = ["usage: ./capsule SUBCOMMAND [options]   (./capsule SUBCOMMAND --help for its options)",
@@ -44,7 +48,12 @@ def main(argv: list[str]) -> int:
         print(f"capsule: unknown subcommand {name!r}\n\n{usage()}", file=sys.stderr)
         return 2
     module = importlib.import_module(SUBCOMMANDS[name][0])
-    return int(module.main([name, *rest]) or 0)
+    try:
+        return int(module.main([name, *rest]) or 0)
+    except KeyboardInterrupt:
+        # SIGINT is how a ROS node is asked to stop: a node that got it late (inside its own
+        # shutdown) has still stopped cleanly. Any other command was interrupted.
+        return 0 if name in NODE_SUBCOMMANDS else 130
 
 
 if __name__ == "__main__":
