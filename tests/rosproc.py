@@ -325,3 +325,41 @@ def ros_procs() -> Iterator[ProcessTracker]:
         yield tracker
     finally:
         tracker.close()
+
+
+@pytest.fixture
+def ros_client():
+    """An rclpy node of the test process, in its own context, spun in a background thread; shut
+    down after the test. For subscribing to the suite's topics and calling its services."""
+    import threading
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = rclpy.create_node("capsule_test_client", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+    try:
+        yield node
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        th.join(timeout=5)
+
+
+def call(node, srv_type, name, request, timeout=30.0):
+    """Call service `name` from `node` (spun elsewhere) and return its response."""
+    import time
+
+    cli = node.create_client(srv_type, name)
+    assert cli.wait_for_service(timeout_sec=timeout), f"{name} not offered"
+    fut = cli.call_async(request)
+    end = time.monotonic() + timeout
+    while not fut.done() and time.monotonic() < end:
+        time.sleep(0.01)
+    assert fut.done(), f"{name}: no response"
+    return fut.result()

@@ -16,7 +16,7 @@ import time
 
 import pytest
 
-from rosproc import REPO_ROOT
+from rosproc import REPO_ROOT, call, ros_client  # noqa: F401  (fixture)
 
 
 BUDGET = 12.0  # [s] model time for one fold (the controller gives up after 11 s engaged)
@@ -100,35 +100,6 @@ def test_demo_without_a_fold_is_refused(ros_procs, tmp_path, fold):
 
 
 # --- state-stream stop on the live system ---------------------------------------------------
-@pytest.fixture
-def ros_client():
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = rclpy.create_node("control_test_client", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    th = threading.Thread(target=ex.spin, daemon=True)
-    th.start()
-    try:
-        yield node
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-        th.join(timeout=5)
-
-
-def call(node, srv_type, name, request, timeout=30.0):
-    cli = node.create_client(srv_type, name)
-    assert cli.wait_for_service(timeout_sec=timeout), f"{name} not offered"
-    fut = cli.call_async(request)
-    end = time.monotonic() + timeout
-    while not fut.done() and time.monotonic() < end:
-        time.sleep(0.01)
-    assert fut.done(), f"{name}: no response"
-    return fut.result()
 
 
 def wait_until(pred, timeout=30.0, what="condition"):

@@ -15,6 +15,7 @@ import pytest
 from capsule_sim.coil import DriverState
 from capsule_sim.sim_config import build_config
 from capsule_sim.sim_runner import SimRunner
+from rosproc import call, ros_client  # noqa: F401  (fixture)
 
 PROBE = str(Path(__file__).with_name("sim_probe.py"))
 SIM = ["-m", "capsule_sim.sim_node", "--ros-args"]
@@ -297,39 +298,6 @@ if __name__ == "__main__":
 
 
 # --- services: step, pause/resume, reset (a client in this process, the simulator in its own) --
-@pytest.fixture
-def ros_client():
-    """An rclpy node of this test process, spun in a background thread; shut down after."""
-    import threading
-
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = rclpy.create_node("sim_test_client", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    th = threading.Thread(target=ex.spin, daemon=True)
-    th.start()
-    try:
-        yield node
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
-        th.join(timeout=5)
-
-
-def call(node, srv_type, name, request, timeout=30.0):
-    cli = node.create_client(srv_type, name)
-    assert cli.wait_for_service(timeout_sec=timeout), f"{name} not offered"
-    fut = cli.call_async(request)
-    import time
-    end = time.monotonic() + timeout
-    while not fut.done() and time.monotonic() < end:
-        time.sleep(0.01)
-    assert fut.done(), f"{name}: no response"
-    return fut.result()
 
 
 def wait_until(pred, timeout=30.0):
