@@ -51,6 +51,7 @@ def test_closed_loop_crosses_each_table2_fold_and_continues(ros_procs, tmp_path,
     print(f"CROSS {case}: t = {res['crossing_time']} s, boost {res['boost_time_used']:.3f} s")
     assert_crossed_all(res, 1)
     assert res["crossing_time"] < BUDGET
+    assert res["lossless"], res["sequence_gaps"]          # every batch and event recorded
     assert res["continued_forward"]
     assert "crossing" in res["phases"]
     # the simulator exits at the end of its budget: the state stream stops and the controller
@@ -133,7 +134,8 @@ def test_state_stream_stop_stops_commanding_and_the_watchdog_zeroes_the_coil(ros
     ctl = ros_procs.start(["./capsule", "control"], name="control")
     ctl.wait_for_line("controller ready", timeout=60)
     sim.wait_for_line("running", timeout=60)
-    wait_until(lambda: len(cmds) > 20 and any(s.phase_label == "cruise" for s in status), 30, "cruise commands")
+    wait_until(lambda: len(cmds) > 20 and any(s.phase_label == "cruise" for s in status) and len(coil) > 0,
+               30, "cruise commands and coil status")
     with lock:
         assert coil and coil[-1].state == CoilDriverStatus.STATE_ACTIVE
     r = call(ros_client, SetBool, "sim/pause", SetBool.Request(data=True))

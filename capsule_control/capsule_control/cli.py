@@ -241,6 +241,16 @@ def demo_main(argv: list[str]) -> int:
     else:
         say(f"demo: NOT crossed (x_c reached {res['x_c_final'] * 1e3:.2f} mm; fold ends "
             f"{far_ends[-1] * 1e3:.2f} mm); average speed {res['v_avg'] * 1e3:.2f} mm/s")
+    # the proof that nothing was lost: sequence numbers in the recorded file (capsule_bag.info)
+    from capsule_bag.info import bag_info
+
+    info = bag_info(bag)
+    res["messages_recorded"] = sum(s["count"] for s in info.seq.values()) if info.seq else 0
+    res["sequence_gaps"] = {t: len(g) for t, g in info.gaps.items()}
+    res["lossless"] = bool(info.seq) and not info.gaps and not info.problems
+    checked = ", ".join(f"{t} {s['count']} msgs" + (f" / {s['samples']} samples" if s["samples"] else "")
+                        for t, s in info.seq.items())
+    say(f"demo: sequence check {'complete, no message lost' if res['lossless'] else 'FAILED: ' + str(res['sequence_gaps']) + ' ' + '; '.join(info.problems)} ({checked})")
     say(f"demo: bag {res['bag']}")
     if a.json:
         print(json.dumps(res), flush=True)

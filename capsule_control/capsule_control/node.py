@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
+import threading
 import time
 from typing import Any
 
@@ -24,10 +26,11 @@ from builtin_interfaces.msg import Time
 from capsule_msgs.msg import CapsuleState, CoilDriverStatus, ControllerStatus, ExcitationCommand
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from .crossing_map import CrossingMap
 from .logic import ControllerConfig, DriverInfo, FoldCrossingController, Phase
@@ -202,11 +205,21 @@ def main(argv: list[str] | None = None) -> int:
         cr = ctrl.cruise_command
         print(f"{NODE_NAME}: parameters and map OK; cruise A = {cr.amplitude:.3f} N, f = {cr.frequency:.1f} Hz")
         return 0
-    rclpy.init(args=["capsule_control", *ros_args])
+    # SIGINT / SIGTERM only set a flag; the loop below then stops spinning and shuts down in
+    # order. (rclpy's own handler shuts the context down under a running executor, which can
+    # make spin() raise from inside a take.)
+    rclpy.init(args=["capsule_control", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
     node = None
     try:
         node = ControllerNode(values)
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+        executor.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
