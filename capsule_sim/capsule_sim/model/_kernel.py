@@ -431,6 +431,56 @@ def apply_event(k_ev, y, d, P, breaks, coef, contact):
 
 
 @njit(cache=True)
+def _emit(exact, t0, tau, length, y, Q, L, slide, h1, h2, seg, m_m, ph0, f0, df,
+          dt_out, k_next, n_out, out_t, out_y, out_disc, n_pc, pc_buf, yev):
+    """Output samples (grid k dt_out) and Poincare points (phase = 2 pi n) inside the piece
+    (tau, tau + length] of the solution: the exact one (exact = 1, coefficients L) or the
+    Dormand-Prince interpolant from y (Q). Returns the updated (n_out, k_next, n_pc)."""
+    t_abs0 = t0 + tau
+    t_abs1 = t0 + tau + length
+    while n_out < out_t.shape[0]:
+        tk = k_next * dt_out
+        if tk > t_abs1 + 1e-12 * max(1.0, abs(t_abs1)):
+            break
+        if tk >= t_abs0 - 1e-15:
+            _state_at(exact, tk - t_abs0, length, y, Q, L, slide, m_m, yev)
+            out_t[n_out] = tk
+            for i in range(4):
+                out_y[n_out, i] = yev[i]
+            out_disc[n_out, 0] = h1
+            out_disc[n_out, 1] = h2
+            out_disc[n_out, 2] = slide
+            out_disc[n_out, 3] = seg
+            n_out += 1
+        k_next += 1
+    pa = _phase_at(tau, ph0, f0, df)
+    pb = _phase_at(tau + length, ph0, f0, df)
+    nper = math.floor(pa / (2.0 * math.pi)) + 1
+    while nper * 2.0 * math.pi <= pb and n_pc < pc_buf.shape[0]:
+        tp = _tau_of_phase(nper * 2.0 * math.pi, ph0, f0, df, tau, tau + length)
+        _state_at(exact, tp - tau, length, y, Q, L, slide, m_m, yev)
+        pc_buf[n_pc, 0] = t0 + tp
+        for i in range(4):
+            pc_buf[n_pc, 1 + i] = yev[i]
+        pc_buf[n_pc, 5] = nper
+        n_pc += 1
+        nper += 1
+    return n_out, k_next, n_pc
+
+
+@njit(cache=True, inline="always")
+def _state_at(exact, s, length, y, Q, L, slide, m_m, out):
+    """State at local time s (clamped to [0, length]) of the current piece of solution."""
+    if exact:
+        _lin_eval(min(max(s, 0.0), length), L, slide, m_m, out)
+    else:
+        th = s / length if length > 0.0 else 1.0
+        _dense(y, Q, length, min(max(th, 0.0), 1.0), out)
+        if slide == 0:
+            out[1] = 0.0
+
+
+@njit(cache=True)
 def _switch(k_ev, t, y, d, P, breaks, coef, contact, ev_buf, n_ev):
     """apply_event, and its record in row n_ev of ev_buf (t, kind, state, mode before, mode after)."""
     kind, m_before, m_after = apply_event(k_ev, y, d, P, breaks, coef, contact)
@@ -471,7 +521,7 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
     need_k0 = False
     n_out, n_ev, n_pc = counts[0], counts[1], counts[2]
     steps, rejected = counts[4], counts[5]
-    max_out, max_ev, max_pc = out_t.shape[0], ev_buf.shape[0], pc_buf.shape[0]
+    max_ev, max_pc = ev_buf.shape[0], pc_buf.shape[0]
     T = t1 - t0
     nb_all = breaks.shape[0]
     tau = 0.0
@@ -536,35 +586,8 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
                     dya[i] = dyb[i]
             seg_len = t_ev if t_ev >= 0.0 else t_rem
             # outputs and Poincare points inside (tau, tau + seg_len]
-            t_abs0 = t0 + tau
-            t_abs1 = t0 + tau + seg_len
-            while n_out < max_out:
-                tk = k_next * dt_out
-                if tk > t_abs1 + 1e-12 * max(1.0, abs(t_abs1)):
-                    break
-                if tk >= t_abs0 - 1e-15:
-                    _lin_eval(min(max(tk - t_abs0, 0.0), seg_len), L, slide, P[P_MM], yev)
-                    out_t[n_out] = tk
-                    for i in range(4):
-                        out_y[n_out, i] = yev[i]
-                    out_disc[n_out, 0] = h1
-                    out_disc[n_out, 1] = h2
-                    out_disc[n_out, 2] = slide
-                    out_disc[n_out, 3] = seg
-                    n_out += 1
-                k_next += 1
-            pa = _phase_at(tau, ph0, f0, df)
-            pb = _phase_at(tau + seg_len, ph0, f0, df)
-            nper = math.floor(pa / (2.0 * math.pi)) + 1
-            while nper * 2.0 * math.pi <= pb and n_pc < max_pc:
-                tp = _tau_of_phase(nper * 2.0 * math.pi, ph0, f0, df, tau, tau + seg_len)
-                _lin_eval(min(max(tp - tau, 0.0), seg_len), L, slide, P[P_MM], yev)
-                pc_buf[n_pc, 0] = t0 + tp
-                for i in range(4):
-                    pc_buf[n_pc, 1 + i] = yev[i]
-                pc_buf[n_pc, 5] = nper
-                n_pc += 1
-                nper += 1
+            n_out, k_next, n_pc = _emit(1, t0, tau, seg_len, y, Q, L, slide, h1, h2, seg, P[P_MM], ph0, f0, df,
+                                        dt_out, k_next, n_out, out_t, out_y, out_disc, n_pc, pc_buf, yev)
             _lin_eval(seg_len, L, slide, P[P_MM], y)
             steps += 1
             need_k0 = True
@@ -654,43 +677,8 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
             _step(tau, y, h_step, A0, dA, ph0, f0, df, h1, h2, slide, seg, P, breaks, coef, K, ynew, tmp)
             _dense_coeffs(K, Q)
         # --- outputs inside (tau, tau + h_step] from the dense output of this (possibly shortened) step ---
-        t_abs0 = t0 + tau
-        t_abs1 = t0 + tau + h_step
-        while n_out < max_out:
-            tk = k_next * dt_out
-            if tk > t_abs1 + 1e-12 * max(1.0, abs(t_abs1)):
-                break
-            if tk >= t_abs0 - 1e-15:
-                th = (tk - t_abs0) / h_step if h_step > 0.0 else 1.0
-                _dense(y, Q, h_step, min(max(th, 0.0), 1.0), yev)
-                out_t[n_out] = tk
-                for i in range(4):
-                    out_y[n_out, i] = yev[i]
-                if slide == 0:
-                    out_y[n_out, 1] = 0.0
-                out_disc[n_out, 0] = h1
-                out_disc[n_out, 1] = h2
-                out_disc[n_out, 2] = slide
-                out_disc[n_out, 3] = seg
-                n_out += 1
-            k_next += 1
-        # Poincare section: phase = 2 pi n
-        pa = _phase_at(tau, ph0, f0, df)
-        pb = _phase_at(tau + h_step, ph0, f0, df)
-        nper = math.floor(pa / (2.0 * math.pi)) + 1
-        while nper * 2.0 * math.pi <= pb and n_pc < max_pc:
-            tp = _tau_of_phase(nper * 2.0 * math.pi, ph0, f0, df, tau, tau + h_step)
-            if tp > tau or pa < nper * 2.0 * math.pi:
-                th = (tp - tau) / h_step if h_step > 0.0 else 1.0
-                _dense(y, Q, h_step, min(max(th, 0.0), 1.0), yev)
-                pc_buf[n_pc, 0] = t0 + tp
-                for i in range(4):
-                    pc_buf[n_pc, 1 + i] = yev[i]
-                if slide == 0:
-                    pc_buf[n_pc, 2] = 0.0
-                pc_buf[n_pc, 5] = nper
-                n_pc += 1
-            nper += 1
+        n_out, k_next, n_pc = _emit(0, t0, tau, h_step, y, Q, L, slide, h1, h2, seg, P[P_MM], ph0, f0, df,
+                                    dt_out, k_next, n_out, out_t, out_y, out_disc, n_pc, pc_buf, yev)
         # advance
         tau += h_step
         for i in range(4):
