@@ -221,18 +221,27 @@ def test_bad_commands_refused_counted_never_applied_and_watchdog_zeroes_force(ro
     assert np.all(np.isfinite(d["batch_frequency"])) and set(np.unique(d["batch_frequency"])) <= {10.0, 45.0}
     st = d["status_stamp"] * 1e-9
     refused = d["status_commands_refused"]
-    quiet = (st > 0.5) & (st < 1.2)  # after the bad ones arrived, before the next commands
-    assert np.all(refused[quiet] == len(BAD))
+    # every bad command is counted once, whenever it reached the simulator (fast mode: the
+    # simulator may run ahead of the probe, by how much depends on the machine's load)
+    assert np.all(np.diff(refused) >= 0)
     reasons = set(d["status_last_refusal"].tolist())
-    assert "ramp_time = -1 is negative" in reasons
+    assert "ramp_time = -1 is negative" in reasons  # the last one sent, so the last refused
     # the last valid command was sent before 0.6 s (probe's model time); it reached the
-    # simulator some model time later (fast mode: the simulator runs ahead of the probe)
+    # simulator some model time later, at t_command = stamp - command_age of its status
     sent = d["sent"]
     last_valid = sent[(sent[:, 0] < 0.6) & (sent[:, 1] == 0.15), 0].max()
+    active = (d["status_state"] == DriverState.ACTIVE) & (d["status_command_age"] >= 0.0) & (st < 1.3)
+    t_command = np.max(st[active] - d["status_command_age"][active])
+    assert t_command >= last_valid - 1e-9  # (causality: received after it was sent)
     full = t[np.nonzero(A >= 0.15 - 1e-12)[0][0]]  # (the first command may arrive late)
     drop = t[np.nonzero((t > full) & (A < 0.15 - 1e-12))[0][0]]  # the force starts to go away
-    assert last_valid + 0.5 <= drop < last_valid + 0.5 + 0.3
     tick = 1e-3
+    # the watchdog fires watchdog_timeout (0.5 s) after that arrival, to its tick
+    assert t_command + 0.5 - 1e-9 <= drop <= t_command + 0.5 + 2 * tick
+    # all bad ones arrived before the last valid one (one RELIABLE topic keeps order), and
+    # none is refused after the fault until new commands come (sent from 1.3 s on)
+    after = (st >= drop) & (st < 1.3)
+    assert after.sum() > 0 and np.all(refused[after] == len(BAD))
     assert np.allclose(A[(t >= full) & (t < drop - tick)], 0.15, rtol=0, atol=1e-15)
     assert np.all(A[t >= drop + 0.1 + tick] == 0.0)  # zero within fault_ramp_time, and stays
     assert np.all(np.diff(A[t >= drop - tick]) <= 1e-15)
