@@ -123,10 +123,14 @@ def test_stall_engages_and_kicks_after_settling_at_zero_amplitude():
     assert 0.4 + 0.34 <= ev.t_engaged <= 0.4 + 0.4
     after = [(t, c) for t, c in seen if t >= ev.t_engaged]
     assert after[0][1] == Command(0.0, 14.0)                  # amplitude to zero at the kick frequency
-    kick = [t for t, c in after if c == Command(0.25, 14.0)]  # the best entry, boost allowed
+    # the best entry, boost allowed, as a burst of kick_time synchronised to kick_phase
+    kick = [t for t, c in after if c == Command(0.25, 14.0, 0.0, 4.9, 0.08)]
     assert kick and kick[0] - ev.t_engaged >= 0.3 - 1e-6      # settle_time at zero first
-    assert kick[-1] - kick[0] == pytest.approx(0.08, abs=2e-3)  # kick_time
-    assert ctrl.boost_time_used == pytest.approx(0.08, abs=2e-3)
+    # held for the burst, up to one period waiting for the phase, and the ramp down (kick_tail)
+    held = 0.08 + 1 / 14.0 + 0.05
+    assert kick[-1] - kick[0] == pytest.approx(held, abs=2e-3)
+    # boost counted from the driver's applied amplitude (this fake driver applies the command as is)
+    assert ctrl.boost_time_used == pytest.approx(held, abs=2e-3)
     assert seen[-1][1] == Command(0.15, 50.0) and ctrl.phase == Phase.CROSSING   # reset: cruise again
 
 
@@ -173,7 +177,7 @@ def test_no_boost_when_the_budget_is_short():
         if cmd is not None and cmd.frequency == 14.0 and cmd.amplitude > 0:
             kicks.add(cmd)
         t += 1e-3
-    assert kicks == {Command(0.20, 14.0)}      # the best entry within the continuous limit
+    assert kicks == {Command(0.20, 14.0, 0.0, 4.9, 0.08)}   # the best entry within the continuous limit
     assert ctrl.boost_time_used == 0.0
 
 
@@ -216,10 +220,26 @@ def test_closed_loop_crosses_case2_and_continues(repo_map):
 
     r = run(repo_map, 8.0, fold="case2", until_past=0.03)
     (tc,) = r.crossing_times()
-    assert tc is not None and tc < 8.0   # model-time budget (measured: 6.48 s, 2 attempts: the
-    # failed first kick throws the capsule back to -50 mm, it rests and cruises back to the fold)
+    assert tc is not None and tc < 3.0   # model-time budget (measured: 1.45 s, the first kick)
     assert r.x_c[-1] > r.fold_far_ends[0]
-    assert r.events and r.events[0].t_crossed is not None
+    assert r.events and r.events[0].t_crossed is not None and r.events[0].attempts == 1
+    assert r.x_c.min() > -0.005   # no kick threw it back (unsynchronised kicks did, to -50 mm)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_closed_loop_crosses_a_fold_train_with_late_commands(repo_map, seed):
+    """Three mixed folds 32 mm apart (their contact windows leave 8 mm of flat between them);
+    commands miss the next chunk boundary at random, as over ROS in real time."""
+    from capsule_control.closed_loop import run
+
+    folds = ["case2@0.01266", "case5@0.045", "case3@0.077"]
+    r = run(repo_map, 12.0, fold=None, folds=folds, until_past=0.01, late=0.3, seed=seed)
+    times = r.crossing_times()
+    assert all(t is not None for t in times) and times[-1] < 6.0   # measured: 2.7-3.2 s
+    assert r.x_c[-1] > r.fold_far_ends[-1]
+    # every fold the controller engaged it crossed, at the first kick (measured: fold 1's kick
+    # and the cruise after it also carry the capsule over the soft case-5 fold)
+    assert 2 <= len(r.events) <= 3 and all(e.t_crossed is not None and e.attempts == 1 for e in r.events)
 
 
 def test_fixed_cruise_alone_is_stopped_by_the_fold(repo_map):

@@ -147,6 +147,49 @@ def test_frequency_change_is_slewed_and_phase_continuous():
     assert d2.phase == pytest.approx(expected % (2 * math.pi), abs=1e-9)
 
 
+@pytest.mark.parametrize("psi", [0.0, 1.0, 4.0, 6.2])
+def test_synchronised_start_waits_for_the_drive_phase_whatever_the_command_time(psi):
+    f, tick = 12.0, LIM.tick
+    starts = []
+    for t_cmd in (0.3, 0.31, 0.3333, 0.37):   # a controller's latency varies
+        d = active()
+        run(d, t_cmd, command=(0.0, f, 0.0))   # A = 0 at the kick frequency: the phase runs
+        pieces = run(d, t_cmd + 0.3, command=(0.18, f, 0.0, psi))   # re-sent every 10 ms
+        t_on = next(p.t0 for p in pieces if p.amplitude1 > p.amplitude0)
+        # the phase is 2 pi f t (f taken at once at A = 0, from t = 0): the ramp starts at the
+        # tick where it passes psi, at most one tick early, and less than a period after the command
+        assert t_cmd <= t_on < t_cmd + 1.0 / f
+        assert 0.0 <= ((psi - 2 * math.pi * f * t_on) % (2 * math.pi)) <= 2 * math.pi * f * tick + 1e-9
+        assert d.A == pytest.approx(0.18)   # then it ramps at the slew limit and holds, not re-armed
+        starts.append((2 * math.pi * f * t_on) % (2 * math.pi))
+    assert max(starts) - min(starts) <= 2 * math.pi * f * tick + 1e-9 or psi < 2 * math.pi * f * tick
+
+
+def test_burst_ends_burst_time_after_its_synchronised_start_and_repeats_do_not_rearm():
+    f, psi, burst = 12.0, 4.4, 0.08
+    lengths = []
+    for t_cmd in (0.3, 0.3333, 0.37):
+        d = active()
+        run(d, t_cmd, command=(0.0, f, 0.0))
+        pieces = run(d, t_cmd + 0.4, command=(0.18, f, 0.0, psi, burst))   # re-sent every 10 ms
+        t_on = next(p.t0 for p in pieces if p.amplitude1 > p.amplitude0)
+        t_off = next(p.t0 for p in pieces if p.t0 > t_on and p.amplitude1 < p.amplitude0)
+        lengths.append(t_off - t_on)
+        # 0.18 N at 5 N/s: 36 ms up, held, 36 ms down; then zero while the repeats go on
+        assert amplitude_at(pieces, t_on + 0.05) == pytest.approx(0.18)
+        assert all(p.amplitude0 == p.amplitude1 == 0.0 for p in pieces if p.t0 >= t_off + 0.037)
+        assert d.A == 0.0 and d.state == DriverState.ACTIVE
+    assert lengths == pytest.approx([burst] * 3, abs=LIM.tick + 1e-9)
+
+
+def test_start_phase_out_of_range_is_refused():
+    d = active()
+    r = d.command(0.1, 45.0, 0.0, 2 * math.pi)
+    assert not r.accepted and "start_phase = 6.28319 rad not below 2 pi" in r.reason
+    assert not d.command(0.1, 45.0, 0.0, math.nan).accepted
+    assert "burst_time = -1 is negative" in d.command(0.1, 45.0, 0.0, -1.0, -1.0).reason and d.refused == 3
+
+
 def test_frequency_jumps_only_while_amplitude_is_zero():
     d = active()
     pieces = run(d, 0.02, command=(0.1, 70.0, 0.0))
@@ -241,3 +284,22 @@ def test_make_driver_by_name_and_refuses_unknown_settings():
 def test_limits_refuse_inconsistent_values_naming_the_parameter(kw, name):
     with pytest.raises(ParameterRangeError, match=name):
         CoilLimits(**kw)
+
+
+def test_driver_phase_is_the_phase_the_model_integrates():
+    """The driver's waveform phase (used for a synchronised start) and the model's phase are
+    integrated separately from the same pieces; on the simulator's loop they must agree."""
+    from capsule_sim.sim_config import build_config
+    from capsule_sim.sim_runner import SimRunner
+    r = SimRunner(build_config({"fold": "case3"}))
+    d = r.driver
+    plan = {5: (0.15, 45.0, 0.0), 100: (0.0, 12.0, 0.0), 150: (0.18, 12.0, 0.0, 2.0), 200: (0.15, 50.0, 0.3)}
+    worst, cmd = 0.0, None
+    for k in range(300):   # 3 s in 10 ms chunks: slews, a jump at A = 0, a synchronised start
+        cmd = plan.get(k, cmd)
+        if cmd is not None:   # re-sent every chunk, like a controller
+            assert d.command(*cmd).accepted
+        r.step()
+        diff = (d.phase - r.state.phase + math.pi) % (2 * math.pi) - math.pi
+        worst = max(worst, abs(diff))
+    assert worst < 1e-9

@@ -70,11 +70,13 @@ def sim_config(fold: str | None = "case3", folds: list[str] | None = None,
 def run(cmap: CrossingMap, duration: float, fold: str | None = "case3", folds: list[str] | None = None,
         sim: Mapping[str, Any] | None = None, controller: Mapping[str, Any] | None = None,
         fixed: Command | None = None, until_past: float | None = None, runner=None,
-        start_at: float = 0.0) -> RunResult:
+        start_at: float = 0.0, late: float = 0.0, seed: int = 0) -> RunResult:
     """Run `duration` s of model time. `fixed`: no controller, that command re-sent (the
     'controller replaced by its own cruise' check). `until_past`: stop early once x_c is
     this far past the last fold's far end [m]. `runner`: an existing SimRunner to continue.
-    `start_at`: hold the controller off (A = 0) until this model time."""
+    `start_at`: hold the controller off (A = 0) until this model time. `late`: probability
+    that a command misses the next chunk boundary and takes effect one chunk later (over ROS
+    in real time the command races the simulator's next chunk), drawn with `seed`."""
     from capsule_sim.sim_runner import SimRunner
 
     if runner is None:
@@ -89,8 +91,13 @@ def run(cmap: CrossingMap, duration: float, fold: str | None = "case3", folds: l
     last_cmd: Command | None = None
     t_last_cmd = -math.inf
     stride = max(1, int(round(1e-3 / runner.dt)))
+    rng = np.random.default_rng(seed)
+    held: Command | None = None   # a late command, applied at the next boundary
     while runner.t < t_end - 1e-12:
         ch = runner.step()
+        if held is not None:   # it missed the boundary before this chunk
+            drv.command(held.amplitude, held.frequency, held.ramp_time, held.start_phase, held.burst_time)
+            held = None
         seg = ch.seg
         ctrl.on_driver_status(driver_info(drv.status()))
         cmd = None
@@ -104,7 +111,10 @@ def run(cmap: CrossingMap, duration: float, fold: str | None = "case3", folds: l
             ph.append(int(ctrl.phase))
             amp.append(float(seg.amplitude[i]))
         if cmd is not None and (cmd != last_cmd or runner.t - t_last_cmd >= period - 1e-9):
-            drv.command(cmd.amplitude, cmd.frequency, cmd.ramp_time)
+            if late > 0.0 and rng.random() < late:
+                held = cmd
+            else:
+                drv.command(cmd.amplitude, cmd.frequency, cmd.ramp_time, cmd.start_phase, cmd.burst_time)
             last_cmd, t_last_cmd = cmd, runner.t
         elif cmd is None and runner.t >= start_at and fixed is None:
             pass  # nothing commanded: the driver's watchdog decides

@@ -15,14 +15,18 @@ Phases (capsule_msgs/ControllerStatus.PHASE_*):
   (stall or reversal) -> ENGAGED; the fold is believed at the furthest x_c of that window.
 - ENGAGED -> CROSSING at once: an attempt is a kick from the crossing map. A stalled capsule
   at a fold is in a periodic orbit locked to the drive, and whether a kick crosses depends on
-  the drive phase at which it starts, which nobody measures. So an attempt is made
-  repeatable and its phase varied: 'prep' asks for A = 0 at the kick frequency (the driver
-  lowers A at its slew limit and takes the new f while A is zero), 'dwell' waits a fraction of
-  a kick period that changes from attempt to attempt (golden-ratio steps), 'kick' applies the
-  kick amplitude (boost above the continuous limit only while the driver's budget covers
-  the kick and `boost_reserve`) for `kick_time`. A failed attempt returns to cruise until the
+  the drive phase at which it starts (a big 12 Hz stroke goes forward or back). So an attempt
+  is made repeatable: 'prep' asks for A = 0 at the kick frequency (the driver lowers A at its
+  slew limit and takes the new f while A is zero), 'dwell' lets the capsule and magnet settle
+  for `settle_time`, 'kick' asks the driver for a burst: start at drive phase `kick_phase`
+  (the driver synchronises to its own phase, so command latency does not matter) and back to
+  zero `kick_time` later (boost above the continuous limit only while the driver's budget
+  covers it and `boost_reserve`). Later attempts step the phase through kick_phase +-
+  kick_phase_spread / 2 (golden-ratio steps). A failed attempt returns to cruise until the
   capsule stalls again ('reset'); after `attempts_per_candidate` failures the next map entry is
-  tried, which is how a fold of an unknown, harder case is handled.
+  tried, which is how a fold of an unknown, harder case is handled. A capsule thrown back
+  behind an earlier fold stalls there first: that fold is engaged again (and no longer
+  counted as crossed).
 - CROSSED: x_c passed the fold position (the stall point) by `clear_distance`, which must
   cover the whole fold contact seen from the stall point: the capsule's body has to move past
   the obstacle, so the default 30 mm >= L + 2R + 2 w_max (15 + 11 + 3.3 mm); for the Table-2
@@ -84,6 +88,8 @@ class Command:
     amplitude: float
     frequency: float
     ramp_time: float = 0.0
+    start_phase: float = -1.0   # [rad] the driver starts the ramp at this drive phase; < 0: at once
+    burst_time: float = 0.0     # [s] > 0: the driver goes back to A = 0 this long after the ramp began
 
 
 @dataclass
@@ -161,6 +167,7 @@ class FoldCrossingController:
         self._cand_fail = 0
         self._entry: CrossingEntry | None = None
         self._dwell = 0.0
+        self._kick_phase = -1.0
         self._t_engaged = math.nan
         self._t_cruise = math.nan
         self._x_cruise_min = math.nan   # lowest x_c since this cruise began
@@ -229,8 +236,10 @@ class FoldCrossingController:
             if self.phase not in (Phase.IDLE, Phase.STALE):
                 self._enter(Phase.IDLE, "time went backwards (reset): starting over")
         dt = t - self.t if math.isfinite(self.t) and t >= self.t else 0.0
-        if self._cmd is not None and self.driver is not None and \
-                self._cmd.amplitude > self.driver.continuous_amplitude_limit + 1e-12:
+        # boost used: the driver's applied amplitude above its continuous limit (a burst is
+        # shorter than the time its command is held)
+        if self.driver is not None and self.driver.active and \
+                self.driver.applied_amplitude > self.driver.continuous_amplitude_limit + 1e-12:
             self.boost_time_used += dt
             if self.events:
                 self.events[-1].boost_time += dt
@@ -385,14 +394,14 @@ class FoldCrossingController:
         self._enter(Phase.CRUISE, message)
         self._set(self.cruise_command)
 
-    def _engage(self, x_stall: float) -> None:
+    def _engage(self, x_stall: float, why: str = "") -> None:
         self._fold = x_stall
         self._t_engaged = self.t
         self._attempt = 0
         self._cand_i = 0
         self._cand_fail = 0
         self.events.append(CrossingEvent(x_stall, self.t))
-        self._enter(Phase.ENGAGED, f"progress stalled at x_c = {x_stall * 1e3:.2f} mm: fold ahead")
+        self._enter(Phase.ENGAGED, f"{why}progress stalled at x_c = {x_stall * 1e3:.2f} mm: fold ahead")
         self._begin_attempt()
 
     def _candidates(self) -> tuple[list[CrossingEntry], list[CrossingEntry]]:
@@ -426,7 +435,11 @@ class FoldCrossingController:
         ev.attempts = self._attempt
         ev.entries.append(entry.key)
         # golden-ratio steps through the kick period: the phase at which the kick starts
-        self._dwell = self.cfg.settle_time + ((self._attempt - 1) * GOLDEN % 1.0) / entry.frequency
+        self._dwell = self.cfg.settle_time
+        # the drive phase of the kick: the map's best, then golden-ratio steps across the spread
+        k = self._attempt - 1
+        step = ((k * GOLDEN + 0.5) % 1.0 - 0.5) * self.cfg.kick_phase_spread
+        self._kick_phase = (self.cfg.kick_phase + step) % (2 * math.pi) if self.cfg.kick_phase >= 0 else -1.0
         self._sub, self._t_sub = "prep", self.t
         self._enter(Phase.CROSSING, f"attempt {self._attempt}: kick A = {entry.amplitude:.3f} N at "
                     f"f = {entry.frequency:.1f} Hz (map success {entry.success:.0%})")
@@ -467,10 +480,12 @@ class FoldCrossingController:
                     self._begin_attempt()
                     return
                 self._sub, self._t_sub = "kick", self.t
-                self._set(Command(e.amplitude, e.frequency, c.ramp_time))
+                # a burst: the driver starts it at the kick phase and ends it after kick_time
+                self._set(Command(e.amplitude, e.frequency, c.ramp_time, self._kick_phase, c.kick_time))
             return
         if self._sub == "kick":
-            if since >= c.kick_time:
+            # up to a period waiting for the phase, the burst, and its ramp down
+            if since >= c.kick_time + (1.0 / e.frequency if self._kick_phase >= 0 else 0.0) + c.kick_tail:
                 self._sub, self._t_sub = "reset", self.t
                 self._t_stall_ref = self.t
                 self._mark_cruise_start()
@@ -485,8 +500,16 @@ class FoldCrossingController:
             # the next kick only at the fold: a capsule thrown back cruises back to it first
             near = self.x_c >= self._fold - c.near_distance
             if stalled is not None and stalled < self._fold - c.near_distance:
-                stalled = None
-                self._t_stall_ref = self.t
+                # thrown back behind an earlier fold (cruise does not stall on the flat): that
+                # fold is met again, and is no longer crossed
+                again = [e for e in self.events[:-1] if e.t_crossed is not None
+                         and abs(e.fold_position - stalled) <= c.near_distance]
+                if again:
+                    self.folds_crossed = max(0, self.folds_crossed - 1)
+                self.events[-1].attempts = self._attempt
+                self._engage(stalled, f"thrown back {(self._fold - stalled) * 1e3:.1f} mm behind the fold "
+                                      f"at {self._fold * 1e3:.2f} mm: ")
+                return
             if near and (stalled is not None or since >= c.reset_timeout):
                 if stalled is not None:   # the fold does not move: keep the furthest stall point
                     self._fold = max(self._fold, stalled)

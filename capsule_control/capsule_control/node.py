@@ -125,6 +125,7 @@ class ControllerNode(Node):
             out = ExcitationCommand()
             out.header.stamp = to_stamp(t)
             out.amplitude, out.frequency, out.ramp_time = cmd.amplitude, cmd.frequency, cmd.ramp_time
+            out.start_phase, out.burst_time = cmd.start_phase, cmd.burst_time
             self.pub_cmd.publish(out)
             self._last_sent, self._t_cmd = cmd, t
         if t - self._t_status >= c.status_period - 1e-9 or self.ctrl.phase != self._phase_seen:

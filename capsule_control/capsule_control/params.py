@@ -88,6 +88,12 @@ PARAMETERS: dict[str, Spec] = {
     "clear_distance": Spec(0.03, 0.0005, 0.2, "m",
                            "advance past the stall point that means the fold is crossed: the whole "
                            "capsule past the obstacle, >= L + 2R + 2 w_max (15 + 11 + 3.3 mm)"),
+    "kick_phase": Spec(4.9, -1.0, 6.283185307179586, "rad",
+                       "drive phase at which a kick starts (the driver synchronises its burst to it): "
+                       "the best of the phase scan (./capsule crossing-map --phase-scan); -1: no synchronisation"),
+    "kick_phase_spread": Spec(1.0, 0.0, 6.283185307179586, "rad",
+                              "later attempts step through kick_phase +- spread/2 by golden-ratio steps"),
+    "kick_tail": Spec(0.05, 0.0, 1.0, "s", "after a kick burst, time for the driver's ramp to zero"),
     "kick_time": Spec(0.08, 0.01, 10.0, "s", "crossing excitation time per attempt"),
     "settle_time": Spec(0.3, 0.0, 10.0, "s", "time at zero amplitude before each kick (plus the phase step)"),
     "reset_timeout": Spec(1.0, 0.05, 60.0, "s", "longest cruise between two attempts"),

@@ -18,7 +18,13 @@ its client, owns:
   arms at the first accepted command after activation (until then the amplitude is zero, so
   a client may connect late without tripping it);
 - command validation: NaN, inf, negative or over-limit values are refused with a reason,
-  counted, and never applied.
+  counted, and never applied;
+- a phase-synchronised start: a command with ``start_phase`` in [0, 2 pi) holds the amplitude
+  where it is until the driver's own phase reaches start_phase (to a tick), then ramps, so a
+  client's kick starts at a known phase of the drive whatever its command latency; with
+  ``burst_time`` > 0 the driver itself ends it that long after the ramp began (back to A = 0),
+  so the kick's length does not depend on latency either. A repeat of the same command does
+  not re-arm the wait or the burst.
 
 Time is the driver's own clock, advanced only by `update(t)` (seconds: model time in the
 simulator, a monotonic clock on hardware); commands and transitions take effect at the
@@ -194,11 +200,14 @@ class CoilDriver(Protocol):
         """Request a lifecycle transition, effective at the driver's current time. SUCCESS moves to the new state; FAILURE
         leaves the state unchanged and says why in the message. Never raises."""
 
-    def command(self, amplitude: float, frequency: float, ramp_time: float) -> CommandResult:
+    def command(self, amplitude: float, frequency: float, ramp_time: float,
+                start_phase: float = -1.0, burst_time: float = 0.0) -> CommandResult:
         """Offer a command, effective at the driver's current time. Accepted only while active and within limits; the
         driver then moves its applied A and f toward it (linearly over ramp_time, never faster
-        than the slew limits; ramp_time 0: at the slew limits). A refused command changes
-        nothing but the refusal counter and reason. Never raises."""
+        than the slew limits; ramp_time 0: at the slew limits). start_phase in [0, 2 pi): the
+        amplitude starts to move only when the driver's phase reaches it (< 0: at once).
+        burst_time > 0: burst_time after the ramp began the amplitude goes back to zero. A
+        refused command changes nothing but the refusal counter and reason. Never raises."""
 
     def update(self, t: float) -> list[Piece]:
         """Advance the driver's clock to t (>= its current time) and return the excitation
@@ -271,6 +280,10 @@ class CoilDriverBase:
         self.rate_A = lim.amplitude_slew  # current ramp rates (|dA/dt|, |df/dt|)
         self.rate_f = lim.frequency_slew
         self.t_command: float | None = None  # last accepted command; the watchdog arms at the first
+        self.sync_phase = -1.0            # amplitude held until the phase reaches this (< 0: not waiting)
+        self._sync_cmd: tuple[float, ...] | None = None  # the command that armed it
+        self.burst_time = 0.0             # > 0: the running command is a burst of this length
+        self.burst_start: float | None = None   # when its ramp began
 
     # --- transitions ---------------------------------------------------------------------
     def transition(self, transition: Transition | int) -> TransitionResult:
@@ -323,18 +336,34 @@ class CoilDriverBase:
     def _stop(self, rate: float) -> None:
         self.A_sp = self.A
         self.cmd_A = 0.0
+        self.sync_phase, self._sync_cmd = -1.0, None
+        self.burst_time, self.burst_start = 0.0, None
         self.rate_A = max(rate, 1e-12)
         self.t_command = None
 
     # --- commands ------------------------------------------------------------------------
-    def command(self, amplitude: float, frequency: float, ramp_time: float) -> CommandResult:
-        reason = self._check(amplitude, frequency, ramp_time)
+    def command(self, amplitude: float, frequency: float, ramp_time: float,
+                start_phase: float = -1.0, burst_time: float = 0.0) -> CommandResult:
+        reason = self._check(amplitude, frequency, ramp_time, start_phase, burst_time)
         if reason:
             self.refused += 1
             self.last_refusal = reason
             return CommandResult(False, reason)
-        A, f, ramp = float(amplitude), float(frequency), float(ramp_time)
+        A, f, ramp, psi, burst = (float(amplitude), float(frequency), float(ramp_time), float(start_phase),
+                                  float(burst_time))
         lim = self.limits
+        key = (A, f, ramp, psi, burst)
+        if psi < 0.0 and burst == 0.0:
+            self.sync_phase, self._sync_cmd = -1.0, None
+            self.burst_time, self.burst_start = 0.0, None
+        elif self._sync_cmd != key:   # a repeat of the armed command does not re-arm
+            self._sync_cmd = key
+            self.sync_phase = psi if psi >= 0.0 else -1.0
+            self.burst_time, self.burst_start = burst, (None if psi >= 0.0 else self.t)
+        else:   # a repeat: the driver keeps what it does (waiting, bursting, or done)
+            self.t_command = self.t
+            self.accepted += 1
+            return CommandResult(True, "")
         self.cmd_A, self.cmd_f = A, f
         if ramp > 0.0:
             self.rate_A = min(lim.amplitude_slew, max(abs(A - self.A_sp) / ramp, 1e-12))
@@ -345,15 +374,18 @@ class CoilDriverBase:
         self.accepted += 1
         return CommandResult(True, "")
 
-    def _check(self, A: Any, f: Any, ramp: Any) -> str:
+    def _check(self, A: Any, f: Any, ramp: Any, psi: Any = -1.0, burst: Any = 0.0) -> str:
         lim = self.limits
-        for name, v in (("amplitude", A), ("frequency", f), ("ramp_time", ramp)):
+        for name, v in (("amplitude", A), ("frequency", f), ("ramp_time", ramp), ("start_phase", psi),
+                        ("burst_time", burst)):
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 return f"{name} = {v!r} is not a number"
             if not math.isfinite(v):
                 return f"{name} = {v} is not finite"
-            if v < 0.0:
+            if v < 0.0 and name != "start_phase":
                 return f"{name} = {v:g} is negative"
+        if psi >= TWO_PI:
+            return f"start_phase = {psi:g} rad not below 2 pi (< 0: start at once)"
         if A > lim.peak_amplitude:
             return f"amplitude = {A:g} N above the peak limit {lim.peak_amplitude:g} N"
         if not lim.frequency_min <= f <= lim.frequency_max:
@@ -394,7 +426,8 @@ class CoilDriverBase:
         lim = self.limits
         if self._state != DriverState.ACTIVE:
             return t if (self.A == 0.0 and self.A_sp == 0.0) else None
-        if not (self.A == self.A_sp == self.cmd_A and self.f == self.cmd_f):
+        if not (self.A == self.A_sp == self.cmd_A and self.f == self.cmd_f) or self.sync_phase >= 0.0 \
+                or self.burst_time > 0.0:
             return None
         if self.A > lim.continuous_amplitude or (self.A_sp == 0.0 and self.f != self.cmd_f):
             return None
@@ -434,6 +467,17 @@ class CoilDriverBase:
             if self.A_sp == 0.0 and A0 == 0.0:
                 f0 = self.f = self.cmd_f  # no force: nothing to keep continuous, take f at once
             target = self.cmd_A
+            if self.sync_phase >= 0.0:
+                # the phase reaches start_phase within this tick: start now (at most a tick early)
+                if (self.sync_phase - self.phase) % TWO_PI <= TWO_PI * f0 * dt or self.A_sp == target:
+                    self.sync_phase = -1.0
+                    self.burst_start = t0
+                else:
+                    target = self.A_sp    # hold
+            if self.burst_time > 0.0 and self.burst_start is not None and \
+                    t0 - self.burst_start >= self.burst_time - 1e-12:
+                self.cmd_A = target = 0.0   # the burst is over
+                self.burst_time = 0.0
             if target > lim.continuous_amplitude:
                 need = dt + (max(self.A_sp, target) - lim.continuous_amplitude) / lim.amplitude_slew \
                     + self.response_time

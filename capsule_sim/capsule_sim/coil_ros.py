@@ -61,7 +61,7 @@ class CoilEndpoint:
 
     def __init__(self, node: Node, namespace: str = "coil", service_timeout: float = 5.0) -> None:
         self.node = node
-        self._commands: deque[tuple[float, float, float]] = deque()
+        self._commands: deque[tuple[float, float, float, float, float]] = deque()
         self._transitions: deque[_Request] = deque()
         self._lock = threading.Lock()
         self.service_timeout = service_timeout
@@ -76,7 +76,7 @@ class CoilEndpoint:
 
     def _on_command(self, msg: ExcitationCommand) -> None:
         with self._lock:
-            self._commands.append((msg.amplitude, msg.frequency, msg.ramp_time))
+            self._commands.append((msg.amplitude, msg.frequency, msg.ramp_time, msg.start_phase, msg.burst_time))
             t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             if t > self.client_time:
                 self.client_time, self.client_wall = t, time.monotonic()
@@ -113,8 +113,8 @@ class CoilEndpoint:
                 res = driver.transition(tr)
                 r.result = (res.success, res.message, res.state)
             r.done.set()
-        for A, f, ramp in commands:
-            driver.command(A, f, ramp)
+        for A, f, ramp, psi, burst in commands:
+            driver.command(A, f, ramp, psi, burst)
         return bool(transitions)
 
     def cancel_pending(self, why: str, driver: CoilDriver) -> None:
