@@ -233,13 +233,14 @@ def test_closed_loop_crosses_a_fold_train_with_late_commands(repo_map, seed):
     from capsule_control.closed_loop import run
 
     folds = ["case2@0.01266", "case5@0.045", "case3@0.077"]
-    r = run(repo_map, 12.0, fold=None, folds=folds, until_past=0.01, late=0.3, seed=seed)
+    r = run(repo_map, 12.0, fold=None, folds=folds, until_past=0.04, late=0.3, seed=seed)
     times = r.crossing_times()
     assert all(t is not None for t in times) and times[-1] < 6.0   # measured: 2.7-3.2 s
-    assert r.x_c[-1] > r.fold_far_ends[-1]
-    # every fold the controller engaged it crossed, at the first kick (measured: fold 1's kick
-    # and the cruise after it also carry the capsule over the soft case-5 fold)
-    assert 2 <= len(r.events) <= 3 and all(e.t_crossed is not None and e.attempts == 1 for e in r.events)
+    assert r.x_c[-1] > r.fold_far_ends[-1] + 0.04
+    # every stall the controller engaged it got past, at the first kick. Measured: a kick can
+    # carry the capsule over the next fold too; it can also leave it trapped for a while just
+    # past a fold's far end, where the cruise oscillates without progress: a stall like a fold's
+    assert 2 <= len(r.events) <= 4 and all(e.t_crossed is not None and e.attempts == 1 for e in r.events)
 
 
 def test_fixed_cruise_alone_is_stopped_by_the_fold(repo_map):

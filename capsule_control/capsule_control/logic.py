@@ -385,6 +385,17 @@ class FoldCrossingController:
         self._set(self.cruise_command)
         return False
 
+    def _rest_before_cruise(self) -> None:
+        """After a kick the capsule and magnet are far from rest, where the cruise can run a
+        long backward transient (the map's cruise is forward from rest): rest at A = 0 for
+        settle_time, then cruise (see _cruise_guarded). Not in fixed_cruise."""
+        c = self.cfg
+        if c.fixed_cruise or c.reverse_distance <= 0 or c.settle_time <= 0:
+            self._set(self.cruise_command)
+            return
+        self._rest_until = self.t + c.settle_time
+        self._set(Command(0.0, self.cruise_command.frequency, c.ramp_time))
+
     def _mark_cruise_start(self) -> None:
         self._t_cruise = self.t
         self._x_cruise_min, self._advance = self.x_c, 0.0
@@ -462,7 +473,7 @@ class FoldCrossingController:
             self._enter(Phase.CROSSED, f"fold {self.folds_crossed} at x_c = {self._fold * 1e3:.2f} mm "
                         f"crossed {self.t - self._t_engaged:.2f} s after engagement "
                         f"({self._attempt} attempt{'s' if self._attempt > 1 else ''})")
-            self._set(self.cruise_command)
+            self._rest_before_cruise()
             return
         if self.t - self._t_engaged >= c.give_up_time:
             self._abort(f"not crossed within give_up_time = {c.give_up_time:g} s")
@@ -489,7 +500,7 @@ class FoldCrossingController:
                 self._sub, self._t_sub = "reset", self.t
                 self._t_stall_ref = self.t
                 self._mark_cruise_start()
-                self._set(self.cruise_command)
+                self._rest_before_cruise()
                 self.message = f"attempt {self._attempt} did not cross: cruising until stalled again"
             return
         if self._sub == "reset":
