@@ -1,10 +1,13 @@
-"""Controller trials on the running system (not tests: their outcome varies run to run).
+"""Controller trials on the running system, repeated for a crossing rate (the same scenarios run
+offline, without ROS, in tests/test_control_logic.py; over DDS the trains and robustness
+variants are too long for the test suite, apart from one train).
 
 Each trial is one `./capsule demo --json` (recorder, simulator and controller over DDS, real
 time) judged from its recorded bag. Prints a crossing rate per group:
-- fold train: three mixed folds (case2 at 12.66 mm, case5 at 45 mm, case3 at 77 mm) end to end;
+- fold train: config/fold_train_mixed.yaml (case2 at 12.66 mm, case5 at 45 mm, case3 at 77 mm)
+  end to end in 12 s of model time;
 - robustness: friction coefficient mu x 0.8 / 1.2, tissue stiffness (substrate E and the fold's
-  modulus, the Table-2 fold refitted) x 0.8 / 1.2, each on one Table-2 case;
+  modulus, the Table-2 fold refitted) x 0.8 / 1.2, each on every Table-2 case 2-5;
 - nominal: cases 2-5.
 
     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=57 .venv/bin/python bench/controller_trials.py [--repeat N] [--only train|robust|nominal]
@@ -21,7 +24,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 MU, E = 0.2293, 10e3
-TRAIN = "folds:\n  - {preset: case2, x_b: 0.01266}\n  - {preset: case5, x_b: 0.045}\n  - {preset: case3, x_b: 0.077}\n"
+TRAIN = ROOT / "config" / "fold_train_mixed.yaml"
 
 
 def demo(args: list[str]) -> dict:
@@ -46,18 +49,14 @@ def main() -> int:
     ap.add_argument("--only", choices=("train", "robust", "nominal"))
     a = ap.parse_args()
     groups: dict[str, list[tuple[str, list[str], int]]] = {}
-    with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as fh:
-        fh.write(TRAIN)
-        train = fh.name
-    groups["train"] = [("case2+case5+case3", ["--fold-train", train, "--duration", "34"], 3)]
-    groups["robust"] = [
-        ("case5 mu x0.8", ["--fold", "case5", "--sim-param", f"capsule.mu:={MU * 0.8:.6g}"], 1),
-        ("case3 mu x1.2", ["--fold", "case3", "--sim-param", f"capsule.mu:={MU * 1.2:.6g}"], 1),
-        ("case4 tissue x0.8", ["--fold", "case4", "--sim-param", f"capsule.E:={E * 0.8:.6g}",
-                               "--sim-param", "fold_stiffness_scale:=0.8"], 1),
-        ("case2 tissue x1.2", ["--fold", "case2", "--sim-param", f"capsule.E:={E * 1.2:.6g}",
-                               "--sim-param", "fold_stiffness_scale:=1.2"], 1)]
-    groups["nominal"] = [(c, ["--fold", c], 1) for c in ("case2", "case3", "case4", "case5")]
+    groups["train"] = [("case2+case5+case3", ["--fold-train", str(TRAIN), "--duration", "12"], 3)]
+    variants = [("mu x0.8", ["--sim-param", f"capsule.mu:={MU * 0.8:.6g}"]),
+                ("mu x1.2", ["--sim-param", f"capsule.mu:={MU * 1.2:.6g}"]),
+                ("tissue x0.8", ["--sim-param", f"capsule.E:={E * 0.8:.6g}", "--sim-param", "fold_stiffness_scale:=0.8"]),
+                ("tissue x1.2", ["--sim-param", f"capsule.E:={E * 1.2:.6g}", "--sim-param", "fold_stiffness_scale:=1.2"])]
+    groups["robust"] = [(f"{c} {v}", ["--fold", c, "--duration", "12", *extra], 1)
+                        for v, extra in variants for c in ("case2", "case3", "case4", "case5")]
+    groups["nominal"] = [(c, ["--fold", c, "--duration", "12"], 1) for c in ("case2", "case3", "case4", "case5")]
     for name, trials in groups.items():
         if a.only and name != a.only:
             continue

@@ -27,7 +27,11 @@ capsule_controller:
     # >= L + 2R + 2 w_max = 15 + 11 + 3.3 mm (capsule length, cap radii, fold width); for the
     # Table-2 folds contact runs from g_b ~ 8 mm to the far end ~ 32 mm, so 7 mm was a phantom.
     clear_distance: 0.03
-    kick_time: 0.08               # [s] per attempt
+    kick_time: 0.08               # [s] per attempt: a burst the driver starts at the kick phase and ends
+    kick_phase: 4.9               # [rad] kick phase for a map entry without its own (the map's phase scan
+                                  #   gives each entry one); -1: no synchronisation
+    kick_phase_spread: 1.0        # [rad] later attempts step through phase +- spread/2 (golden ratio)
+    kick_tail: 0.05               # [s] after a burst, time for the driver's ramp to zero
     settle_time: 0.3              # [s] at zero amplitude before each kick
     reset_timeout: 1.0            # [s]
     prep_timeout: 0.3             # [s]

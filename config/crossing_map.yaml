@@ -14,9 +14,11 @@ meta:
   crossing_grid:
     amplitude: [0.18, 0.2, 0.22, 0.25]
     frequency: [12.0, 14.0, 16.0, 18.0, 20.0, 22.0]
-    cases: [case2, case3, case4, case5]
-    start_offsets: [0.0, 0.01, 0.02, 0.03]
-    duration: 7.0
+    cases: [case2, case3, case4, case5, train]
+    start_offsets: [0.0, 0.02]
+    kick_phases: [0.0, 0.785398, 1.570796, 2.356194, 3.141593, 3.926991, 4.712389, 5.497787]
+    late_commands: 0.3
+    duration: 5.0
   units: SI (N, Hz, m/s, s)
 flat:
 - [0.1, 10.0, -0.01733662001482095, -0.005806425794021765]
@@ -39,9 +41,9 @@ flat:
 - [0.1, 44.0, -0.013986653510417807, -0.007540069887335197]
 - [0.1, 46.0, -0.02001882565865741, -0.008686861940581981]
 - [0.1, 48.0, -0.01280389829426009, 0.0008448372342793795]
-- [0.1, 50.0, 9.307192684001632e-06, 0.006626454720867486]
+- [0.1, 50.0, 9.307192684001632e-06, 0.006629134972381625]
 - [0.1, 52.0, -0.020905970894676926, 0.014565934143761115]
-- [0.1, 54.0, -0.02145272281579224, 0.01061300686129013]
+- [0.1, 54.0, -0.02145272281579224, 0.010607884840203865]
 - [0.1, 56.0, -0.021218698224964888, -0.013525223372311686]
 - [0.1, 58.0, -0.020963900958829378, -0.013535220199886101]
 - [0.1, 60.0, -0.020708411951261267, -0.01352946036390961]
@@ -77,7 +79,7 @@ flat:
 - [0.11, 48.0, -0.01228775131266502, 0.0015452802214294247]
 - [0.11, 50.0, 0.0024333372167237286, 0.0071374689360053055]
 - [0.11, 52.0, -0.0203946296789892, 0.01713889775725566]
-- [0.11, 54.0, -0.021204952373666902, 0.011377080106689422]
+- [0.11, 54.0, -0.021204952373666902, 0.0113640075416845]
 - [0.11, 56.0, -0.02103236864227416, -0.013339265486188447]
 - [0.11, 58.0, -0.020831804440958904, 0.00563380489775058]
 - [0.11, 60.0, -0.020625769900725476, -0.013446455133081023]
@@ -108,12 +110,12 @@ flat:
 - [0.12, 38.0, 0.0022127554530827504, 0.0027890084365264113]
 - [0.12, 40.0, 0.0031695474253973194, 0.003890328217841365]
 - [0.12, 42.0, -0.014812267341561451, 0.008358161197870178]
-- [0.12, 44.0, -0.014454433165232448, 0.015141841981082083]
+- [0.12, 44.0, -0.014454433165232448, 0.014451070804236125]
 - [0.12, 46.0, -0.016924356564787617, -0.0069967906701409845]
 - [0.12, 48.0, -0.009789256000724498, 0.002793873898154651]
 - [0.12, 50.0, 0.004029073449775394, 0.008397138282741379]
 - [0.12, 52.0, -0.01984232646654117, 0.018235814342206516]
-- [0.12, 54.0, -0.020957426014481258, 0.012735608233578454]
+- [0.12, 54.0, -0.020957426014481258, 0.012732323181266951]
 - [0.12, 56.0, -0.020846121319384604, -0.013153374793395114]
 - [0.12, 58.0, -0.020699661114505302, -0.013271216237801645]
 - [0.12, 60.0, -0.0205429801579727, -0.013363404146321211]
@@ -146,15 +148,15 @@ flat:
 - [0.13, 42.0, 0.009981864158274026, 0.010505099677126359]
 - [0.13, 44.0, -0.014874048837093602, 0.012707466438112134]
 - [0.13, 46.0, -0.015066126694595651, 0.016252975676772728]
-- [0.13, 48.0, -0.008915364189001587, 0.0019326619167183744]
-- [0.13, 50.0, 0.004119447388905073, 0.00831477981015076]
+- [0.13, 48.0, -0.008915364189001587, 0.003825662195876437]
+- [0.13, 50.0, 0.005324797226456662, 0.008314790431378762]
 - [0.13, 52.0, -0.019255451430612865, 0.01991593475145788]
-- [0.13, 54.0, -0.02071009836519389, 0.019775539772868472]
+- [0.13, 54.0, -0.02071009836519389, 0.018974744073934468]
 - [0.13, 56.0, -0.020659954915357173, -0.012967533749018899]
 - [0.13, 58.0, -0.0205675035735332, -0.01313910004542735]
 - [0.13, 60.0, -0.02046010057547791, -0.013280295290893753]
 - [0.13, 62.0, -0.020360960262943352, -0.013415566565671468]
-- [0.13, 64.0, -0.02029235597236278, -0.006834187772265193]
+- [0.13, 64.0, -0.02029235597236278, -0.0068341886975112984]
 - [0.13, 66.0, -0.020278993654815593, -0.013765112748825201]
 - [0.13, 68.0, -0.0203526109313305, -0.014034523703297008]
 - [0.13, 70.0, -0.020559914742303714, -0.008338275041612707]
@@ -184,7 +186,7 @@ flat:
 - [0.14, 46.0, 0.01352580531294865, 0.016493952529453203]
 - [0.14, 48.0, 0.006923291160699997, 0.02389863105016034]
 - [0.14, 50.0, 0.011842758939687965, 0.026701509797008707]
-- [0.14, 52.0, -0.018639630771200663, 0.02177820573177844]
+- [0.14, 52.0, -0.018639630771200663, 0.021763688732041958]
 - [0.14, 54.0, -0.020462932881077638, -0.012490289355076583]
 - [0.14, 56.0, -0.020473862403896197, -0.012781718387968068]
 - [0.14, 58.0, -0.02043534792519231, -0.01300693563602699]
@@ -216,8 +218,8 @@ flat:
 - [0.15, 38.0, 0.003210394402020509, 0.019218876539420893]
 - [0.15, 40.0, 0.009103777330202786, 0.012979953372995904]
 - [0.15, 42.0, -0.0083714927358314, 0.003891578104852137]
-- [0.15, 44.0, 0.010576123522489631, 0.010892982826267817]
-- [0.15, 46.0, 0.0075416447894703365, 0.01448925760359382]
+- [0.15, 44.0, 0.0105718410921247, 0.010892599366495363]
+- [0.15, 46.0, 0.007901595597563295, 0.014370863475305043]
 - [0.15, 48.0, 0.007259161176808319, 0.01955482176671283]
 - [0.15, 50.0, 0.020402213424652888, 0.02404560918402271]
 - [0.15, 52.0, -0.019767080900803116, 0.026106795166720525]
@@ -230,7 +232,7 @@ flat:
 - [0.15, 66.0, -0.020393190232880144, -0.013871730718408958]
 - [0.15, 68.0, -0.020570434607906578, -0.014056623953231635]
 - [0.15, 70.0, -0.009324451418863646, -0.0023399104289779926]
-- [0.15, 72.0, -0.007847099484004742, -0.0018684117142154385]
+- [0.15, 72.0, -0.007847099484004742, -0.0016069607468095978]
 - [0.15, 74.0, -0.01615566173961577, -0.006945934363213396]
 - [0.15, 76.0, -0.021815863466115963, -0.005798928951519271]
 - [0.15, 78.0, -0.039278152987706864, -0.008326431799903826]
@@ -252,8 +254,8 @@ flat:
 - [0.16, 38.0, 0.0035365824032635353, 0.004068738666022476]
 - [0.16, 40.0, 0.008401201412699622, 0.013134173002419858]
 - [0.16, 42.0, -0.011752531491691302, 0.011949541785126118]
-- [0.16, 44.0, -0.006727352621320567, 0.013851719429118618]
-- [0.16, 46.0, -0.002344225425726253, 0.010395285968699017]
+- [0.16, 44.0, -0.009999971096800998, 0.013851719429118618]
+- [0.16, 46.0, -0.002344225425726253, 0.01063081495821028]
 - [0.16, 48.0, -0.0014396890071955836, 0.013182813083246633]
 - [0.16, 50.0, 0.019125159778762762, 0.022447327069970806]
 - [0.16, 52.0, -0.01733947572452983, 0.02334772556185715]
@@ -289,7 +291,7 @@ flat:
 - [0.17, 40.0, 0.006161413853767681, 0.011322358841648103]
 - [0.17, 42.0, 0.010168212550476004, 0.01331970718424317]
 - [0.17, 44.0, -0.0034438028825722784, 0.009684272525880111]
-- [0.17, 46.0, -0.004683589381589024, 0.011634680740029926]
+- [0.17, 46.0, -0.004683589381589024, 0.011632699128617547]
 - [0.17, 48.0, -0.010302819958017673, 0.005362468887293605]
 - [0.17, 50.0, 0.0020767494401607647, 0.019616047887134815]
 - [0.17, 52.0, -0.01666385664690341, 0.021726887663833273]
@@ -324,8 +326,8 @@ flat:
 - [0.18, 38.0, -0.0008811952642311521, 0.0071830156075957975]
 - [0.18, 40.0, 0.0044663676413256165, 0.011459045457815911]
 - [0.18, 42.0, 0.011188533757537568, 0.014313082111620148]
-- [0.18, 44.0, -0.009168992205802706, 0.01091780024074266]
-- [0.18, 46.0, -0.0014311165302014588, 0.011058517827883405]
+- [0.18, 44.0, -0.0022057580057488445, 0.011944875480231527]
+- [0.18, 46.0, -0.0014311165302014588, 0.01105851782788296]
 - [0.18, 48.0, -0.0017415370496645585, 0.005909844837190535]
 - [0.18, 50.0, 0.013626602903237833, 0.014770577338268578]
 - [0.18, 52.0, -0.015986250031547494, 0.01721706367567217]
@@ -360,10 +362,10 @@ flat:
 - [0.19, 38.0, -0.0007861396529224357, 0.0016751941280421824]
 - [0.19, 40.0, -0.0024775934789848476, 0.008177104784024537]
 - [0.19, 42.0, -0.006032918846859333, 0.01475488205659729]
-- [0.19, 44.0, 0.009274849284469217, 0.016078721553900836]
-- [0.19, 46.0, -0.0002111218647782246, 0.01703666033619437]
-- [0.19, 48.0, -.inf, 0.008300263255672975]
-- [0.19, 50.0, 0.008406054674797193, 0.01344656127107444]
+- [0.19, 44.0, 0.008249208437775494, 0.016078721553900836]
+- [0.19, 46.0, 0.00871517102531429, 0.01703666033619437]
+- [0.19, 48.0, -.inf, 0.009424421600316065]
+- [0.19, 50.0, 0.008406054674797193, 0.013412817622795298]
 - [0.19, 52.0, -0.015267087083618548, 0.015386449400575996]
 - [0.19, 54.0, -0.01922871502418126, 0.020125988150785472]
 - [0.19, 56.0, -0.019544239268889527, -0.01185066392257314]
@@ -396,11 +398,11 @@ flat:
 - [0.2, 38.0, 0.0029625929748264557, 0.025184381479173425]
 - [0.2, 40.0, 0.003501158373145395, 0.011825841333137473]
 - [0.2, 42.0, 0.016035360262035003, 0.01658606478443867]
-- [0.2, 44.0, -0.010858032204273352, 0.00899376875322809]
+- [0.2, 44.0, -0.010857164017924761, 0.01292951649730438]
 - [0.2, 46.0, 0.00868731610232714, 0.012664423232780074]
-- [0.2, 48.0, 0.00415136061243161, 0.016572185709529834]
-- [0.2, 50.0, 0.005592613240195644, 0.013424181489924292]
-- [0.2, 52.0, -0.014553550368882583, 0.013446034887208053]
+- [0.2, 48.0, 0.006191705583199637, 0.018029714333255856]
+- [0.2, 50.0, 0.004886503181365128, 0.01700552304854194]
+- [0.2, 52.0, -0.014553550368882583, 0.013443408211991588]
 - [0.2, 54.0, -0.018982089920445436, 0.018239747540591683]
 - [0.2, 56.0, -0.019358447324590765, 0.01977373473550649]
 - [0.2, 58.0, -0.019642740359544858, -0.012205502125797185]
@@ -416,603 +418,987 @@ flat:
 - [0.2, 78.0, -0.013272573367266893, -0.006712537813967919]
 - [0.2, 80.0, -0.013453878039601193, -0.007105893715859752]
 crossing:
+- amplitude: 0.2
+  frequency: 12.0
+  success: 1.0
+  mean_time: 0.759
+  start_phase: 4.712389
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 1.0]
+  - [5.497787, 1.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.509, 0.441]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 1.0
+      crossing_time: [0.509, 0.44]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 1.0
+      crossing_time: [0.415, 0.479]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case5:
+      success: 1.0
+      crossing_time: [0.414, 0.478]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [2.029, 1.881]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.22
+  frequency: 12.0
+  success: 1.0
+  mean_time: 0.789
+  start_phase: 4.712389
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.7]
+  - [3.926991, 1.0]
+  - [4.712389, 1.0]
+  - [5.497787, 1.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.508, 0.44]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    case3:
+      success: 1.0
+      crossing_time: [0.508, 0.439]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    case4:
+      success: 1.0
+      crossing_time: [0.414, 0.478]
+      attempts: [1, 1]
+      boost_time: [0.03, 0.04]
+    case5:
+      success: 1.0
+      crossing_time: [0.413, 0.477]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    train:
+      success: 1.0
+      crossing_time: [2.32, 1.89]
+      attempts: [1, 1]
+      boost_time: [0.08, 0.08]
 - amplitude: 0.18
   frequency: 12.0
   success: 1.0
-  mean_time: 1.435
+  mean_time: 0.79
+  start_phase: 4.712389
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 0.9]
+  - [4.712389, 1.0]
+  - [5.497787, 1.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [3.319, 3.319, 1.877, 0.967]
-      attempts: [3, 3, 2, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      crossing_time: [0.51, 0.443]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [3.198, 3.198, 1.876, 1.007]
-      attempts: [3, 3, 2, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      crossing_time: [0.51, 0.442]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.418, 0.418, 0.405, 0.994]
-      attempts: [1, 1, 1, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      crossing_time: [0.417, 0.481]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [0.416, 0.416, 0.405, 0.731]
-      attempts: [1, 1, 1, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-- amplitude: 0.22
+      crossing_time: [0.416, 0.48]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [2.092, 2.105]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.25
   frequency: 12.0
   success: 1.0
-  mean_time: 1.964
+  mean_time: 0.872
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 1.0]
+  - [3.926991, 1.0]
+  - [4.712389, 1.0]
+  - [5.497787, 1.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [5.966, 5.966, 1.599, 0.487]
-      attempts: [5, 5, 2, 1]
-      boost_time: [0.373, 0.373, 0.155, 0.08]
+      crossing_time: [0.513, 0.445]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
     case3:
       success: 1.0
-      crossing_time: [5.967, 5.967, 1.598, 0.489]
-      attempts: [5, 5, 2, 1]
-      boost_time: [0.374, 0.374, 0.154, 0.08]
+      crossing_time: [0.513, 0.444]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
     case4:
       success: 1.0
-      crossing_time: [0.415, 0.415, 0.405, 0.459]
-      attempts: [1, 1, 1, 1]
-      boost_time: [0.064, 0.064, 0.051, 0.08]
+      crossing_time: [0.503, 0.484]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
     case5:
       success: 1.0
-      crossing_time: [0.413, 0.413, 0.405, 0.456]
-      attempts: [1, 1, 1, 1]
-      boost_time: [0.064, 0.064, 0.051, 0.08]
-- amplitude: 0.25
-  frequency: 14.0
-  success: 0.75
-  mean_time: 2.21
-  per_case:
-    case2:
-      success: 0.75
-      crossing_time: [0.465, 0.465, null, 4.621]
-      attempts: [1, 1, 1, 4]
-      boost_time: [0.051, 0.051, 0.1, 0.301]
-    case3:
-      success: 0.75
-      crossing_time: [0.458, 0.458, null, 4.484]
-      attempts: [1, 1, 1, 4]
-      boost_time: [0.051, 0.051, 0.19, 0.305]
-    case4:
+      crossing_time: [0.501, 0.483]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    train:
       success: 1.0
-      crossing_time: [1.644, 1.644, 0.63, 4.627]
-      attempts: [2, 2, 1, 4]
-      boost_time: [0.134, 0.134, 0.08, 0.299]
-    case5:
-      success: 1.0
-      crossing_time: [3.066, 3.066, 0.632, 4.682]
-      attempts: [3, 3, 1, 4]
-      boost_time: [0.215, 0.215, 0.08, 0.297]
-- amplitude: 0.25
-  frequency: 12.0
-  success: 0.5
-  mean_time: 0.52
-  per_case:
-    case2:
-      success: 0.5
-      crossing_time: [null, null, 0.925, 0.447]
-      attempts: [5, 5, 1, 1]
-      boost_time: [0.4, 0.4, 0.08, 0.08]
-    case3:
-      success: 0.5
-      crossing_time: [null, null, 1.074, 0.447]
-      attempts: [5, 5, 1, 1]
-      boost_time: [0.4, 0.4, 0.08, 0.08]
-    case4:
-      success: 1.0
-      crossing_time: [0.414, 0.414, 0.406, 0.444]
-      attempts: [1, 1, 1, 1]
-      boost_time: [0.063, 0.063, 0.051, 0.08]
-    case5:
-      success: 1.0
-      crossing_time: [0.412, 0.412, 0.406, 0.441]
-      attempts: [1, 1, 1, 1]
-      boost_time: [0.064, 0.064, 0.051, 0.08]
+      crossing_time: [2.511, 2.325]
+      attempts: [1, 1]
+      boost_time: [0.09, 0.1]
 - amplitude: 0.2
-  frequency: 12.0
-  success: 0.5
-  mean_time: 1.076
-  per_case:
-    case2:
-      success: 0.5
-      crossing_time: [null, null, 1.841, 0.574]
-      attempts: [3, 3, 2, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case3:
-      success: 1.0
-      crossing_time: [3.393, 3.393, 1.821, 0.59]
-      attempts: [3, 3, 2, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case4:
-      success: 1.0
-      crossing_time: [0.416, 0.416, 0.405, 0.495]
-      attempts: [1, 1, 1, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case5:
-      success: 1.0
-      crossing_time: [0.414, 0.414, 0.405, 0.492]
-      attempts: [1, 1, 1, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-- amplitude: 0.18
   frequency: 16.0
-  success: 0.5
-  mean_time: 1.821
-  per_case:
-    case2:
-      success: 0.5
-      crossing_time: [null, null, 0.51, 0.457]
-      attempts: [2, 2, 1, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case3:
-      success: 0.5
-      crossing_time: [null, null, 0.531, 0.472]
-      attempts: [5, 5, 1, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case4:
-      success: 0.75
-      crossing_time: [4.037, 4.037, null, 1.048]
-      attempts: [1, 1, 5, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case5:
-      success: 0.75
-      crossing_time: [3.18, 3.18, null, 0.759]
-      attempts: [3, 3, 5, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-- amplitude: 0.25
-  frequency: 16.0
-  success: 0.5
-  mean_time: 2.171
+  success: 1.0
+  mean_time: 0.88
+  start_phase: 4.712389
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 0.9]
+  - [4.712389, 1.0]
+  - [5.497787, 0.8]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [2.34, 2.34, 0.769, 0.92]
-      attempts: [1, 1, 1, 1]
-      boost_time: [0.141, 0.141, 0.061, 0.054]
+      crossing_time: [0.536, 0.482]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case3:
-      success: 0.5
-      crossing_time: [null, null, 0.795, 0.962]
-      attempts: [1, 1, 1, 1]
-      boost_time: [0.361, 0.361, 0.061, 0.054]
+      success: 1.0
+      crossing_time: [0.537, 0.483]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [4.117, 4.117, 4.654, 1.526]
-      attempts: [1, 1, 2, 1]
-      boost_time: [0.112, 0.112, 0.264, 0.052]
+      crossing_time: [0.529, 0.517]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case5:
-      success: 0.75
-      crossing_time: [2.186, 2.186, null, 1.305]
-      attempts: [2, 2, 5, 1]
-      boost_time: [0.135, 0.135, 0.4, 0.052]
-- amplitude: 0.18
+      success: 1.0
+      crossing_time: [0.531, 0.518]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [2.115, 2.555]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.2
   frequency: 18.0
-  success: 0.5
-  mean_time: 2.789
+  success: 1.0
+  mean_time: 1.16
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 0.9]
+  - [5.497787, 0.0]
   per_case:
     case2:
-      success: 0.5
-      crossing_time: [4.896, 4.896, null, null]
-      attempts: [4, 4, 5, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 1.0
+      crossing_time: [0.56, 0.51]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case3:
-      success: 0.5
-      crossing_time: [5.239, 5.239, null, null]
-      attempts: [4, 4, 5, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 1.0
+      crossing_time: [0.562, 0.512]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case4:
-      success: 0.75
-      crossing_time: [1.046, 1.046, 1.251, null]
-      attempts: [1, 1, 1, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 1.0
+      crossing_time: [0.504, 0.544]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case5:
-      success: 0.75
-      crossing_time: [1.256, 1.256, 1.769, null]
-      attempts: [1, 1, 1, 2]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 1.0
+      crossing_time: [0.507, 0.547]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [3.694, 3.662]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
 - amplitude: 0.18
   frequency: 20.0
-  success: 0.5
-  mean_time: 3.165
+  success: 1.0
+  mean_time: 1.182
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.1]
+  - [3.926991, 1.0]
+  - [4.712389, 0.2]
+  - [5.497787, 0.0]
   per_case:
     case2:
-      success: 0.75
-      crossing_time: [1.483, 1.483, 2.84, null]
-      attempts: [1, 1, 2, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 1.0
+      crossing_time: [0.527, 0.529]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case3:
-      success: 0.5
-      crossing_time: [1.193, 1.193, null, null]
-      attempts: [1, 1, 2, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 1.0
+      crossing_time: [0.531, 0.535]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case4:
-      success: 0.5
-      crossing_time: [5.025, 5.025, null, null]
-      attempts: [4, 4, 5, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 1.0
+      crossing_time: [0.533, 0.534]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case5:
-      success: 0.5
-      crossing_time: [5.12, 5.12, null, null]
-      attempts: [4, 4, 5, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 1.0
+      crossing_time: [0.556, 0.621]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [3.776, 3.68]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.18
+  frequency: 18.0
+  success: 1.0
+  mean_time: 1.194
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 1.0]
+  - [5.497787, 0.2]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.559, 0.509]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 1.0
+      crossing_time: [0.561, 0.51]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 1.0
+      crossing_time: [0.502, 0.542]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case5:
+      success: 1.0
+      crossing_time: [0.506, 0.544]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [3.964, 3.745]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.22
+  frequency: 14.0
+  success: 1.0
+  mean_time: 1.251
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 1.0]
+  - [5.497787, 0.9]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.459, 0.468]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case3:
+      success: 1.0
+      crossing_time: [0.459, 0.468]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case4:
+      success: 1.0
+      crossing_time: [0.454, 0.563]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case5:
+      success: 1.0
+      crossing_time: [0.497, 0.567]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    train:
+      success: 1.0
+      crossing_time: [4.258, 4.321]
+      attempts: [1, 1]
+      boost_time: [0.13, 0.12]
+- amplitude: 0.25
+  frequency: 14.0
+  success: 1.0
+  mean_time: 1.303
+  start_phase: 4.712389
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.4]
+  - [3.926991, 0.9]
+  - [4.712389, 1.0]
+  - [5.497787, 0.1]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.451, 0.463]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case3:
+      success: 1.0
+      crossing_time: [0.451, 0.462]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case4:
+      success: 1.0
+      crossing_time: [0.442, 0.425]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    case5:
+      success: 1.0
+      crossing_time: [0.441, 0.425]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    train:
+      success: 1.0
+      crossing_time: [4.149, 5.321]
+      attempts: [1, 1]
+      boost_time: [0.15, 0.13]
 - amplitude: 0.18
   frequency: 14.0
-  success: 0.25
-  mean_time: 0.799
-  per_case:
-    case2:
-      success: 0.5
-      crossing_time: [0.413, 0.413, null, null]
-      attempts: [1, 1, 1, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case3:
-      success: 0.5
-      crossing_time: [0.414, 0.414, null, null]
-      attempts: [1, 1, 1, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case4:
-      success: 0.25
-      crossing_time: [null, null, 1.569, null]
-      attempts: [5, 5, 1, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case5:
-      success: 0.25
-      crossing_time: [null, null, 1.571, null]
-      attempts: [3, 3, 1, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-- amplitude: 0.22
-  frequency: 14.0
-  success: 0.25
-  mean_time: 1.43
-  per_case:
-    case2:
-      success: 0.5
-      crossing_time: [0.413, 0.413, null, null]
-      attempts: [1, 1, 1, 5]
-      boost_time: [0.051, 0.051, 0.372, 0.32]
-    case3:
-      success: 0.5
-      crossing_time: [0.416, 0.416, null, null]
-      attempts: [1, 1, 1, 5]
-      boost_time: [0.051, 0.051, 0.373, 0.32]
-    case4:
-      success: 0.75
-      crossing_time: [3.692, 3.692, 0.89, null]
-      attempts: [3, 3, 1, 5]
-      boost_time: [0.237, 0.237, 0.08, 0.401]
-    case5:
-      success: 0.25
-      crossing_time: [null, null, 1.505, null]
-      attempts: [3, 3, 1, 5]
-      boost_time: [0.291, 0.291, 0.256, 0.321]
-- amplitude: 0.22
-  frequency: 16.0
-  success: 0.25
-  mean_time: 1.441
+  success: 1.0
+  mean_time: 1.354
+  start_phase: 4.712389
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 0.8]
+  - [4.712389, 1.0]
+  - [5.497787, 1.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [2.224, 2.224, 0.497, 0.523]
-      attempts: [1, 1, 1, 1]
-      boost_time: [0.131, 0.131, 0.061, 0.054]
+      crossing_time: [0.454, 0.465]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [2.128, 2.128, 0.511, 0.554]
-      attempts: [1, 1, 1, 1]
-      boost_time: [0.131, 0.131, 0.061, 0.054]
+      crossing_time: [0.454, 0.464]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case4:
-      success: 0.25
-      crossing_time: [null, null, null, 0.824]
-      attempts: [1, 1, 3, 1]
-      boost_time: [0.213, 0.213, 0.364, 0.052]
+      success: 1.0
+      crossing_time: [0.445, 0.428]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case5:
-      success: 0.75
-      crossing_time: [2.371, 2.371, null, 0.931]
-      attempts: [2, 2, 3, 1]
-      boost_time: [0.124, 0.124, 0.285, 0.052]
-- amplitude: 0.2
+      success: 1.0
+      crossing_time: [0.444, 0.428]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [4.928, 5.031]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.22
   frequency: 16.0
-  success: 0.25
-  mean_time: 1.447
+  success: 1.0
+  mean_time: 1.412
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 1.0]
+  - [5.497787, 0.8]
   per_case:
     case2:
-      success: 0.5
-      crossing_time: [null, null, 0.492, 0.496]
-      attempts: [5, 5, 1, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 1.0
+      crossing_time: [0.585, 0.583]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.05]
     case3:
-      success: 0.5
-      crossing_time: [null, null, 0.495, 0.518]
-      attempts: [5, 5, 1, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 1.0
+      crossing_time: [0.594, 0.59]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.05]
     case4:
-      success: 0.75
-      crossing_time: [3.959, 3.959, null, 0.802]
-      attempts: [1, 1, 5, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 1.0
+      crossing_time: [0.596, 0.572]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.05]
     case5:
-      success: 0.25
-      crossing_time: [null, null, null, 0.857]
-      attempts: [2, 2, 5, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 1.0
+      crossing_time: [0.616, 0.584]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.05]
+    train:
+      success: 1.0
+      crossing_time: [5.231, 4.172]
+      attempts: [1, 1]
+      boost_time: [0.12, 0.14]
+- amplitude: 0.18
+  frequency: 16.0
+  success: 1.0
+  mean_time: 1.622
+  start_phase: 4.712389
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 1.0]
+  - [5.497787, 1.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.534, 0.478]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 1.0
+      crossing_time: [0.536, 0.479]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 1.0
+      crossing_time: [0.528, 0.514]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case5:
+      success: 1.0
+      crossing_time: [0.529, 0.515]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [6.002, 6.103]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
 - amplitude: 0.2
   frequency: 14.0
-  success: 0.25
-  mean_time: 1.98
+  success: 1.0
+  mean_time: 1.896
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 1.0]
+  - [5.497787, 0.9]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.982, 0.474]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 1.0
+      crossing_time: [1.026, 0.548]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 1.0
+      crossing_time: [0.995, 1.286]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case5:
+      success: 1.0
+      crossing_time: [1.151, 1.313]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [5.663, 5.52]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.22
+  frequency: 18.0
+  success: 1.0
+  mean_time: 1.4
+  start_phase: 3.926991
+  first_kick: 0.9
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 0.9]
+  - [4.712389, 0.9]
+  - [5.497787, 0.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.577, 0.525]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    case3:
+      success: 1.0
+      crossing_time: [0.58, 0.528]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    case4:
+      success: 1.0
+      crossing_time: [0.528, 0.577]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    case5:
+      success: 1.0
+      crossing_time: [0.543, 0.599]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    train:
+      success: 1.0
+      crossing_time: [3.833, 5.71]
+      attempts: [2, 1]
+      boost_time: [0.13, 0.14]
+- amplitude: 0.25
+  frequency: 16.0
+  success: 1.0
+  mean_time: 1.614
+  start_phase: 3.926991
+  first_kick: 0.8
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 0.8]
+  - [4.712389, 0.8]
+  - [5.497787, 0.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.611, 0.606]
+      attempts: [2, 1]
+      boost_time: [0.06, 0.05]
+    case3:
+      success: 1.0
+      crossing_time: [0.616, 0.61]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.05]
+    case4:
+      success: 1.0
+      crossing_time: [0.627, 0.922]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.05]
+    case5:
+      success: 1.0
+      crossing_time: [0.678, 0.959]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.05]
+    train:
+      success: 1.0
+      crossing_time: [4.544, 5.97]
+      attempts: [2, 1]
+      boost_time: [0.14, 0.15]
+- amplitude: 0.2
+  frequency: 20.0
+  success: 1.0
+  mean_time: 2.577
+  start_phase: 3.926991
+  first_kick: 0.8
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.2]
+  - [3.926991, 0.8]
+  - [4.712389, 0.1]
+  - [5.497787, 0.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [1.098, 1.03]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 1.0
+      crossing_time: [1.412, 0.666]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 1.0
+      crossing_time: [1.484, 1.931]
+      attempts: [1, 2]
+      boost_time: [0.0, 0.0]
+    case5:
+      success: 1.0
+      crossing_time: [3.863, 1.499]
+      attempts: [2, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [6.206, 6.583]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.22
+  frequency: 20.0
+  success: 0.0
+  mean_time: 1.947
+  start_phase: 3.926991
+  first_kick: 0.4
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 0.4]
+  - [4.712389, 0.0]
+  - [5.497787, 0.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [2.019, 1.551]
+      attempts: [2, 1]
+      boost_time: [0.08, 0.04]
+    case3:
+      success: 1.0
+      crossing_time: [3.07, 1.61]
+      attempts: [2, 1]
+      boost_time: [0.08, 0.04]
+    case4:
+      success: 1.0
+      crossing_time: [2.227, 1.542]
+      attempts: [2, 1]
+      boost_time: [0.08, 0.04]
+    case5:
+      success: 0.5
+      crossing_time: [null, 1.607]
+      attempts: [1, 1]
+      boost_time: [0.09, 0.04]
+    train:
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [3, 3]
+      boost_time: [0.12, 0.12]
+- amplitude: 0.25
+  frequency: 18.0
+  success: 0.0
+  mean_time: 2.753
+  start_phase: 3.926991
+  first_kick: 0.3
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.1]
+  - [3.926991, 0.3]
+  - [4.712389, 0.3]
+  - [5.497787, 0.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [2.054, 1.612]
+      attempts: [2, 1]
+      boost_time: [0.09, 0.05]
+    case3:
+      success: 1.0
+      crossing_time: [2.039, 1.651]
+      attempts: [2, 1]
+      boost_time: [0.09, 0.05]
+    case4:
+      success: 1.0
+      crossing_time: [2.263, 1.58]
+      attempts: [2, 1]
+      boost_time: [0.08, 0.05]
+    case5:
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [2, 2]
+      boost_time: [0.1, 0.1]
+    train:
+      success: 0.5
+      crossing_time: [null, 8.075]
+      attempts: [3, 3]
+      boost_time: [0.14, 0.15]
+- amplitude: 0.18
+  frequency: 22.0
+  success: 0.0
+  mean_time: 1.515
+  start_phase: 3.141593
+  first_kick: 0.2
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.2]
+  - [3.926991, 0.1]
+  - [4.712389, 0.0]
+  - [5.497787, 0.0]
   per_case:
     case2:
       success: 0.5
-      crossing_time: [0.413, 0.413, null, null]
-      attempts: [1, 1, 1, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      crossing_time: [null, 1.485]
+      attempts: [2, 1]
+      boost_time: [0.0, 0.0]
     case3:
       success: 0.5
-      crossing_time: [0.414, 0.414, null, null]
-      attempts: [1, 1, 1, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      crossing_time: [null, 1.546]
+      attempts: [2, 1]
+      boost_time: [0.0, 0.0]
     case4:
-      success: 0.75
-      crossing_time: [5.852, 5.852, 1.153, null]
-      attempts: [5, 5, 1, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [1, 2]
+      boost_time: [0.0, 0.0]
     case5:
-      success: 0.25
-      crossing_time: [null, null, 1.326, null]
-      attempts: [5, 5, 1, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [2, 3]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [3, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.2
+  frequency: 22.0
+  success: 0.0
+  mean_time: 1.575
+  start_phase: 3.141593
+  first_kick: 0.2
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.2]
+  - [3.926991, 0.2]
+  - [4.712389, 0.0]
+  - [5.497787, 0.0]
+  per_case:
+    case2:
+      success: 0.5
+      crossing_time: [null, 1.547]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 0.5
+      crossing_time: [null, 1.604]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [3, 3]
+      boost_time: [0.0, 0.0]
+    case5:
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [1, 3]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [3, 3]
+      boost_time: [0.0, 0.0]
 - amplitude: 0.22
   frequency: 22.0
   success: 0.0
-  mean_time: 1.198
-  per_case:
-    case2:
-      success: 0.5
-      crossing_time: [null, null, 1.035, 0.996]
-      attempts: [5, 5, 1, 1]
-      boost_time: [0.401, 0.401, 0.08, 0.08]
-    case3:
-      success: 0.5
-      crossing_time: [null, null, 1.555, 1.205]
-      attempts: [5, 5, 1, 1]
-      boost_time: [0.401, 0.401, 0.08, 0.08]
-    case4:
-      success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 5]
-      boost_time: [0.401, 0.401, 0.4, 0.32]
-    case5:
-      success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 5]
-      boost_time: [0.401, 0.401, 0.401, 0.401]
-- amplitude: 0.18
-  frequency: 22.0
-  success: 0.0
-  mean_time: 1.38
-  per_case:
-    case2:
-      success: 0.5
-      crossing_time: [null, null, 1.173, 1.143]
-      attempts: [5, 5, 1, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case3:
-      success: 0.5
-      crossing_time: [null, null, 1.25, 0.924]
-      attempts: [5, 5, 1, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case4:
-      success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case5:
-      success: 0.5
-      crossing_time: [null, null, 2.626, 1.164]
-      attempts: [5, 5, 2, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-- amplitude: 0.22
-  frequency: 18.0
-  success: 0.0
-  mean_time: 2.002
+  mean_time: .inf
+  start_phase: 0.0
+  first_kick: 0.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 0.0]
+  - [4.712389, 0.0]
+  - [5.497787, 0.0]
   per_case:
     case2:
       success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 5]
-      boost_time: [0.402, 0.402, 0.32, 0.4]
+      crossing_time: [null, null]
+      attempts: [3, 2]
+      boost_time: [0.08, 0.12]
     case3:
       success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 5]
-      boost_time: [0.401, 0.401, 0.4, 0.32]
+      crossing_time: [null, null]
+      attempts: [3, 3]
+      boost_time: [0.08, 0.08]
     case4:
-      success: 1.0
-      crossing_time: [0.972, 0.972, 3.69, 2.245]
-      attempts: [1, 1, 1, 2]
-      boost_time: [0.066, 0.066, 0.186, 0.131]
-    case5:
-      success: 0.75
-      crossing_time: [1.005, 1.005, 4.125, null]
-      attempts: [1, 1, 1, 5]
-      boost_time: [0.066, 0.066, 0.183, 0.32]
-- amplitude: 0.2
-  frequency: 22.0
-  success: 0.0
-  mean_time: 2.458
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [3.482, 3.482, 0.993, 1.067]
-      attempts: [3, 3, 1, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case3:
-      success: 0.5
-      crossing_time: [null, null, 1.094, 1.545]
-      attempts: [5, 5, 1, 1]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case4:
-      success: 0.5
-      crossing_time: [4.001, 4.001, null, null]
-      attempts: [3, 3, 5, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [2, 2]
+      boost_time: [0.1, 0.12]
     case5:
       success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-- amplitude: 0.2
-  frequency: 18.0
-  success: 0.0
-  mean_time: 2.69
-  per_case:
-    case2:
-      success: 0.5
-      crossing_time: [null, null, 4.86, 5.59]
-      attempts: [5, 5, 4, 4]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case3:
+      crossing_time: [null, null]
+      attempts: [2, 2]
+      boost_time: [0.05, 0.08]
+    train:
       success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 4, 4]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case4:
-      success: 0.75
-      crossing_time: [1.067, 1.067, 4.155, null]
-      attempts: [1, 1, 1, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-    case5:
-      success: 0.5
-      crossing_time: [1.044, 1.044, null, null]
-      attempts: [1, 1, 1, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      crossing_time: [null, null]
+      attempts: [3, 3]
+      boost_time: [0.12, 0.16]
 - amplitude: 0.25
   frequency: 20.0
   success: 0.0
-  mean_time: 3.202
-  per_case:
-    case2:
-      success: 0.5
-      crossing_time: [null, null, 3.661, 2.744]
-      attempts: [1, 1, 3, 2]
-      boost_time: [0.333, 0.333, 0.241, 0.16]
-    case3:
-      success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [1, 1, 5, 5]
-      boost_time: [0.375, 0.375, 0.4, 0.32]
-    case4:
-      success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [2, 2, 5, 5]
-      boost_time: [0.277, 0.277, 0.402, 0.4]
-    case5:
-      success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 5]
-      boost_time: [0.4, 0.4, 0.402, 0.4]
-- amplitude: 0.2
-  frequency: 20.0
-  success: 0.0
   mean_time: .inf
+  start_phase: 0.0
+  first_kick: 0.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 0.0]
+  - [4.712389, 0.0]
+  - [5.497787, 0.0]
   per_case:
     case2:
       success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [1, 1, 2, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      crossing_time: [null, null]
+      attempts: [2, 2]
+      boost_time: [0.15, 0.1]
     case3:
       success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [1, 1, 2, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      crossing_time: [null, null]
+      attempts: [2, 2]
+      boost_time: [0.15, 0.15]
     case4:
       success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 2, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
+      crossing_time: [null, null]
+      attempts: [3, 3]
+      boost_time: [0.1, 0.1]
     case5:
       success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 4, 5]
-      boost_time: [0.0, 0.0, 0.0, 0.0]
-- amplitude: 0.22
-  frequency: 20.0
-  success: 0.0
-  mean_time: .inf
-  per_case:
-    case2:
+      crossing_time: [null, null]
+      attempts: [2, 3]
+      boost_time: [0.15, 0.1]
+    train:
       success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [1, 1, 2, 5]
-      boost_time: [0.375, 0.375, 0.3, 0.4]
-    case3:
-      success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [1, 1, 2, 5]
-      boost_time: [0.27, 0.27, 0.249, 0.32]
-    case4:
-      success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 5]
-      boost_time: [0.4, 0.4, 0.402, 0.4]
-    case5:
-      success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 5]
-      boost_time: [0.403, 0.403, 0.322, 0.4]
-- amplitude: 0.25
-  frequency: 18.0
-  success: 0.0
-  mean_time: .inf
-  per_case:
-    case2:
-      success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [4, 4, 5, 5]
-      boost_time: [0.284, 0.284, 0.401, 0.32]
-    case3:
-      success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 5]
-      boost_time: [0.401, 0.401, 0.402, 0.342]
-    case4:
-      success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [1, 1, 1, 5]
-      boost_time: [0.386, 0.386, 0.295, 0.362]
-    case5:
-      success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [1, 1, 1, 5]
-      boost_time: [0.176, 0.176, 0.295, 0.362]
+      crossing_time: [null, null]
+      attempts: [3, 2]
+      boost_time: [0.2, 0.1]
 - amplitude: 0.25
   frequency: 22.0
   success: 0.0
   mean_time: .inf
+  start_phase: 0.0
+  first_kick: 0.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 0.0]
+  - [4.712389, 0.0]
+  - [5.497787, 0.0]
   per_case:
     case2:
       success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 5]
-      boost_time: [0.4, 0.4, 0.4, 0.357]
+      crossing_time: [null, null]
+      attempts: [3, 3]
+      boost_time: [0.1, 0.1]
     case3:
       success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 5]
-      boost_time: [0.401, 0.401, 0.4, 0.32]
+      crossing_time: [null, null]
+      attempts: [3, 3]
+      boost_time: [0.1, 0.1]
     case4:
       success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 5]
-      boost_time: [0.357, 0.357, 0.401, 0.32]
+      crossing_time: [null, null]
+      attempts: [2, 2]
+      boost_time: [0.09, 0.15]
     case5:
       success: 0.0
-      crossing_time: [null, null, null, null]
-      attempts: [5, 5, 5, 5]
-      boost_time: [0.32, 0.32, 0.401, 0.387]
+      crossing_time: [null, null]
+      attempts: [3, 2]
+      boost_time: [0.1, 0.15]
+    train:
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [3, 3]
+      boost_time: [0.15, 0.15]

@@ -165,6 +165,33 @@ def test_crossing_needs_the_whole_capsule_past_the_fold_not_7_mm():
     assert ctrl.folds_crossed == 1
 
 
+def test_kicks_start_at_the_entry_phase_then_step_within_the_spread():
+    cmap = small_map()
+    cmap.crossing = [CrossingEntry(0.18, 12.0, 1.0, 0.5, start_phase=1.0)]
+    ctrl = FoldCrossingController(ControllerConfig.from_mapping({"reset_timeout": 0.2}), cmap)
+    phases = []
+    t = 0.0
+    while t < 4.0:   # stuck at 8 mm: every attempt fails, the controller tries again
+        ctrl.on_driver_status(follow(ctrl))
+        c = ctrl.on_state(t, min(0.02 * t, 0.008), 0.0)
+        if c is not None and c.amplitude > 0 and c.frequency == 12.0 and (not phases or phases[-1] != c.start_phase):
+            phases.append(c.start_phase)
+            assert c.burst_time == 0.08
+        t += 1e-3
+    # golden-ratio steps of the 1 rad spread around the entry's phase: 1 + ((k 0.618 + 0.5) mod 1 - 0.5)
+    expect = [1.0 + ((k * 0.6180339887498949 + 0.5) % 1.0 - 0.5) for k in range(len(phases))]
+    assert len(phases) >= 3 and phases == pytest.approx(expect, abs=1e-12)
+
+
+def test_map_phase_choice_is_the_middle_of_the_best_run():
+    from capsule_control.mapgen import _best_phase
+    ps = [round(2 * math.pi * k / 8, 6) for k in range(8)]
+    assert _best_phase(dict(zip(ps, [0, 0, 0, 0, .5, 1, 1, 1]))) == pytest.approx(ps[6])
+    # the run wraps around: phases 5, 6, 7, 0 -> the lower middle, 6 (a grid phase: it was run)
+    assert _best_phase(dict(zip(ps, [1, 0, 0, 0, 0, 1, 1, 1]))) == ps[6]
+    assert _best_phase(dict(zip(ps, [.25, .5, 0, .5, .5, .5, 0, 0]))) == pytest.approx(ps[4])
+
+
 def test_no_boost_when_the_budget_is_short():
     ctrl = FoldCrossingController(ControllerConfig.from_mapping(), small_map())
     kicks = set()
@@ -249,3 +276,23 @@ def test_fixed_cruise_alone_is_stopped_by_the_fold(repo_map):
     r = run(repo_map, 4.0, fold="case2", controller={"fixed_cruise": True})
     assert r.crossing_times() == [None]
     assert r.x_c.max() < r.fold_far_ends[0] - 0.015     # never even on top of the fold
+
+
+MU, E_SUBSTRATE = 0.2293, 10e3   # Table 1
+
+
+@pytest.mark.parametrize("variant", [
+    {"capsule.mu": MU * 0.8}, {"capsule.mu": MU * 1.2},
+    {"capsule.E": E_SUBSTRATE * 0.8, "fold_stiffness_scale": 0.8},
+    {"capsule.E": E_SUBSTRATE * 1.2, "fold_stiffness_scale": 1.2}],
+    ids=["mu x0.8", "mu x1.2", "tissue x0.8", "tissue x1.2"])
+def test_closed_loop_crosses_every_case_with_friction_or_tissue_off_by_20_percent(repo_map, variant):
+    """The map was computed at Table 1's mu and tissue moduli; here the capsule meets a world
+    20 % off (tissue: substrate E and the fold's modulus, the Table-2 fold refitted)."""
+    from capsule_control.closed_loop import run
+
+    for k, case in enumerate(("case2", "case3", "case4", "case5")):
+        r = run(repo_map, 8.0, fold=case, sim=variant, until_past=0.01, late=0.3, seed=k)
+        (tc,) = r.crossing_times()
+        assert tc is not None and tc < 8.0, (case, r.messages)   # measured: 1.4-4.2 s
+        assert r.x_c[-1] > r.fold_far_ends[0]

@@ -71,9 +71,19 @@ def test_fixed_cruise_without_the_logic_does_not_cross(ros_procs, tmp_path):
     assert res["folds_crossed_by_controller"] == 0
 
 
-# The fold train (3 mixed folds end to end) and the +-20 % robustness trials are not tests:
-# they are measured by bench/controller_trials.py (a crossing rate, run to run variable), see
-# the README section "Controller and demo" for the last numbers.
+@pytest.mark.timeout(150)
+def test_closed_loop_crosses_a_train_of_three_mixed_folds_end_to_end(ros_procs, tmp_path):
+    train = REPO_ROOT / "config" / "fold_train_mixed.yaml"   # case2, case5, case3, 32 mm apart
+    res = demo(ros_procs, tmp_path, "--fold-train", str(train), "--duration", f"{BUDGET:g}")
+    print(f"TRAIN: crossing times {res['crossing_times']} s, boost {res['boost_time_used']:.3f} s")
+    assert_crossed_all(res, 3)
+    assert res["lossless"], res["sequence_gaps"]
+    assert res["continued_forward"]
+
+
+# The +-20 % robustness trials (mu, tissue stiffness) are measured by
+# bench/controller_trials.py (a crossing rate over repeats), see the README section
+# "Controller and demo" for the last numbers.
 
 
 @pytest.mark.timeout(60)

@@ -7,7 +7,9 @@ A map file (YAML, written by `./capsule crossing-map`, see mapgen.py) holds
   negative);
 - `crossing`: crossing excitations, each evaluated in closed loop (this controller, the coil
   driver and the model) from the states the capsule is in when it stalls at each fold case:
-  success rate, attempts and crossing time per case. The controller tries them best first.
+  success rate, attempts and crossing time per case, at the drive phase (`start_phase`) at
+  which the kick starts best: the map scans the phase, since a stalled capsule's response to a
+  big kick stroke goes forward or back with it. The controller tries them best first.
 """
 from __future__ import annotations
 
@@ -33,6 +35,9 @@ class CrossingEntry:
     success: float                # fraction of (case, stall state) runs crossed, worst case
     mean_time: float              # mean crossing time from engagement over successes [s]
     per_case: dict[str, dict[str, Any]] = field(default_factory=dict)
+    start_phase: float = -1.0     # drive phase the kick starts at [rad]; < 0: the controller's kick_phase
+    first_kick: float = 0.0       # fraction crossed at the first kick, at start_phase
+    phase_scan: list[list[float]] = field(default_factory=list)  # [phase, first-kick fraction] rows
 
     @property
     def key(self) -> tuple[float, float]:
@@ -63,7 +68,7 @@ class CrossingMap:
         lower amplitude)."""
         ok = [e for e in self.crossing if e.amplitude <= a_max + 1e-12 and f_min <= e.frequency <= f_max
               and e.success > 0]
-        return sorted(ok, key=lambda e: (-e.success, e.mean_time, e.amplitude))
+        return sorted(ok, key=lambda e: (-e.success, -e.first_kick, e.mean_time, e.amplitude))
 
     # --- files -----------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -71,14 +76,17 @@ class CrossingMap:
             "meta": self.meta,
             "flat": [[p.amplitude, p.frequency, p.v_min, p.v_max] for p in self.flat],
             "crossing": [{"amplitude": e.amplitude, "frequency": e.frequency, "success": e.success,
-                          "mean_time": e.mean_time, "per_case": e.per_case} for e in self.crossing],
+                          "mean_time": e.mean_time, "start_phase": e.start_phase, "first_kick": e.first_kick,
+                          "phase_scan": e.phase_scan, "per_case": e.per_case} for e in self.crossing],
         }
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> "CrossingMap":
         flat = [FlatPoint(*map(float, row)) for row in d.get("flat", [])]
         crossing = [CrossingEntry(float(e["amplitude"]), float(e["frequency"]), float(e["success"]),
-                                  float(e["mean_time"]), dict(e.get("per_case", {})))
+                                  float(e["mean_time"]), dict(e.get("per_case", {})),
+                                  float(e.get("start_phase", -1.0)), float(e.get("first_kick", 0.0)),
+                                  [list(map(float, r)) for r in e.get("phase_scan", [])])
                     for e in d.get("crossing", [])]
         return CrossingMap(flat, crossing, dict(d.get("meta", {})))
 

@@ -450,7 +450,8 @@ class FoldCrossingController:
         # the drive phase of the kick: the map's best, then golden-ratio steps across the spread
         k = self._attempt - 1
         step = ((k * GOLDEN + 0.5) % 1.0 - 0.5) * self.cfg.kick_phase_spread
-        self._kick_phase = (self.cfg.kick_phase + step) % (2 * math.pi) if self.cfg.kick_phase >= 0 else -1.0
+        base = entry.start_phase if entry.start_phase >= 0 else self.cfg.kick_phase
+        self._kick_phase = (base + step) % (2 * math.pi) if self.cfg.kick_phase >= 0 else -1.0
         self._sub, self._t_sub = "prep", self.t
         self._enter(Phase.CROSSING, f"attempt {self._attempt}: kick A = {entry.amplitude:.3f} N at "
                     f"f = {entry.frequency:.1f} Hz (map success {entry.success:.0%})")

@@ -6,14 +6,19 @@ Two parts, both from the model (capsule_sim.model) and the simulator's own drive
    the friction coefficient at 0.8, 1.0 and 1.2 times Table 1's; each point keeps the lowest
    and highest V_avg (the cruise is chosen robustly from these);
 2. crossing: every kick candidate (A, f) runs in the closed loop (this controller, that
-   candidate alone) from rest before each Table-2 fold case 2-5; the controller cruises,
-   stalls at the fold and kicks from the state it is actually in. Start offsets of the
-   controller (a chunk apart) give different stall phases. Success = every fold's far end
-   passed within the give-up time; per case the success rate, attempts, crossing time and
-   boost time are kept. The controller tries entries best first, so a fold of a case not in
-   the map gets the entry that crossed all known cases, then the others.
+   candidate alone) from rest before each Table-2 fold case 2-5 and through the mixed fold
+   train of config/fold_train_mixed.yaml; the controller cruises, stalls at the fold and kicks
+   from the state it is actually in. Start offsets of the controller give different stall
+   states, and commands miss a chunk boundary at random (LATE), as over ROS. Each candidate
+   runs at the KICK_PHASES drive phases of the kick's start (the driver synchronises its burst
+   to its own phase; every attempt at the same phase here). The entry keeps the phase whose
+   first kick crosses most often (among equals the middle of the longest run of them), and at
+   that phase: success = every fold's far end passed within the give-up time, and per case the
+   success rate, attempts, crossing time and boost time. Entries are ranked by worst-case
+   success, then first-kick rate, then mean crossing time; the controller tries them in that
+   order, so a fold of a case not in the map gets the entry that crossed all known cases.
 
-Regenerate: ./capsule crossing-map            (about 5 min on 2 cores)
+Regenerate: ./capsule crossing-map            (about 15 min on 2 cores)
 """
 from __future__ import annotations
 
@@ -29,14 +34,17 @@ import numpy as np
 from .crossing_map import CrossingEntry, CrossingMap, FlatPoint
 from .params import repo_root
 
-CASES = ("case2", "case3", "case4", "case5")
+CASES = ("case2", "case3", "case4", "case5", "train")
+TRAIN_FILE = "config/fold_train_mixed.yaml"   # "train": three mixed folds 32 mm apart, end to end
 FLAT_AMPLITUDES = np.round(np.arange(0.10, 0.2001, 0.01), 3)
 FLAT_FREQUENCIES = np.arange(10.0, 80.01, 2.0)
 KICK_AMPLITUDES = (0.18, 0.20, 0.22, 0.25)
 KICK_FREQUENCIES = (12.0, 14.0, 16.0, 18.0, 20.0, 22.0)
 MU_FACTORS = (0.8, 1.0, 1.2)
-START_OFFSETS = (0.0, 0.01, 0.02, 0.03)   # controller start delays [s]: different stall phases
-EVAL_DURATION = 7.0
+START_OFFSETS = (0.0, 0.02)   # controller start delays [s]: different stall states
+KICK_PHASES = tuple(round(2 * math.pi * k / 8, 6) for k in range(8))   # [rad]
+LATE = 0.3                    # probability that a command takes effect a chunk late
+EVAL_DURATION = 5.0           # [s] per fold; the train gets this per fold
 
 
 def _flat_point(job):
@@ -63,19 +71,50 @@ def _flat_point(job):
 def _kick_run(job):
     from .closed_loop import run
 
-    cmap_dict, A, f, case, offset, sim = job
+    cmap_dict, A, f, psi, case, offset, sim = job
     cmap = CrossingMap.from_dict(cmap_dict)
-    cmap.crossing = [CrossingEntry(A, f, 1.0, 0.0)]
+    cmap.crossing = [CrossingEntry(A, f, 1.0, 0.0, start_phase=psi)]
+    if case == "train":
+        from capsule_sim.sim_config import load_fold_file
+        path = str(repo_root() / TRAIN_FILE)
+        where, n_folds = dict(fold=None, folds=[path]), len(load_fold_file(path))
+    else:
+        where, n_folds = dict(fold=case), 1
+    duration = EVAL_DURATION * n_folds
     try:
-        r = run(cmap, EVAL_DURATION, fold=case, sim=sim, until_past=0.005, start_at=offset,
-                controller={"attempts_per_candidate": 100, "give_up_time": EVAL_DURATION})
+        r = run(cmap, duration, **where, sim=sim, until_past=0.005, start_at=offset,
+                late=LATE, seed=START_OFFSETS.index(offset),
+                controller={"attempts_per_candidate": 100, "give_up_time": EVAL_DURATION,
+                            "kick_phase_spread": 0.0})
     except Exception as exc:  # noqa: BLE001 - an integration failure counts as not crossed
-        return A, f, case, offset, None, 0, 0.0, repr(exc)
-    tc = r.crossing_times()[0]
+        return A, f, psi, case, offset, None, 0, 0.0, repr(exc)
+    tc = r.crossing_times()
     ev = r.events[0] if r.events else None
-    t_eng = ev.t_engaged if ev else math.nan
-    return (A, f, case, offset, (tc - t_eng) if tc is not None and ev else None,
-            ev.attempts if ev else 0, r.boost_time, "")
+    ok = ev is not None and all(t is not None for t in tc)
+    # attempts: the most any engaged fold needed (1: every fold crossed at its first kick)
+    return (A, f, psi, case, offset, (tc[-1] - ev.t_engaged) if ok else None,
+            max(e.attempts for e in r.events) if r.events else 0, r.boost_time, "")
+
+
+def _best_phase(first: dict[float, float]) -> float:
+    """The grid phase whose first-kick rate is highest; among equals, the middle one (the
+    lower middle for an even count) of the longest circular run of them: the farthest from
+    the phases that do worse."""
+    phases = sorted(first)
+    top = max(first.values())
+    good = [first[p] >= top - 1e-12 for p in phases]
+    n = len(phases)
+    if all(good):
+        return phases[0]
+    best_len, best_mid = 0, phases[0]
+    for i in range(n):
+        if good[i] and not good[i - 1]:   # a run starts here
+            j = 0
+            while j < n and good[(i + j) % n]:
+                j += 1
+            if j > best_len:
+                best_len, best_mid = j, phases[(i + (j - 1) // 2) % n]
+    return best_mid
 
 
 def compute(workers: int = 2, progress=print, sim: dict | None = None) -> CrossingMap:
@@ -85,27 +124,37 @@ def compute(workers: int = 2, progress=print, sim: dict | None = None) -> Crossi
         flat = list(ex.map(_flat_point, jobs, chunksize=4))
     progress(f"flat: {len(flat)} points in {time.monotonic() - t0:.0f} s")
     base = CrossingMap(flat, [], {})
-    jobs2 = [(base.to_dict(), A, f, c, off, sim or {}) for A in KICK_AMPLITUDES for f in KICK_FREQUENCIES
-             for c in CASES for off in START_OFFSETS]
+    jobs2 = [(base.to_dict(), A, f, psi, c, off, sim or {}) for A in KICK_AMPLITUDES for f in KICK_FREQUENCIES
+             for psi in KICK_PHASES for c in CASES for off in START_OFFSETS]
+    res = []
     with ProcessPoolExecutor(workers) as ex:
-        res = list(ex.map(_kick_run, jobs2, chunksize=2))
+        for k, r in enumerate(ex.map(_kick_run, jobs2, chunksize=2), 1):
+            res.append(r)
+            if k % 128 == 0:
+                progress(f"crossing: {k}/{len(jobs2)} closed-loop runs, {time.monotonic() - t0:.0f} s")
     progress(f"crossing: {len(res)} closed-loop runs in {time.monotonic() - t0:.0f} s")
     entries = []
     for A in KICK_AMPLITUDES:
         for f in KICK_FREQUENCIES:
+            mine = [r for r in res if r[0] == A and r[1] == f]
+            first = {psi: float(np.mean([r[5] is not None and r[6] == 1 for r in mine if r[2] == psi]))
+                     for psi in KICK_PHASES}
+            psi = _best_phase(first)
             per_case, rates, times = {}, [], []
             for c in CASES:
-                rows = [r for r in res if r[0] == A and r[1] == f and r[2] == c]
-                ok = [r for r in rows if r[4] is not None]
+                rows = [r for r in mine if r[2] == psi and r[3] == c]
+                ok = [r for r in rows if r[5] is not None]
                 rates.append(len(ok) / len(rows))
-                times += [r[4] for r in ok]
+                times += [r[5] for r in ok]
                 per_case[c] = {"success": round(len(ok) / len(rows), 3),
-                               "crossing_time": [None if r[4] is None else round(r[4], 3) for r in rows],
-                               "attempts": [r[5] for r in rows],
-                               "boost_time": [round(r[6], 3) for r in rows]}
+                               "crossing_time": [None if r[5] is None else round(r[5], 3) for r in rows],
+                               "attempts": [r[6] for r in rows],
+                               "boost_time": [round(r[7], 3) for r in rows]}
             entries.append(CrossingEntry(A, f, round(min(rates), 3),
-                                         round(float(np.mean(times)), 3) if times else math.inf, per_case))
-    entries.sort(key=lambda e: (-e.success, e.mean_time))
+                                         round(float(np.mean(times)), 3) if times else math.inf, per_case,
+                                         start_phase=psi, first_kick=round(first[psi], 3),
+                                         phase_scan=[[p, round(first[p], 3)] for p in KICK_PHASES]))
+    entries.sort(key=lambda e: (-e.success, -e.first_kick, e.mean_time))
     return CrossingMap(flat, entries, {})
 
 
@@ -126,6 +175,7 @@ def main(argv: list[str]) -> int:
                       "mu_factors": list(MU_FACTORS), "initial_states": 3},
         "crossing_grid": {"amplitude": list(KICK_AMPLITUDES), "frequency": list(KICK_FREQUENCIES),
                           "cases": list(CASES), "start_offsets": list(START_OFFSETS),
+                          "kick_phases": list(KICK_PHASES), "late_commands": LATE,
                           "duration": EVAL_DURATION},
         "units": "SI (N, Hz, m/s, s)",
     }
@@ -133,8 +183,8 @@ def main(argv: list[str]) -> int:
               "Regenerate: ./capsule crossing-map   (see capsule_control/mapgen.py)")
     best = cmap.crossing[:5]
     for e in best:
-        print(f"A = {e.amplitude:.3f} N  f = {e.frequency:4.1f} Hz  success {e.success:.0%}  "
-              f"mean crossing time {e.mean_time:.2f} s")
+        print(f"A = {e.amplitude:.3f} N  f = {e.frequency:4.1f} Hz  kick phase {e.start_phase:.2f} rad  "
+              f"success {e.success:.0%}  first kick {e.first_kick:.0%}  mean crossing time {e.mean_time:.2f} s")
     print(f"wrote {args.output}")
     return 0
 

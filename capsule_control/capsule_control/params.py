@@ -89,8 +89,9 @@ PARAMETERS: dict[str, Spec] = {
                            "advance past the stall point that means the fold is crossed: the whole "
                            "capsule past the obstacle, >= L + 2R + 2 w_max (15 + 11 + 3.3 mm)"),
     "kick_phase": Spec(4.9, -1.0, 6.283185307179586, "rad",
-                       "drive phase at which a kick starts (the driver synchronises its burst to it): "
-                       "the best of the phase scan (./capsule crossing-map --phase-scan); -1: no synchronisation"),
+                       "drive phase at which a kick starts (the driver synchronises its burst to it) for a "
+                       "map entry without its own start_phase (the map's phase scan sets one per entry); "
+                       "-1: no synchronisation"),
     "kick_phase_spread": Spec(1.0, 0.0, 6.283185307179586, "rad",
                               "later attempts step through kick_phase +- spread/2 by golden-ratio steps"),
     "kick_tail": Spec(0.05, 0.0, 1.0, "s", "after a kick burst, time for the driver's ramp to zero"),
