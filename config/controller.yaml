@@ -14,6 +14,7 @@ capsule_controller:
     cruise_frequency_max: 55.0
     cruise_amplitude: 0.0         # 0: best robust flat-substrate point of the map
     cruise_frequency: 0.0
+    cruise_phase_sync: true       # start that cruise at the drive phase the map's scan found best from rest
     fixed_cruise: false           # true: cruise only (baseline without fold-crossing logic)
     warmup_time: 0.3              # [s] model time
     stall_window: 0.4             # [s]

@@ -1,6 +1,28 @@
 # Crossing map of the fold-crossing controller (capsule_control).
 # Regenerate: ./capsule crossing-map   (see capsule_control/mapgen.py)
 meta:
+  cruise:
+    amplitude: 0.15
+    frequency: 50.0
+    start_phase: 4.712389
+    scan:
+    - [0.0, -0.002005, 0.008064]
+    - [0.392699, 0.00036, 0.013463]
+    - [0.785398, -0.004524, 0.007352]
+    - [1.178097, -0.003815, 0.005347]
+    - [1.570796, -0.003353, 0.007899]
+    - [1.963495, 2.0e-06, 0.010457]
+    - [2.356194, 0.000891, 0.010434]
+    - [2.748894, 0.001023, 0.013501]
+    - [3.141593, -0.004269, 0.002672]
+    - [3.534292, -0.006666, -0.001188]
+    - [3.926991, -0.006886, 0.002366]
+    - [4.31969, 0.003157, 0.012618]
+    - [4.712389, 0.001534, 0.013067]
+    - [5.105088, 0.001815, 0.014474]
+    - [5.497787, -0.000204, 0.005743]
+    - [5.890486, -0.001547, 0.011926]
+    scan_columns: phase [rad], worst 0.4 s progress [m], least 1 s advance [m] over mu factors
   generated_by: ./capsule crossing-map
   model: 'capsule_sim.model, Table 1 parameters {''R'': 0.0055, ''L'': 0.015, ''c'': 0.0156, ''g1'': 0.0016, ''g2'':
     0.0, ''k'': 62.0, ''k1'': 27900.0, ''k2'': 53500.0, ''m_m'': 0.0018, ''m_c'': 0.00167, ''E'': 10000.0, ''mu'':
@@ -418,51 +440,10 @@ flat:
 - [0.2, 78.0, -0.013272573367266893, -0.006712537813967919]
 - [0.2, 80.0, -0.013453878039601193, -0.007105893715859752]
 crossing:
-- amplitude: 0.2
-  frequency: 12.0
-  success: 1.0
-  mean_time: 0.759
-  start_phase: 4.712389
-  first_kick: 1.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.0]
-  - [3.926991, 1.0]
-  - [4.712389, 1.0]
-  - [5.497787, 1.0]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.509, 0.441]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case3:
-      success: 1.0
-      crossing_time: [0.509, 0.44]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case4:
-      success: 1.0
-      crossing_time: [0.415, 0.479]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case5:
-      success: 1.0
-      crossing_time: [0.414, 0.478]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    train:
-      success: 1.0
-      crossing_time: [2.029, 1.881]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
 - amplitude: 0.22
   frequency: 12.0
   success: 1.0
-  mean_time: 0.789
+  mean_time: 0.761
   start_phase: 4.712389
   first_kick: 1.0
   phase_scan:
@@ -470,40 +451,40 @@ crossing:
   - [0.785398, 0.0]
   - [1.570796, 0.0]
   - [2.356194, 0.0]
-  - [3.141593, 0.7]
+  - [3.141593, 0.8]
   - [3.926991, 1.0]
   - [4.712389, 1.0]
   - [5.497787, 1.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.508, 0.44]
+      crossing_time: [0.498, 0.436]
       attempts: [1, 1]
       boost_time: [0.04, 0.04]
     case3:
       success: 1.0
-      crossing_time: [0.508, 0.439]
+      crossing_time: [0.496, 0.436]
       attempts: [1, 1]
       boost_time: [0.04, 0.04]
     case4:
       success: 1.0
-      crossing_time: [0.414, 0.478]
+      crossing_time: [0.454, 0.479]
       attempts: [1, 1]
       boost_time: [0.03, 0.04]
     case5:
       success: 1.0
-      crossing_time: [0.413, 0.477]
+      crossing_time: [0.447, 0.475]
       attempts: [1, 1]
-      boost_time: [0.04, 0.04]
+      boost_time: [0.03, 0.04]
     train:
       success: 1.0
-      crossing_time: [2.32, 1.89]
+      crossing_time: [2.0, 1.886]
       attempts: [1, 1]
       boost_time: [0.08, 0.08]
-- amplitude: 0.18
+- amplitude: 0.2
   frequency: 12.0
   success: 1.0
-  mean_time: 0.79
+  mean_time: 0.764
   start_phase: 4.712389
   first_kick: 1.0
   phase_scan:
@@ -512,39 +493,80 @@ crossing:
   - [1.570796, 0.0]
   - [2.356194, 0.0]
   - [3.141593, 0.0]
-  - [3.926991, 0.9]
+  - [3.926991, 1.0]
   - [4.712389, 1.0]
   - [5.497787, 1.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.51, 0.443]
+      crossing_time: [0.499, 0.437]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [0.51, 0.442]
+      crossing_time: [0.497, 0.437]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.417, 0.481]
+      crossing_time: [0.455, 0.48]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [0.416, 0.48]
+      crossing_time: [0.448, 0.476]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     train:
       success: 1.0
-      crossing_time: [2.092, 2.105]
+      crossing_time: [2.032, 1.877]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.18
+  frequency: 12.0
+  success: 1.0
+  mean_time: 0.776
+  start_phase: 4.712389
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 1.0]
+  - [5.497787, 1.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.5, 0.439]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 1.0
+      crossing_time: [0.498, 0.439]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 1.0
+      crossing_time: [0.457, 0.482]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case5:
+      success: 1.0
+      crossing_time: [0.45, 0.478]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [2.125, 1.889]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
 - amplitude: 0.25
   frequency: 12.0
   success: 1.0
-  mean_time: 0.872
+  mean_time: 0.856
   start_phase: 3.926991
   first_kick: 1.0
   phase_scan:
@@ -559,33 +581,33 @@ crossing:
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.513, 0.445]
+      crossing_time: [0.503, 0.441]
       attempts: [1, 1]
       boost_time: [0.05, 0.05]
     case3:
       success: 1.0
-      crossing_time: [0.513, 0.444]
+      crossing_time: [0.501, 0.441]
       attempts: [1, 1]
       boost_time: [0.05, 0.05]
     case4:
       success: 1.0
-      crossing_time: [0.503, 0.484]
+      crossing_time: [0.459, 0.485]
       attempts: [1, 1]
-      boost_time: [0.05, 0.05]
+      boost_time: [0.04, 0.05]
     case5:
       success: 1.0
-      crossing_time: [0.501, 0.483]
+      crossing_time: [0.452, 0.481]
       attempts: [1, 1]
-      boost_time: [0.05, 0.05]
+      boost_time: [0.04, 0.05]
     train:
       success: 1.0
-      crossing_time: [2.511, 2.325]
+      crossing_time: [2.254, 2.548]
       attempts: [1, 1]
-      boost_time: [0.09, 0.1]
+      boost_time: [0.1, 0.1]
 - amplitude: 0.2
   frequency: 16.0
   success: 1.0
-  mean_time: 0.88
+  mean_time: 0.897
   start_phase: 4.712389
   first_kick: 1.0
   phase_scan:
@@ -600,238 +622,33 @@ crossing:
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.536, 0.482]
+      crossing_time: [0.526, 0.478]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [0.537, 0.483]
+      crossing_time: [0.525, 0.48]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.529, 0.517]
+      crossing_time: [0.496, 0.518]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [0.531, 0.518]
+      crossing_time: [0.491, 0.516]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     train:
       success: 1.0
-      crossing_time: [2.115, 2.555]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-- amplitude: 0.2
-  frequency: 18.0
-  success: 1.0
-  mean_time: 1.16
-  start_phase: 3.926991
-  first_kick: 1.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.0]
-  - [3.926991, 1.0]
-  - [4.712389, 0.9]
-  - [5.497787, 0.0]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.56, 0.51]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case3:
-      success: 1.0
-      crossing_time: [0.562, 0.512]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case4:
-      success: 1.0
-      crossing_time: [0.504, 0.544]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case5:
-      success: 1.0
-      crossing_time: [0.507, 0.547]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    train:
-      success: 1.0
-      crossing_time: [3.694, 3.662]
+      crossing_time: [2.511, 2.426]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
 - amplitude: 0.18
-  frequency: 20.0
+  frequency: 16.0
   success: 1.0
-  mean_time: 1.182
-  start_phase: 3.926991
-  first_kick: 1.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.1]
-  - [3.926991, 1.0]
-  - [4.712389, 0.2]
-  - [5.497787, 0.0]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.527, 0.529]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case3:
-      success: 1.0
-      crossing_time: [0.531, 0.535]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case4:
-      success: 1.0
-      crossing_time: [0.533, 0.534]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case5:
-      success: 1.0
-      crossing_time: [0.556, 0.621]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    train:
-      success: 1.0
-      crossing_time: [3.776, 3.68]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-- amplitude: 0.18
-  frequency: 18.0
-  success: 1.0
-  mean_time: 1.194
-  start_phase: 3.926991
-  first_kick: 1.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.0]
-  - [3.926991, 1.0]
-  - [4.712389, 1.0]
-  - [5.497787, 0.2]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.559, 0.509]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case3:
-      success: 1.0
-      crossing_time: [0.561, 0.51]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case4:
-      success: 1.0
-      crossing_time: [0.502, 0.542]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case5:
-      success: 1.0
-      crossing_time: [0.506, 0.544]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    train:
-      success: 1.0
-      crossing_time: [3.964, 3.745]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-- amplitude: 0.22
-  frequency: 14.0
-  success: 1.0
-  mean_time: 1.251
-  start_phase: 3.926991
-  first_kick: 1.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.0]
-  - [3.926991, 1.0]
-  - [4.712389, 1.0]
-  - [5.497787, 0.9]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.459, 0.468]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.04]
-    case3:
-      success: 1.0
-      crossing_time: [0.459, 0.468]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.04]
-    case4:
-      success: 1.0
-      crossing_time: [0.454, 0.563]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.04]
-    case5:
-      success: 1.0
-      crossing_time: [0.497, 0.567]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.04]
-    train:
-      success: 1.0
-      crossing_time: [4.258, 4.321]
-      attempts: [1, 1]
-      boost_time: [0.13, 0.12]
-- amplitude: 0.25
-  frequency: 14.0
-  success: 1.0
-  mean_time: 1.303
-  start_phase: 4.712389
-  first_kick: 1.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.4]
-  - [3.926991, 0.9]
-  - [4.712389, 1.0]
-  - [5.497787, 0.1]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.451, 0.463]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.04]
-    case3:
-      success: 1.0
-      crossing_time: [0.451, 0.462]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.04]
-    case4:
-      success: 1.0
-      crossing_time: [0.442, 0.425]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.05]
-    case5:
-      success: 1.0
-      crossing_time: [0.441, 0.425]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.05]
-    train:
-      success: 1.0
-      crossing_time: [4.149, 5.321]
-      attempts: [1, 1]
-      boost_time: [0.15, 0.13]
-- amplitude: 0.18
-  frequency: 14.0
-  success: 1.0
-  mean_time: 1.354
+  mean_time: 1.021
   start_phase: 4.712389
   first_kick: 1.0
   phase_scan:
@@ -846,33 +663,115 @@ crossing:
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.454, 0.465]
+      crossing_time: [0.524, 0.474]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [0.454, 0.464]
+      crossing_time: [0.524, 0.476]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.445, 0.428]
+      crossing_time: [0.494, 0.515]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [0.444, 0.428]
+      crossing_time: [0.49, 0.513]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     train:
       success: 1.0
-      crossing_time: [4.928, 5.031]
+      crossing_time: [3.791, 2.405]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
-- amplitude: 0.22
-  frequency: 16.0
+- amplitude: 0.2
+  frequency: 18.0
   success: 1.0
-  mean_time: 1.412
+  mean_time: 1.15
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 0.8]
+  - [5.497787, 0.3]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.55, 0.506]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 1.0
+      crossing_time: [0.55, 0.509]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 1.0
+      crossing_time: [0.524, 0.545]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case5:
+      success: 1.0
+      crossing_time: [0.521, 0.545]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [3.666, 3.58]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.2
+  frequency: 14.0
+  success: 1.0
+  mean_time: 1.159
+  start_phase: 4.712389
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 0.9]
+  - [4.712389, 1.0]
+  - [5.497787, 1.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.442, 0.459]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 1.0
+      crossing_time: [0.44, 0.46]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 1.0
+      crossing_time: [0.477, 0.428]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case5:
+      success: 1.0
+      crossing_time: [0.47, 0.424]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [3.971, 4.023]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.18
+  frequency: 18.0
+  success: 1.0
+  mean_time: 1.176
   start_phase: 3.926991
   first_kick: 1.0
   phase_scan:
@@ -883,38 +782,38 @@ crossing:
   - [3.141593, 0.0]
   - [3.926991, 1.0]
   - [4.712389, 1.0]
-  - [5.497787, 0.8]
+  - [5.497787, 0.7]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.585, 0.583]
+      crossing_time: [0.549, 0.505]
       attempts: [1, 1]
-      boost_time: [0.04, 0.05]
+      boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [0.594, 0.59]
+      crossing_time: [0.549, 0.507]
       attempts: [1, 1]
-      boost_time: [0.04, 0.05]
+      boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.596, 0.572]
+      crossing_time: [0.522, 0.543]
       attempts: [1, 1]
-      boost_time: [0.04, 0.05]
+      boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [0.616, 0.584]
+      crossing_time: [0.517, 0.542]
       attempts: [1, 1]
-      boost_time: [0.04, 0.05]
+      boost_time: [0.0, 0.0]
     train:
       success: 1.0
-      crossing_time: [5.231, 4.172]
+      crossing_time: [4.347, 3.178]
       attempts: [1, 1]
-      boost_time: [0.12, 0.14]
-- amplitude: 0.18
-  frequency: 16.0
+      boost_time: [0.0, 0.0]
+- amplitude: 0.22
+  frequency: 14.0
   success: 1.0
-  mean_time: 1.622
-  start_phase: 4.712389
+  mean_time: 1.281
+  start_phase: 3.926991
   first_kick: 1.0
   phase_scan:
   - [0.0, 0.0]
@@ -923,38 +822,120 @@ crossing:
   - [2.356194, 0.0]
   - [3.141593, 0.0]
   - [3.926991, 1.0]
-  - [4.712389, 1.0]
-  - [5.497787, 1.0]
+  - [4.712389, 0.9]
+  - [5.497787, 0.7]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.534, 0.478]
+      crossing_time: [0.449, 0.464]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case3:
+      success: 1.0
+      crossing_time: [0.447, 0.465]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case4:
+      success: 1.0
+      crossing_time: [0.482, 0.494]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    case5:
+      success: 1.0
+      crossing_time: [0.476, 0.478]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    train:
+      success: 1.0
+      crossing_time: [4.272, 4.785]
+      attempts: [1, 1]
+      boost_time: [0.14, 0.13]
+- amplitude: 0.22
+  frequency: 18.0
+  success: 1.0
+  mean_time: 1.293
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.2]
+  - [3.926991, 1.0]
+  - [4.712389, 0.9]
+  - [5.497787, 0.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.567, 0.521]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    case3:
+      success: 1.0
+      crossing_time: [0.568, 0.525]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    case4:
+      success: 1.0
+      crossing_time: [0.544, 0.579]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case5:
+      success: 1.0
+      crossing_time: [0.546, 0.597]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    train:
+      success: 1.0
+      crossing_time: [4.808, 3.676]
+      attempts: [1, 1]
+      boost_time: [0.14, 0.14]
+- amplitude: 0.18
+  frequency: 20.0
+  success: 1.0
+  mean_time: 1.319
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.5]
+  - [3.926991, 1.0]
+  - [4.712389, 0.9]
+  - [5.497787, 0.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.517, 0.525]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [0.536, 0.479]
+      crossing_time: [0.519, 0.532]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.528, 0.514]
+      crossing_time: [0.553, 0.535]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [0.529, 0.515]
+      crossing_time: [0.554, 0.613]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     train:
       success: 1.0
-      crossing_time: [6.002, 6.103]
+      crossing_time: [4.576, 4.267]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
-- amplitude: 0.2
-  frequency: 14.0
+- amplitude: 0.22
+  frequency: 16.0
   success: 1.0
-  mean_time: 1.896
+  mean_time: 1.33
   start_phase: 3.926991
   first_kick: 1.0
   phase_scan:
@@ -969,33 +950,115 @@ crossing:
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.982, 0.474]
+      crossing_time: [0.575, 0.579]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.05]
+    case3:
+      success: 1.0
+      crossing_time: [0.581, 0.587]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.05]
+    case4:
+      success: 1.0
+      crossing_time: [0.554, 0.573]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    case5:
+      success: 1.0
+      crossing_time: [0.558, 0.581]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    train:
+      success: 1.0
+      crossing_time: [4.545, 4.17]
+      attempts: [1, 1]
+      boost_time: [0.12, 0.14]
+- amplitude: 0.18
+  frequency: 14.0
+  success: 1.0
+  mean_time: 1.337
+  start_phase: 5.497787
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 0.8]
+  - [4.712389, 0.9]
+  - [5.497787, 1.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.528, 0.537]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [1.026, 0.548]
+      crossing_time: [0.534, 0.534]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.995, 1.286]
+      crossing_time: [0.612, 0.597]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [1.151, 1.313]
+      crossing_time: [0.939, 0.967]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     train:
       success: 1.0
-      crossing_time: [5.663, 5.52]
+      crossing_time: [4.028, 4.091]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
-- amplitude: 0.22
-  frequency: 18.0
+- amplitude: 0.25
+  frequency: 16.0
   success: 1.0
-  mean_time: 1.4
+  mean_time: 1.51
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 0.9]
+  - [5.497787, 0.1]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.602, 0.602]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.05]
+    case3:
+      success: 1.0
+      crossing_time: [0.604, 0.608]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.05]
+    case4:
+      success: 1.0
+      crossing_time: [0.571, 0.923]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    case5:
+      success: 1.0
+      crossing_time: [0.574, 0.957]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    train:
+      success: 1.0
+      crossing_time: [4.654, 5.007]
+      attempts: [1, 1]
+      boost_time: [0.14, 0.15]
+- amplitude: 0.22
+  frequency: 20.0
+  success: 1.0
+  mean_time: 2.544
   start_phase: 3.926991
   first_kick: 0.9
   phase_scan:
@@ -1003,283 +1066,324 @@ crossing:
   - [0.785398, 0.0]
   - [1.570796, 0.0]
   - [2.356194, 0.0]
-  - [3.141593, 0.0]
+  - [3.141593, 0.6]
   - [3.926991, 0.9]
-  - [4.712389, 0.9]
-  - [5.497787, 0.0]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.577, 0.525]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.05]
-    case3:
-      success: 1.0
-      crossing_time: [0.58, 0.528]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.05]
-    case4:
-      success: 1.0
-      crossing_time: [0.528, 0.577]
-      attempts: [1, 1]
-      boost_time: [0.04, 0.04]
-    case5:
-      success: 1.0
-      crossing_time: [0.543, 0.599]
-      attempts: [1, 1]
-      boost_time: [0.04, 0.04]
-    train:
-      success: 1.0
-      crossing_time: [3.833, 5.71]
-      attempts: [2, 1]
-      boost_time: [0.13, 0.14]
-- amplitude: 0.25
-  frequency: 16.0
-  success: 1.0
-  mean_time: 1.614
-  start_phase: 3.926991
-  first_kick: 0.8
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.0]
-  - [3.926991, 0.8]
-  - [4.712389, 0.8]
-  - [5.497787, 0.0]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.611, 0.606]
-      attempts: [2, 1]
-      boost_time: [0.06, 0.05]
-    case3:
-      success: 1.0
-      crossing_time: [0.616, 0.61]
-      attempts: [1, 1]
-      boost_time: [0.04, 0.05]
-    case4:
-      success: 1.0
-      crossing_time: [0.627, 0.922]
-      attempts: [1, 1]
-      boost_time: [0.04, 0.05]
-    case5:
-      success: 1.0
-      crossing_time: [0.678, 0.959]
-      attempts: [1, 1]
-      boost_time: [0.04, 0.05]
-    train:
-      success: 1.0
-      crossing_time: [4.544, 5.97]
-      attempts: [2, 1]
-      boost_time: [0.14, 0.15]
-- amplitude: 0.2
-  frequency: 20.0
-  success: 1.0
-  mean_time: 2.577
-  start_phase: 3.926991
-  first_kick: 0.8
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.2]
-  - [3.926991, 0.8]
-  - [4.712389, 0.1]
-  - [5.497787, 0.0]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [1.098, 1.03]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case3:
-      success: 1.0
-      crossing_time: [1.412, 0.666]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case4:
-      success: 1.0
-      crossing_time: [1.484, 1.931]
-      attempts: [1, 2]
-      boost_time: [0.0, 0.0]
-    case5:
-      success: 1.0
-      crossing_time: [3.863, 1.499]
-      attempts: [2, 1]
-      boost_time: [0.0, 0.0]
-    train:
-      success: 1.0
-      crossing_time: [6.206, 6.583]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-- amplitude: 0.22
-  frequency: 20.0
-  success: 0.0
-  mean_time: 1.947
-  start_phase: 3.926991
-  first_kick: 0.4
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.0]
-  - [3.926991, 0.4]
   - [4.712389, 0.0]
   - [5.497787, 0.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [2.019, 1.551]
-      attempts: [2, 1]
-      boost_time: [0.08, 0.04]
+      crossing_time: [1.402, 1.327]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
     case3:
       success: 1.0
-      crossing_time: [3.07, 1.61]
-      attempts: [2, 1]
-      boost_time: [0.08, 0.04]
+      crossing_time: [1.449, 1.514]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
     case4:
       success: 1.0
-      crossing_time: [2.227, 1.542]
-      attempts: [2, 1]
-      boost_time: [0.08, 0.04]
+      crossing_time: [1.479, 1.98]
+      attempts: [1, 2]
+      boost_time: [0.04, 0.08]
+    case5:
+      success: 1.0
+      crossing_time: [1.55, 1.613]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    train:
+      success: 1.0
+      crossing_time: [6.444, 6.683]
+      attempts: [1, 1]
+      boost_time: [0.12, 0.13]
+- amplitude: 0.25
+  frequency: 14.0
+  success: 0.5
+  mean_time: 0.952
+  start_phase: 4.712389
+  first_kick: 0.9
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.7]
+  - [3.926991, 0.8]
+  - [4.712389, 0.9]
+  - [5.497787, 0.3]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.441, 0.459]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case3:
+      success: 1.0
+      crossing_time: [0.439, 0.459]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case4:
+      success: 1.0
+      crossing_time: [0.476, 0.426]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    case5:
+      success: 1.0
+      crossing_time: [0.469, 0.423]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    train:
+      success: 0.5
+      crossing_time: [null, 4.976]
+      attempts: [1, 1]
+      boost_time: [0.1, 0.14]
+- amplitude: 0.2
+  frequency: 20.0
+  success: 0.5
+  mean_time: 1.495
+  start_phase: 3.926991
+  first_kick: 0.9
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.7]
+  - [3.926991, 0.9]
+  - [4.712389, 0.5]
+  - [5.497787, 0.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [1.044, 0.947]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 1.0
+      crossing_time: [1.059, 0.676]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 1.0
+      crossing_time: [1.0, 1.318]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case5:
+      success: 1.0
+      crossing_time: [1.113, 1.392]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 0.5
+      crossing_time: [null, 4.909]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.18
+  frequency: 22.0
+  success: 0.5
+  mean_time: 2.212
+  start_phase: 3.926991
+  first_kick: 0.7
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.5]
+  - [3.926991, 0.7]
+  - [4.712389, 0.0]
+  - [5.497787, 0.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [1.378, 1.321]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 1.0
+      crossing_time: [1.4, 1.361]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 1.0
+      crossing_time: [1.415, 1.631]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
     case5:
       success: 0.5
-      crossing_time: [null, 1.607]
-      attempts: [1, 1]
-      boost_time: [0.09, 0.04]
+      crossing_time: [1.453, null]
+      attempts: [1, 3]
+      boost_time: [0.0, 0.0]
     train:
-      success: 0.0
-      crossing_time: [null, null]
-      attempts: [3, 3]
-      boost_time: [0.12, 0.12]
+      success: 0.5
+      crossing_time: [null, 7.74]
+      attempts: [1, 2]
+      boost_time: [0.0, 0.0]
 - amplitude: 0.25
   frequency: 18.0
-  success: 0.0
-  mean_time: 2.753
+  success: 0.5
+  mean_time: 2.544
   start_phase: 3.926991
-  first_kick: 0.3
+  first_kick: 0.7
   phase_scan:
   - [0.0, 0.0]
   - [0.785398, 0.0]
   - [1.570796, 0.0]
   - [2.356194, 0.0]
   - [3.141593, 0.1]
-  - [3.926991, 0.3]
-  - [4.712389, 0.3]
+  - [3.926991, 0.7]
+  - [4.712389, 0.6]
   - [5.497787, 0.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [2.054, 1.612]
+      crossing_time: [1.925, 1.328]
       attempts: [2, 1]
-      boost_time: [0.09, 0.05]
+      boost_time: [0.1, 0.05]
     case3:
       success: 1.0
-      crossing_time: [2.039, 1.651]
-      attempts: [2, 1]
-      boost_time: [0.09, 0.05]
+      crossing_time: [1.494, 1.405]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
     case4:
       success: 1.0
-      crossing_time: [2.263, 1.58]
-      attempts: [2, 1]
-      boost_time: [0.08, 0.05]
+      crossing_time: [1.519, 1.593]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
     case5:
-      success: 0.0
-      crossing_time: [null, null]
-      attempts: [2, 2]
-      boost_time: [0.1, 0.1]
-    train:
       success: 0.5
-      crossing_time: [null, 8.075]
-      attempts: [3, 3]
-      boost_time: [0.14, 0.15]
-- amplitude: 0.18
+      crossing_time: [1.609, null]
+      attempts: [1, 2]
+      boost_time: [0.05, 0.1]
+    train:
+      success: 1.0
+      crossing_time: [5.303, 6.721]
+      attempts: [3, 1]
+      boost_time: [0.15, 0.15]
+- amplitude: 0.2
   frequency: 22.0
   success: 0.0
-  mean_time: 1.515
+  mean_time: 2.895
   start_phase: 3.141593
-  first_kick: 0.2
+  first_kick: 0.4
   phase_scan:
   - [0.0, 0.0]
   - [0.785398, 0.0]
   - [1.570796, 0.0]
   - [2.356194, 0.0]
-  - [3.141593, 0.2]
-  - [3.926991, 0.1]
+  - [3.141593, 0.4]
+  - [3.926991, 0.4]
   - [4.712389, 0.0]
   - [5.497787, 0.0]
   per_case:
     case2:
-      success: 0.5
-      crossing_time: [null, 1.485]
-      attempts: [2, 1]
+      success: 1.0
+      crossing_time: [1.559, 1.54]
+      attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
-      success: 0.5
-      crossing_time: [null, 1.546]
-      attempts: [2, 1]
+      success: 1.0
+      crossing_time: [1.615, 1.59]
+      attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
       success: 0.0
       crossing_time: [null, null]
-      attempts: [1, 2]
+      attempts: [2, 3]
       boost_time: [0.0, 0.0]
     case5:
       success: 0.0
       crossing_time: [null, null]
-      attempts: [2, 3]
+      attempts: [3, 3]
       boost_time: [0.0, 0.0]
     train:
-      success: 0.0
-      crossing_time: [null, null]
-      attempts: [3, 1]
+      success: 0.5
+      crossing_time: [8.172, null]
+      attempts: [4, 4]
       boost_time: [0.0, 0.0]
-- amplitude: 0.2
-  frequency: 22.0
+- amplitude: 0.25
+  frequency: 20.0
   success: 0.0
-  mean_time: 1.575
-  start_phase: 3.141593
+  mean_time: 1.654
+  start_phase: 3.926991
   first_kick: 0.2
   phase_scan:
   - [0.0, 0.0]
   - [0.785398, 0.0]
   - [1.570796, 0.0]
   - [2.356194, 0.0]
-  - [3.141593, 0.2]
+  - [3.141593, 0.0]
   - [3.926991, 0.2]
   - [4.712389, 0.0]
   - [5.497787, 0.0]
   per_case:
     case2:
-      success: 0.5
-      crossing_time: [null, 1.547]
+      success: 1.0
+      crossing_time: [1.663, 1.646]
       attempts: [1, 1]
-      boost_time: [0.0, 0.0]
+      boost_time: [0.04, 0.05]
     case3:
-      success: 0.5
-      crossing_time: [null, 1.604]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [3, 3]
+      boost_time: [0.08, 0.1]
     case4:
       success: 0.0
       crossing_time: [null, null]
       attempts: [3, 3]
-      boost_time: [0.0, 0.0]
+      boost_time: [0.15, 0.13]
     case5:
       success: 0.0
       crossing_time: [null, null]
-      attempts: [1, 3]
-      boost_time: [0.0, 0.0]
+      attempts: [3, 3]
+      boost_time: [0.15, 0.14]
     train:
       success: 0.0
       crossing_time: [null, null]
-      attempts: [3, 3]
-      boost_time: [0.0, 0.0]
+      attempts: [4, 4]
+      boost_time: [0.19, 0.2]
 - amplitude: 0.22
+  frequency: 22.0
+  success: 0.0
+  mean_time: 1.744
+  start_phase: 3.141593
+  first_kick: 0.1
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.1]
+  - [3.926991, 0.0]
+  - [4.712389, 0.0]
+  - [5.497787, 0.0]
+  per_case:
+    case2:
+      success: 0.5
+      crossing_time: [null, 1.744]
+      attempts: [3, 1]
+      boost_time: [0.08, 0.04]
+    case3:
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [3, 3]
+      boost_time: [0.12, 0.12]
+    case4:
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [3, 3]
+      boost_time: [0.12, 0.12]
+    case5:
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [3, 3]
+      boost_time: [0.12, 0.12]
+    train:
+      success: 0.0
+      crossing_time: [null, null]
+      attempts: [3, 2]
+      boost_time: [0.12, 0.04]
+- amplitude: 0.25
   frequency: 22.0
   success: 0.0
   mean_time: .inf
@@ -1298,105 +1402,23 @@ crossing:
     case2:
       success: 0.0
       crossing_time: [null, null]
-      attempts: [3, 2]
-      boost_time: [0.08, 0.12]
+      attempts: [3, 3]
+      boost_time: [0.15, 0.15]
     case3:
       success: 0.0
       crossing_time: [null, null]
       attempts: [3, 3]
-      boost_time: [0.08, 0.08]
-    case4:
-      success: 0.0
-      crossing_time: [null, null]
-      attempts: [2, 2]
-      boost_time: [0.1, 0.12]
-    case5:
-      success: 0.0
-      crossing_time: [null, null]
-      attempts: [2, 2]
-      boost_time: [0.05, 0.08]
-    train:
-      success: 0.0
-      crossing_time: [null, null]
-      attempts: [3, 3]
-      boost_time: [0.12, 0.16]
-- amplitude: 0.25
-  frequency: 20.0
-  success: 0.0
-  mean_time: .inf
-  start_phase: 0.0
-  first_kick: 0.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.0]
-  - [3.926991, 0.0]
-  - [4.712389, 0.0]
-  - [5.497787, 0.0]
-  per_case:
-    case2:
-      success: 0.0
-      crossing_time: [null, null]
-      attempts: [2, 2]
-      boost_time: [0.15, 0.1]
-    case3:
-      success: 0.0
-      crossing_time: [null, null]
-      attempts: [2, 2]
       boost_time: [0.15, 0.15]
     case4:
       success: 0.0
       crossing_time: [null, null]
       attempts: [3, 3]
-      boost_time: [0.1, 0.1]
+      boost_time: [0.15, 0.14]
     case5:
       success: 0.0
       crossing_time: [null, null]
-      attempts: [2, 3]
+      attempts: [3, 2]
       boost_time: [0.15, 0.1]
-    train:
-      success: 0.0
-      crossing_time: [null, null]
-      attempts: [3, 2]
-      boost_time: [0.2, 0.1]
-- amplitude: 0.25
-  frequency: 22.0
-  success: 0.0
-  mean_time: .inf
-  start_phase: 0.0
-  first_kick: 0.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.0]
-  - [3.926991, 0.0]
-  - [4.712389, 0.0]
-  - [5.497787, 0.0]
-  per_case:
-    case2:
-      success: 0.0
-      crossing_time: [null, null]
-      attempts: [3, 3]
-      boost_time: [0.1, 0.1]
-    case3:
-      success: 0.0
-      crossing_time: [null, null]
-      attempts: [3, 3]
-      boost_time: [0.1, 0.1]
-    case4:
-      success: 0.0
-      crossing_time: [null, null]
-      attempts: [2, 2]
-      boost_time: [0.09, 0.15]
-    case5:
-      success: 0.0
-      crossing_time: [null, null]
-      attempts: [3, 2]
-      boost_time: [0.1, 0.15]
     train:
       success: 0.0
       crossing_time: [null, null]

@@ -17,7 +17,7 @@ def small_map() -> CrossingMap:
     flat = [FlatPoint(0.15, 50.0, 0.020, 0.024), FlatPoint(0.20, 28.0, 0.042, 0.06),
             FlatPoint(0.19, 50.0, 0.008, 0.012), FlatPoint(0.15, 55.0, -0.020, -0.016),
             FlatPoint(0.25, 45.0, 0.030, 0.04)]
-    crossing = [CrossingEntry(0.25, 14.0, 0.5, 0.8), CrossingEntry(0.20, 14.0, 0.5, 1.4),
+    crossing = [CrossingEntry(0.25, 14.0, 0.75, 0.8), CrossingEntry(0.20, 14.0, 0.5, 1.4),
                 CrossingEntry(0.20, 90.0, 1.0, 0.1)]
     return CrossingMap(flat, crossing)
 
@@ -165,6 +165,16 @@ def test_crossing_needs_the_whole_capsule_past_the_fold_not_7_mm():
     assert ctrl.folds_crossed == 1
 
 
+def test_boost_only_where_it_buys_success():
+    cmap = small_map()
+    ctrl = FoldCrossingController(ControllerConfig.from_mapping(), cmap)
+    ctrl.on_driver_status(driver())
+    assert ctrl._candidates()[0][0].key == (0.25, 14.0)     # 75 % against 50 %: worth the boost
+    cmap.crossing = [CrossingEntry(0.22, 12.0, 1.0, 0.70, first_kick=1.0),
+                     CrossingEntry(0.20, 12.0, 1.0, 0.71, first_kick=1.0)]
+    assert ctrl._candidates()[0][0].key == (0.20, 12.0)     # as good within the continuous limit
+
+
 def test_kicks_start_at_the_entry_phase_then_step_within_the_spread():
     cmap = small_map()
     cmap.crossing = [CrossingEntry(0.18, 12.0, 1.0, 0.5, start_phase=1.0)]
@@ -181,6 +191,22 @@ def test_kicks_start_at_the_entry_phase_then_step_within_the_spread():
     # golden-ratio steps of the 1 rad spread around the entry's phase: 1 + ((k 0.618 + 0.5) mod 1 - 0.5)
     expect = [1.0 + ((k * 0.6180339887498949 + 0.5) % 1.0 - 0.5) for k in range(len(phases))]
     assert len(phases) >= 3 and phases == pytest.approx(expect, abs=1e-12)
+
+
+def test_cruise_starts_at_the_phase_the_map_scanned_for_that_cruise_point():
+    cmap = small_map()
+    cmap.meta["cruise"] = {"amplitude": 0.15, "frequency": 50.0, "start_phase": 4.712389}
+    ctrl = FoldCrossingController(ControllerConfig.from_mapping(), cmap)
+    ctrl.on_driver_status(driver())
+    assert ctrl.on_state(0.0, 0.0, 0.0) == Command(0.15, 50.0, 0.0, 4.712389)
+    off = FoldCrossingController(ControllerConfig.from_mapping({"cruise_phase_sync": False}), cmap)
+    off.on_driver_status(driver())
+    assert off.on_state(0.0, 0.0, 0.0) == Command(0.15, 50.0)
+    # a phase scanned for another point is not used for this one
+    cmap.meta["cruise"]["frequency"] = 48.0
+    other = FoldCrossingController(ControllerConfig.from_mapping(), cmap)
+    other.on_driver_status(driver())
+    assert other.on_state(0.0, 0.0, 0.0) == Command(0.15, 50.0)
 
 
 def test_map_phase_choice_is_the_middle_of_the_best_run():

@@ -57,6 +57,13 @@ class CrossingMap:
               and p.v_min > 0]
         return max(ok, key=lambda p: (p.v_min, -p.amplitude)) if ok else None
 
+    def cruise_start_phase(self, point: FlatPoint) -> float:
+        """Drive phase [rad] to start that cruise at, if the map scanned it (else -1)."""
+        c = self.meta.get("cruise") or {}
+        if c.get("amplitude") == point.amplitude and c.get("frequency") == point.frequency:
+            return float(c.get("start_phase", -1.0))
+        return -1.0
+
     def back_off(self, a_max: float, f_min: float, f_max: float) -> FlatPoint | None:
         """Most robust backward motion with A <= a_max and f in the band."""
         ok = [p for p in self.flat if p.amplitude <= a_max + 1e-12 and f_min <= p.frequency <= f_max

@@ -199,7 +199,9 @@ class FoldCrossingController:
             if pt is None:
                 raise ValueError(f"crossing map has no forward flat-substrate point within "
                                  f"A <= {a:g} N, f in [{clo:g}, {chi:g}] Hz")
-            self._cruise = Command(pt.amplitude, pt.frequency, c.ramp_time)
+            # started at the drive phase the map found best from rest (the driver synchronises)
+            psi = self.map.cruise_start_phase(pt) if c.cruise_phase_sync else -1.0
+            self._cruise = Command(pt.amplitude, pt.frequency, c.ramp_time, psi)
         bo = self.map.back_off(a, lo, hi)
         self._backoff = Command(bo.amplitude, bo.frequency, c.ramp_time) if bo else Command(0.0, self._cruise.frequency)
 
@@ -416,8 +418,13 @@ class FoldCrossingController:
         self._begin_attempt()
 
     def _candidates(self) -> tuple[list[CrossingEntry], list[CrossingEntry]]:
+        """(entries within the peak limit, within the continuous limit), best first. Boost is a
+        thermal budget: an entry above the continuous limit goes first only if it buys a
+        higher success or first-kick rate than the best one within the limit."""
         a, p, lo, hi = self.limits()
-        return self.map.candidates(p, lo, hi), self.map.candidates(a, lo, hi)
+        boosted = sorted(self.map.candidates(p, lo, hi), key=lambda e: (
+            -e.success, -e.first_kick, e.amplitude > a + 1e-12, e.mean_time, e.amplitude))
+        return boosted, self.map.candidates(a, lo, hi)
 
     def _boost_ok(self, amplitude: float) -> bool:
         a, _, _, _ = self.limits()

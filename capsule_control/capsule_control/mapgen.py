@@ -96,6 +96,49 @@ def _kick_run(job):
             max(e.attempts for e in r.events) if r.events else 0, r.boost_time, "")
 
 
+CRUISE_PHASES = tuple(round(2 * math.pi * k / 16, 6) for k in range(16))   # [rad]
+
+
+def _cruise_start(job):
+    """Loss over the worst 0.4 s window (the controller's stall window) of the first second of
+    cruise from rest, started at drive phase psi [m]; and the advance after 1 s."""
+    from capsule_sim.sim_runner import SimRunner
+    from .closed_loop import sim_config
+
+    A, f, psi, mu_factor = job
+    from capsule_sim.model import CapsuleParams
+    runner = SimRunner(sim_config(None, None, {"capsule.mu": CapsuleParams().mu * mu_factor}))
+    d, xs = runner.driver, []
+    for j in range(110):   # 0.1 s at A = 0 and f (the phase runs), then 1 s of cruise
+        d.command(0.0 if j < 10 else A, f, 0.0, -1.0 if j < 10 else psi)
+        runner.step()
+        xs.append(runner.state.x_c)
+    x = np.array(xs[9:]) - xs[9]
+    worst = min(float(np.min(x[40:] - x[:-40])), float(x[40]))
+    return psi, mu_factor, worst, float(x[-1])
+
+
+def cruise_phase(cmap: CrossingMap, workers: int = 2) -> dict:
+    """The drive phase to start the cruise at: from rest, at some phases the cruise first runs
+    backwards for a while (more than the controller's reverse guard allows, at mu x1.2), at
+    others it goes forward at once. Score of a phase: its worst 0.4 s progress over the
+    friction factors; the chosen one has the best score together with its two neighbours."""
+    from .params import PARAMETERS
+
+    P = {k: v.default for k, v in PARAMETERS.items()}
+    pt = cmap.cruise(P["amplitude_limit"], P["cruise_frequency_min"], P["cruise_frequency_max"])
+    jobs = [(pt.amplitude, pt.frequency, psi, k) for psi in CRUISE_PHASES for k in MU_FACTORS]
+    with ProcessPoolExecutor(workers) as ex:
+        res = list(ex.map(_cruise_start, jobs))
+    score = {psi: min(r[2] for r in res if r[0] == psi) for psi in CRUISE_PHASES}
+    n = len(CRUISE_PHASES)
+    robust = {CRUISE_PHASES[i]: min(score[CRUISE_PHASES[(i + d) % n]] for d in (-1, 0, 1)) for i in range(n)}
+    best = max(CRUISE_PHASES, key=lambda p: robust[p])
+    return {"amplitude": pt.amplitude, "frequency": pt.frequency, "start_phase": best,
+            "scan": [[p, round(score[p], 6), round(min(r[3] for r in res if r[0] == p), 6)] for p in CRUISE_PHASES],
+            "scan_columns": "phase [rad], worst 0.4 s progress [m], least 1 s advance [m] over mu factors"}
+
+
 def _best_phase(first: dict[float, float]) -> float:
     """The grid phase whose first-kick rate is highest; among equals, the middle one (the
     lower middle for an even count) of the longest circular run of them: the farthest from
@@ -124,6 +167,8 @@ def compute(workers: int = 2, progress=print, sim: dict | None = None) -> Crossi
         flat = list(ex.map(_flat_point, jobs, chunksize=4))
     progress(f"flat: {len(flat)} points in {time.monotonic() - t0:.0f} s")
     base = CrossingMap(flat, [], {})
+    base.meta["cruise"] = cruise_phase(base, workers)
+    progress(f"cruise start phase: {base.meta['cruise']['start_phase']:.2f} rad, {time.monotonic() - t0:.0f} s")
     jobs2 = [(base.to_dict(), A, f, psi, c, off, sim or {}) for A in KICK_AMPLITUDES for f in KICK_FREQUENCIES
              for psi in KICK_PHASES for c in CASES for off in START_OFFSETS]
     res = []
@@ -155,7 +200,7 @@ def compute(workers: int = 2, progress=print, sim: dict | None = None) -> Crossi
                                          start_phase=psi, first_kick=round(first[psi], 3),
                                          phase_scan=[[p, round(first[p], 3)] for p in KICK_PHASES]))
     entries.sort(key=lambda e: (-e.success, -e.first_kick, e.mean_time))
-    return CrossingMap(flat, entries, {})
+    return CrossingMap(flat, entries, {"cruise": base.meta["cruise"]})
 
 
 def main(argv: list[str]) -> int:
@@ -167,6 +212,7 @@ def main(argv: list[str]) -> int:
     from capsule_sim.model import CapsuleParams
 
     cmap.meta = {
+        "cruise": cmap.meta["cruise"],
         "generated_by": "./capsule crossing-map",
         "model": "capsule_sim.model, Table 1 parameters " + str(dataclasses.asdict(CapsuleParams())),
         "driver": "capsule_sim simulated coil, default limits",

@@ -89,7 +89,9 @@ class ControllerNode(Node):
         self._last_sent = None
         self._phase_seen = None
         cr = self.ctrl.cruise_command
-        log(f"cruise A = {cr.amplitude:.3f} N at f = {cr.frequency:.1f} Hz (map {c.crossing_map})")
+        log(f"cruise A = {cr.amplitude:.3f} N at f = {cr.frequency:.1f} Hz"
+            + (f", started at drive phase {cr.start_phase:.2f} rad" if cr.start_phase >= 0 else "")
+            + f" (map {c.crossing_map})")
         log("controller ready")
 
     # --- parameters ----------------------------------------------------------------------
@@ -204,7 +206,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.check:
         cr = ctrl.cruise_command
-        print(f"{NODE_NAME}: parameters and map OK; cruise A = {cr.amplitude:.3f} N, f = {cr.frequency:.1f} Hz")
+        print(f"{NODE_NAME}: parameters and map OK; cruise A = {cr.amplitude:.3f} N, f = {cr.frequency:.1f} Hz"
+              + (f", start phase {cr.start_phase:.2f} rad" if cr.start_phase >= 0 else ""))
         return 0
     # SIGINT / SIGTERM only set a flag; the loop below then stops spinning and shuts down in
     # order. (rclpy's own handler shuts the context down under a running executor, which can

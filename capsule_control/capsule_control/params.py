@@ -71,6 +71,8 @@ PARAMETERS: dict[str, Spec] = {
     "cruise_frequency_max": Spec(55.0, 0.1, 2000.0, "Hz", "cruise band, high end"),
     "fixed_cruise": Spec(False, None, None, "",
                          "true: only cruise, never engage (the 'no fold-crossing logic' baseline)"),
+    "cruise_phase_sync": Spec(True, None, None, "",
+                              "start the map's cruise at the drive phase its scan found best from rest"),
     "cruise_amplitude": Spec(0.0, 0.0, 10.0, "N", "cruise A; 0: best robust flat speed from the map"),
     "cruise_frequency": Spec(0.0, 0.0, 2000.0, "Hz", "cruise f; 0: from the map"),
     "warmup_time": Spec(0.3, 0.0, 60.0, "s", "cruise time before stall detection starts"),
