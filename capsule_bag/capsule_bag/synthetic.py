@@ -136,7 +136,7 @@ def cdr_messages(duration: float, batch: int = 100, decimate: int = 10,
             if "/coil/command" in topics:
                 yield out("/coil/command", tk, T[TYPES["/coil/command"]](
                     header=header(tk, ""), amplitude=float(s["amplitude"][k]),
-                    frequency=float(s["frequency"][k]), ramp_time=0.0))
+                    frequency=float(s["frequency"][k]), ramp_time=0.0, start_phase=-1.0, burst_time=0.0))
 
 
 def write_bag(path, duration: float, topics=TOPICS, **writer_kw):
