@@ -101,7 +101,7 @@ def test_interrupted_sweep_keeps_the_points_it_finished(tmp_path):
     out = tmp_path / "sweep"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     p = subprocess.Popen([sys.executable, str(REPO / "tools" / "capsule_cli.py"), "sweep", "bifurcation",
-                          "--frequency", "35", "--amplitude", "5mN:200mN:1mN", "--workers", "1",
+                          "--frequency", "35", "--amplitude", "5mN:200mN:0.1mN", "--workers", "1",
                           "--out", str(out), "--no-progress"], cwd=REPO, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     csv = out / "points.csv"
@@ -121,6 +121,6 @@ def test_interrupted_sweep_keeps_the_points_it_finished(tmp_path):
     data = load_results(out / "bifurcation.npz")
     assert data["meta"]["complete"] is False
     n = len(data["amplitude"])
-    assert 8 <= n < 196
+    assert 8 <= n < 1951   # (1951 points take ~30 s here: the interrupt cannot come after the end)
     assert len(csv.read_text().splitlines()) == n + 1
     assert (out / "bifurcation.png").exists() and "PARTIAL" in stdout
