@@ -103,7 +103,9 @@ def test_interrupted_sweep_keeps_the_points_it_finished(tmp_path):
     p = subprocess.Popen([sys.executable, str(REPO / "tools" / "capsule_cli.py"), "sweep", "bifurcation",
                           "--frequency", "35", "--amplitude", "5mN:200mN:0.1mN", "--workers", "1",
                           "--out", str(out), "--no-progress"], cwd=REPO, env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         # a shell's background job inherits SIGINT ignored: the sweep must see ^C
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     csv = out / "points.csv"
     try:
         # Wait for 8 finished points (header + 8 rows), however long that takes on a loaded
