@@ -166,6 +166,7 @@ class FoldCrossingController:
         self._cand_i = 0
         self._cand_fail = 0
         self._entry: CrossingEntry | None = None
+        self._dwell = 0.0
         self._kick_phase = -1.0
         self._t_engaged = math.nan
         self._t_cruise = math.nan
@@ -452,6 +453,7 @@ class FoldCrossingController:
         ev.attempts = self._attempt
         ev.entries.append(entry.key)
         # golden-ratio steps through the kick period: the phase at which the kick starts
+        self._dwell = self.cfg.settle_time
         # the drive phase of the kick: the map's best, then golden-ratio steps across the spread
         k = self._attempt - 1
         step = ((k * GOLDEN + 0.5) % 1.0 - 0.5) * self.cfg.kick_phase_spread
@@ -492,7 +494,7 @@ class FoldCrossingController:
                 self._sub, self._t_sub = "dwell", self.t
             since = self.t - self._t_sub
         if self._sub == "dwell":
-            if since >= self.cfg.settle_time - 1e-9:
+            if since >= self._dwell - 1e-9:
                 if not self._boost_ok(e.amplitude):   # budget went since the attempt began
                     self._begin_attempt()
                     return

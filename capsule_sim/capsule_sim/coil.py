@@ -280,9 +280,6 @@ class CoilDriverBase:
         self.rate_A = lim.amplitude_slew  # current ramp rates (|dA/dt|, |df/dt|)
         self.rate_f = lim.frequency_slew
         self.t_command: float | None = None  # last accepted command; the watchdog arms at the first
-        self._clear_burst()
-
-    def _clear_burst(self) -> None:
         self.sync_phase = -1.0            # amplitude held until the phase reaches this (< 0: not waiting)
         self._sync_cmd: tuple[float, ...] | None = None  # the command that armed it
         self.burst_time = 0.0             # > 0: the running command is a burst of this length
@@ -339,7 +336,8 @@ class CoilDriverBase:
     def _stop(self, rate: float) -> None:
         self.A_sp = self.A
         self.cmd_A = 0.0
-        self._clear_burst()
+        self.sync_phase, self._sync_cmd = -1.0, None
+        self.burst_time, self.burst_start = 0.0, None
         self.rate_A = max(rate, 1e-12)
         self.t_command = None
 
@@ -355,20 +353,23 @@ class CoilDriverBase:
                                   float(burst_time))
         lim = self.limits
         key = (A, f, ramp, psi, burst)
-        # a repeat of the armed burst changes nothing (waiting, bursting or done) but the watchdog
-        repeat = (psi >= 0.0 or burst > 0.0) and self._sync_cmd == key
-        if not repeat:
-            self._clear_burst()
-            if psi >= 0.0 or burst > 0.0:
-                self._sync_cmd = key
-                self.sync_phase = psi if psi >= 0.0 else -1.0
-                self.burst_time, self.burst_start = burst, (None if psi >= 0.0 else self.t)
-            self.cmd_A, self.cmd_f = A, f
-            if ramp > 0.0:
-                self.rate_A = min(lim.amplitude_slew, max(abs(A - self.A_sp) / ramp, 1e-12))
-                self.rate_f = min(lim.frequency_slew, max(abs(f - self.f) / ramp, 1e-12))
-            else:
-                self.rate_A, self.rate_f = lim.amplitude_slew, lim.frequency_slew
+        if psi < 0.0 and burst == 0.0:
+            self.sync_phase, self._sync_cmd = -1.0, None
+            self.burst_time, self.burst_start = 0.0, None
+        elif self._sync_cmd != key:   # a repeat of the armed command does not re-arm
+            self._sync_cmd = key
+            self.sync_phase = psi if psi >= 0.0 else -1.0
+            self.burst_time, self.burst_start = burst, (None if psi >= 0.0 else self.t)
+        else:   # a repeat: the driver keeps what it does (waiting, bursting, or done)
+            self.t_command = self.t
+            self.accepted += 1
+            return CommandResult(True, "")
+        self.cmd_A, self.cmd_f = A, f
+        if ramp > 0.0:
+            self.rate_A = min(lim.amplitude_slew, max(abs(A - self.A_sp) / ramp, 1e-12))
+            self.rate_f = min(lim.frequency_slew, max(abs(f - self.f) / ramp, 1e-12))
+        else:
+            self.rate_A, self.rate_f = lim.amplitude_slew, lim.frequency_slew
         self.t_command = self.t
         self.accepted += 1
         return CommandResult(True, "")
