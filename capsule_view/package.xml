@@ -1,0 +1,20 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypenamespace="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>capsule_view</name>
+  <version>0.1.0</version>
+  <description>Live and recorded view of a capsule run in Foxglove: a WebSocket server (foxglove-sdk) with a 3D scene of capsule, magnet, springs, folds and forces, and plots.</description>
+  <maintainer email="capsule-suite@example.com">Capsule suite team</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>capsule_msgs</exec_depend>
+  <exec_depend>capsule_bag</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
