@@ -2,7 +2,7 @@
 by scipy.integrate.solve_ivp with events (the baseline), in the same run.
 
 Both use the model's own right-hand side, switching functions and discrete transitions
-(capsule_sim.model._kernel: _rhs, _event_value, apply_event): only the integration loop differs.
+(capsule_model._kernel: _rhs, _event_value, apply_event): only the integration loop differs.
 Accuracy: both at the same rtol/atol, each compared with a tight reference (our kernel with
 Runge-Kutta everywhere at rtol 1e-13) on x_c at the end of the horizon. Prints a ratio against the baseline.
 
@@ -17,8 +17,8 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from capsule_sim.model import Model, initial_state, load_fold, simulate
-from capsule_sim.model import _kernel as K
+from capsule_model import Model, initial_state, load_fold, simulate
+from capsule_model import _kernel as K
 
 
 def ivp_simulate(model: Model, A: float, f: float, T: float, rtol: float, method: str = "RK45"):

@@ -11,10 +11,10 @@ import argparse
 import tempfile
 import time
 
-from capsule_sim.analysis import bifurcation
-from capsule_sim.analysis.executor import open_executor, run_sweep
-from capsule_sim.analysis.sweeps import PointSettings, ResultWriter, parse_range
-from capsule_sim.model import Model
+from capsule_analysis import bifurcation
+from capsule_analysis.executor import open_executor, run_sweep
+from capsule_analysis.sweeps import PointSettings, ResultWriter, parse_range
+from capsule_model import Model
 
 
 def one(amps, executor_kw) -> tuple[float, int]:

@@ -3,11 +3,14 @@
 <package format="3">
   <name>capsule_sim</name>
   <version>0.1.0</version>
-  <description>The capsule model (pure Python, no ROS import), analysis tools built on it, the simulated coil driver and the simulator node.</description>
+  <description>The simulator node: configuration, the runner (model + coil driver), message building, real-time pacing.</description>
   <maintainer email="capsule-suite@example.com">Capsule suite team</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>capsule_model</exec_depend>
+  <exec_depend>capsule_coil</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>capsule_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>

@@ -15,7 +15,7 @@ setup(
     zip_safe=True,
     maintainer="Capsule suite team",
     maintainer_email="capsule-suite@example.com",
-    description="The capsule model (pure Python, no ROS import), analysis tools built on it, the simulated coil driver and the simulator node.",
+    description="The simulator node: configuration, the runner (model + coil driver), message building, real-time pacing.",
     license="Apache-2.0",
     # Node executables: "name = capsule_sim.module:main". The ./capsule CLI (tools/capsule_cli.py)
     # is the user-facing entry point; these exist for ROS tooling conventions.

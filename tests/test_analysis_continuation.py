@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capsule_sim.analysis import continuation as C
-from capsule_sim.analysis.monodromy import finite_difference_monodromy, flow
-from capsule_sim.model import Model, classify
+from capsule_analysis import continuation as C
+from capsule_analysis.monodromy import finite_difference_monodromy, flow
+from capsule_model import Model, classify
 
 REPO = Path(__file__).resolve().parents[1]
 F = 45.0
@@ -52,7 +52,7 @@ def test_saltation_monodromy_handles_stick_phases(model):
     s = c.final_state
     y0 = np.array([0.0, s.v_c, s.x_r, s.v_r])
     r = flow(model, y0, 0.050, 35.0, c.period, stuck=s.slide == 0)
-    from capsule_sim.model import _kernel as K
+    from capsule_model import _kernel as K
     assert np.any(r.events["kind"] == K.EV_STICK)
     M_fd = finite_difference_monodromy(model, y0, 0.050, 35.0, c.period, stuck=s.slide == 0)
     np.testing.assert_allclose(r.monodromy, M_fd, atol=1e-4 * np.abs(M_fd).max())

@@ -12,11 +12,11 @@ import distributed
 import numpy as np
 import pytest
 
-from capsule_sim.analysis import bifurcation
-from capsule_sim.analysis.executor import open_executor, run_sweep
-from capsule_sim.analysis.sweeps import (PointSettings, ResultWriter, SweepInputError, load_results,
+from capsule_analysis import bifurcation
+from capsule_analysis.executor import open_executor, run_sweep
+from capsule_analysis.sweeps import (PointSettings, ResultWriter, SweepInputError, load_results,
                                          parse_range, settle)
-from capsule_sim.model import Model, load_fold
+from capsule_model import Model, load_fold
 
 REPO = Path(__file__).resolve().parents[1]
 FAST = PointSettings(transient=1.0, periods=24)

@@ -217,7 +217,7 @@ def test_loader_gives_per_sample_columns_equal_to_what_was_published(tmp_path):
 def test_loader_does_not_import_rclpy(tmp_path):
     synthetic.write_bag(tmp_path / "b", 0.05)
     code = ("import sys, capsule_bag; r = capsule_bag.load(sys.argv[1]); "
-            "assert 'rclpy' not in sys.modules and 'capsule_sim' not in sys.modules; "
+            "assert 'rclpy' not in sys.modules and 'capsule_sim' not in sys.modules and 'capsule_model' not in sys.modules; "
             "print(len(r['/capsule/state']['x_c']))")
     out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "b")],
                          capture_output=True, text=True, timeout=60)
@@ -335,7 +335,7 @@ def test_analyze_reports_v_avg_crossing_and_modes_from_the_recording(tmp_path):
     s = synthetic.samples(np.arange(12000))
     assert sm.v_avg == pytest.approx((s["x_c"][-1] - s["x_c"][0]) / (s["t"][-1] - s["t"][0]))
     (ep,) = sm.episodes                                   # fold contact 0.5 .. 0.8 s
-    assert ep.crossed and ep.end - ep.begin == pytest.approx(0.3, abs=2e-4)
+    assert ep.left_forward and ep.end - ep.begin == pytest.approx(0.3, abs=2e-4)
     assert set(sm.phases) == {"cruise", "engaged", "crossing", "crossed"}
     assert sm.phases["engaged"]["time"] == pytest.approx(0.1, abs=1e-9)
     dx = s["x_c"][6000] - s["x_c"][5000]

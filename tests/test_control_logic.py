@@ -8,7 +8,7 @@ import pytest
 
 from capsule_control.crossing_map import CrossingEntry, CrossingMap, FlatPoint
 from capsule_control.logic import Command, ControllerConfig, DriverInfo, FoldCrossingController, Phase
-from capsule_control.params import ParamError, load_file, repo_root, validate
+from capsule_control.params import ParamError, load_file, repo_root
 
 MAP_FILE = repo_root() / "config" / "crossing_map.yaml"
 
@@ -31,8 +31,17 @@ def driver(**kw) -> DriverInfo:
 
 # --- parameters -------------------------------------------------------------------------
 def test_repo_parameter_file_is_valid_and_complete():
-    values = load_file(repo_root() / "config" / "controller.yaml")
-    assert values == validate(values)
+    """The file names every parameter of the table, each at its default (its header says so),
+    and loads without a refusal."""
+    import yaml
+
+    from capsule_control.params import NODE_NAME, PARAMETERS, defaults
+    path = repo_root() / "config" / "controller.yaml"
+    raw = yaml.safe_load(path.read_text())[NODE_NAME]["ros__parameters"]
+    assert sorted(raw) == sorted(PARAMETERS)
+    assert raw == defaults()
+    values = load_file(path)
+    assert values == raw
     assert values["amplitude_limit"] == pytest.approx(0.20)
     assert values["peak_amplitude_limit"] == pytest.approx(0.25)
 
@@ -210,7 +219,7 @@ def test_cruise_starts_at_the_phase_the_map_scanned_for_that_cruise_point():
 
 
 def test_map_phase_choice_is_the_middle_of_the_best_run():
-    from capsule_control.mapgen import _best_phase
+    from capsule_analysis.mapgen import _best_phase
     ps = [round(2 * math.pi * k / 8, 6) for k in range(8)]
     assert _best_phase(dict(zip(ps, [0, 0, 0, 0, .5, 1, 1, 1]))) == pytest.approx(ps[6])
     # the run wraps around: phases 5, 6, 7, 0 -> the lower middle, 6 (a grid phase: it was run)
@@ -269,7 +278,7 @@ def repo_map() -> CrossingMap:
 
 
 def test_closed_loop_crosses_case2_and_continues(repo_map):
-    from capsule_control.closed_loop import run
+    from capsule_analysis.closed_loop import run
 
     r = run(repo_map, 8.0, fold="case2", until_past=0.03)
     (tc,) = r.crossing_times()
@@ -283,7 +292,7 @@ def test_closed_loop_crosses_case2_and_continues(repo_map):
 def test_closed_loop_crosses_a_fold_train_with_late_commands(repo_map, seed):
     """Three mixed folds 32 mm apart (their contact windows leave 8 mm of flat between them);
     commands miss the next chunk boundary at random, as over ROS in real time."""
-    from capsule_control.closed_loop import run
+    from capsule_analysis.closed_loop import run
 
     folds = ["case2@0.01266", "case5@0.045", "case3@0.077"]
     r = run(repo_map, 12.0, fold=None, folds=folds, until_past=0.04, late=0.3, seed=seed)
@@ -297,7 +306,7 @@ def test_closed_loop_crosses_a_fold_train_with_late_commands(repo_map, seed):
 
 
 def test_fixed_cruise_alone_is_stopped_by_the_fold(repo_map):
-    from capsule_control.closed_loop import run
+    from capsule_analysis.closed_loop import run
 
     r = run(repo_map, 4.0, fold="case2", controller={"fixed_cruise": True})
     assert r.crossing_times() == [None]
@@ -315,7 +324,7 @@ MU, E_SUBSTRATE = 0.2293, 10e3   # Table 1
 def test_closed_loop_crosses_every_case_with_friction_or_tissue_off_by_20_percent(repo_map, variant):
     """The map was computed at Table 1's mu and tissue moduli; here the capsule meets a world
     20 % off (tissue: substrate E and the fold's modulus, the Table-2 fold refitted)."""
-    from capsule_control.closed_loop import run
+    from capsule_analysis.closed_loop import run
 
     for k, case in enumerate(("case2", "case3", "case4", "case5")):
         r = run(repo_map, 8.0, fold=case, sim=variant, until_past=0.01, late=0.3, seed=k)

@@ -137,7 +137,7 @@ def test_capsule_runs_in_the_project_environment() -> None:
            if k not in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "PYTHONPATH", "LD_LIBRARY_PATH",
                         "AMENT_PREFIX_PATH", "_ROS_WHEELS_BOOTSTRAP_COMPLETE", "VIRTUAL_ENV")}
     env["PATH"] = "/usr/bin:/bin"
-    code = ("import os, sys, capsule_msgs.msg, capsule_sim, capsule_control, capsule_bag; "
+    code = ("import os, sys, capsule_msgs.msg, capsule_sim, capsule_control, capsule_bag, capsule_model, capsule_coil; "
             "print(sys.prefix, os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'], "
             "os.environ['RMW_IMPLEMENTATION'], os.environ['NUMBA_CACHE_DIR'])")
     res = subprocess.run(["bash", "-c", f'source tools/env.sh && python -c "{code}"'],
@@ -149,7 +149,8 @@ def test_capsule_runs_in_the_project_environment() -> None:
     assert numba == str(REPO_ROOT / ".cache" / "numba")
 
 
-@pytest.mark.parametrize("pkg", ["capsule_sim", "capsule_control", "capsule_bag"])
+@pytest.mark.parametrize("pkg", ["capsule_model", "capsule_coil", "capsule_sim", "capsule_control", "capsule_analysis",
+                                 "capsule_bag", "capsule_bringup"])
 def test_python_packages_import_from_the_source_tree(pkg: str) -> None:
     """--symlink-install: the imported package is the repo's directory, so edits apply."""
     mod = importlib.import_module(pkg)

@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from capsule_sim.model import FOLD_CASES, PAPER_FIG2_FIT, CapsuleParams, fit_fold_force, fold_force_b
-from capsule_sim.model.contact import (fit_to_ppoly, horizontal_resistance, penetration, reaction_forces,
+from capsule_model import FOLD_CASES, PAPER_FIG2_FIT, CapsuleParams, fit_fold_force, fold_force_b
+from capsule_model.contact import (fit_to_ppoly, horizontal_resistance, penetration, reaction_forces,
                                        tabulate_resistance)
-from capsule_sim.model.presets import load_fold
+from capsule_model.presets import load_fold
 
 CP = CapsuleParams()
 
@@ -51,10 +51,20 @@ def test_case3_fit_is_close_to_fig2_parameters(case3_table):
     assert np.max(np.abs(fold_force_b(x, PAPER_FIG2_FIT) - fx)) < 0.15 * -fx.min()
 
 
-def test_ppoly_form_is_exactly_eq15():
-    x = np.linspace(7e-3, 34e-3, 5001)
+def test_fold_force_b_is_eq15_piece_by_piece():
+    """Eq. (15) of the paper, written out here by hand at one point inside each piece."""
     for fit in (PAPER_FIG2_FIT, load_fold("case5")):
-        np.testing.assert_allclose(fit_to_ppoly(fit)(x), fold_force_b(x, fit), rtol=0, atol=1e-12)
+        (b0, b1, b2), (e0, e1, e2) = fit.beta, fit.eta
+        g_b, l_b, m_b, g_l = fit.g_b, fit.l_b, fit.m_b, fit.g_l
+        x1, x2 = g_b + 0.5 * l_b, g_b + 0.5 * (l_b + m_b)
+        x3, x4 = g_l + 0.5 * (m_b - l_b), g_l + m_b - 0.5 * l_b
+        s1, s2, s3, s4 = x1 - g_b, x2 - (g_b + m_b), x3 - g_l, x4 - (g_l + m_b)
+        expect = [-(b0 * s1 + b1 * s1**2 + b2 * s1**3), -(e0 * s2 + e1 * s2**2 + e2 * s2**3),
+                  -e0 * s3 + e1 * s3**2 - e2 * s3**3, -b0 * s4 + b1 * s4**2 - b2 * s4**3]
+        top = 0.5 * (g_b + m_b + g_l)
+        x = np.array([x1, x2, x3, x4, top, g_b - 1e-4, g_l + m_b + 1e-4])
+        np.testing.assert_allclose(fold_force_b(x, fit), expect + [0.0, 0.0, 0.0], rtol=1e-9, atol=1e-15)
+        assert fit_to_ppoly(fit).contact.all()
 
 
 def test_fig2_fit_is_continuous_at_lb():
@@ -77,7 +87,7 @@ def test_presets_file_has_all_table2_folds():
 
 def test_presets_are_refitted_when_the_tissue_changes():
     """A stiffer substrate or fold changes F_b: the preset is refitted from Eq. 1-14, not reused."""
-    from capsule_sim.model.presets import preset_fold
+    from capsule_model.presets import preset_fold
     nominal = load_fold("case3")
     assert preset_fold("case3", CapsuleParams()) == nominal
     stiff = preset_fold("case3", CapsuleParams(E=12e3), stiffness_scale=1.2)

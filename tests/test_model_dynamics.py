@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from capsule_sim.model import (FOLD_CASES, CapsuleParams, Model, ParameterError, advance, initial_state,
+from capsule_model import (FOLD_CASES, CapsuleParams, Model, ParameterError, advance, initial_state,
                                load_fold, simulate, velocity_psd)
-from capsule_sim.model import _kernel as K
-from capsule_sim.model.contact import table_to_ppoly, tabulate_resistance
+from capsule_model import _kernel as K
+from capsule_model.contact import table_to_ppoly, tabulate_resistance
 
 CP = CapsuleParams()
 MUG = CP.mu * CP.G
@@ -225,7 +225,7 @@ def test_no_zeno_chatter_at_fold_breakpoints():
 def test_no_zeno_chatter_when_velocity_and_force_limit_meet():
     """v_c reaching 0 exactly as |F_i + F_x| reaches mu G (48 Hz, 198 mN, Fig. 2 fold, t = 3.85 s)
     used to repeat 'reverse' forever; the shell now sticks there and breaks away if |F| rises."""
-    from capsule_sim.model import PAPER_FIG2_FIT
+    from capsule_model import PAPER_FIG2_FIT
     model = Model.build(fold=PAPER_FIG2_FIT)
     st, seg = simulate(model, 0.198, 48.0, 4.5, dt_out=1e-3)
     ev = seg.events

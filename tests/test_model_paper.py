@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from capsule_sim.model import PAPER_FIG2_FIT, Model, classify, simulate
+from capsule_model import PAPER_FIG2_FIT, Model, classify, simulate
 
 # (f [Hz], A [mN], expected label or None, expected direction or None), from Section 3's text.
 SECTION3_CLAIMS = [

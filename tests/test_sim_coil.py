@@ -7,9 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from capsule_sim.coil import (CoilDriver, CoilLimits, DriverState, ParameterRangeError, Piece,
+from capsule_coil.contract import (CoilDriver, CoilLimits, DriverState, ParameterRangeError, Piece,
                               Transition)
-from capsule_sim.coils import DRIVERS, RLCoil, SimulatedCoil, make_driver
+from capsule_coil.drivers.rl import RLCoil
+from capsule_coil.drivers.sim import SimulatedCoil
+from capsule_coil.registry import drivers, make_driver
 
 LIM = CoilLimits()  # 0.2 N continuous, 0.25 N peak, 2 s boost in 10 s, 10-80 Hz, 5 N/s, 200 Hz/s
 
@@ -40,7 +42,7 @@ def amplitude_at(pieces: list[Piece], t: float) -> float:
     raise ValueError(t)
 
 
-@pytest.mark.parametrize("cls", list(DRIVERS.values()))
+@pytest.mark.parametrize("cls", list(drivers().values()))
 def test_every_registered_driver_implements_the_protocol(cls):
     assert isinstance(cls(), CoilDriver)
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capsule_sim.coil import DriverState
+from capsule_coil.contract import DriverState
 from capsule_sim.sim_config import build_config
 from capsule_sim.sim_runner import SimRunner
 from rosproc import call, ros_client  # noqa: F401  (fixture)
@@ -292,7 +292,7 @@ def test_bad_param_file_refused_naming_the_parameter(ros_procs, tmp_path, yaml_t
 def test_repo_param_files_are_accepted(name):
     import yaml
 
-    from capsule_sim.model.presets import repo_root
+    from capsule_model.presets import repo_root
     data = yaml.safe_load((repo_root() / "config" / "sim" / f"{name}.yaml").read_text())
     cfg = build_config(data["capsule_sim"]["ros__parameters"])
     assert cfg.values["capsule.k"] == 62.0
@@ -403,7 +403,7 @@ def test_sigint_mid_run_finishes_the_chunk_and_drains(ros_procs, tmp_path):
 
 
 def test_default_param_file_lists_every_parameter_with_its_default():
-    from capsule_sim.model.presets import repo_root
+    from capsule_model.presets import repo_root
     from capsule_sim.sim_config import defaults_yaml
     assert (repo_root() / "config" / "sim" / "default.yaml").read_text() == defaults_yaml(), \
         "regenerate: python -m capsule_sim.sim_config > config/sim/default.yaml"

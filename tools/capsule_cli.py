@@ -10,20 +10,26 @@ import sys
 
 # name -> (module, one-line help). Modules are imported only when their subcommand runs.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "classify": ("capsule_sim.cli_model", "classify the steady motion at (A, f): P-l-m-n, V_avg"),
-    "simulate": ("capsule_sim.cli_model", "integrate the hybrid model and write an .npz"),
-    "fit-folds": ("capsule_sim.cli_model", "compute F_x (Eq. 14), fit F_b (Eq. 15), write presets"),
-    "sweep": ("capsule_sim.cli_analysis", "bifurcation diagrams and crossing maps over (A, f), local pool or Dask"),
-    "continue": ("capsule_sim.cli_analysis", "path-following of periodic orbits in A: folds, period doubling, V_avg = 0"),
+    "classify": ("capsule_model.cli", "classify the steady motion at (A, f): P-l-m-n, V_avg"),
+    "simulate": ("capsule_model.cli", "integrate the hybrid model and write an .npz"),
+    "fit-folds": ("capsule_model.cli", "compute F_x (Eq. 14), fit F_b (Eq. 15), write presets"),
+    "sweep": ("capsule_analysis.cli", "bifurcation diagrams and crossing maps over (A, f), local pool or Dask"),
+    "continue": ("capsule_analysis.cli", "path-following of periodic orbits in A: folds, period doubling, V_avg = 0"),
     "sim": ("capsule_sim.sim_cli", "run the simulator node: --params FILE --fold caseN --rtf R | --fast"),
     "control": ("capsule_control.cli", "run the fold-crossing controller node: --params FILE, -p NAME:=VALUE, --check"),
-    "demo": ("capsule_control.cli", "whole suite: recorder, simulator, controller crossing a fold [--fold caseN|--fold-train FILE] [--fast] [--json]"),
-    "crossing-map": ("capsule_control.cli", "recompute the controller's crossing map from the model (config/crossing_map.yaml)"),
+    "demo": ("capsule_bringup.demo", "whole suite: recorder, simulator, controller crossing a fold [--fold caseN|--fold-train FILE] [--fast] [--json]"),
+    "crossing-map": ("capsule_analysis.mapgen", "recompute the controller's crossing map from the model (config/crossing_map.yaml)"),
     "record": ("capsule_bag.cli", "record topics into a rosbag2-layout MCAP bag (prints READY)"),
     "play": ("capsule_bag.cli", "replay a bag with its recorded timing (pause/resume/set_rate)"),
     "info": ("capsule_bag.cli", "what `ros2 bag info` prints, plus sequence gaps"),
     "analyze": ("capsule_bag.cli", "summary of a recorded run (V_avg, crossing, modes) + PNGs"),
     "bag": ("capsule_bag.cli", "bag maintenance: `bag recover FILE` rewrites a damaged bag"),
+    "view": ("capsule_view.cli", "the run in Foxglove: `view --live` bridges the running suite, `view BAG` replays (WebSocket, port 8765)"),
+    "topic": ("capsule_inspect.cli", "ros2 topic without ros2cli: list, info, hz, bw, echo, pub"),
+    "node": ("capsule_inspect.cli", "ros2 node: list, info"),
+    "param": ("capsule_inspect.cli", "ros2 param: list, get, set, dump, describe (through the node's parameter services)"),
+    "service": ("capsule_inspect.cli", "ros2 service: list, type, call (request and response as YAML)"),
+    "lifecycle": ("capsule_inspect.cli", "ros2 lifecycle: nodes, get, list, set (lifecycle_msgs)"),
 }
 
 

@@ -26,7 +26,7 @@ REQ="${CAPSULE_REQUIREMENTS:-$ROOT/tools/requirements.in}"
 CON="${CAPSULE_CONSTRAINTS:-$ROOT/tools/constraints.txt}"
 PY="${CAPSULE_PYTHON:-python3.11}"
 WS="$ROOT/ros2_ws"
-PACKAGES=(capsule_msgs capsule_sim capsule_control capsule_bag)
+PACKAGES=(capsule_msgs capsule_model capsule_coil capsule_control capsule_sim capsule_analysis capsule_bag capsule_inspect capsule_bringup capsule_view)
 # Bump when the way a step is done changes, so that existing trees redo that step.
 DEPS_RECIPE=1
 BUILD_RECIPE=1
@@ -97,7 +97,7 @@ stale_packages() {
 }
 
 NUMBA_DIR="$ROOT/.cache/numba"
-kernel_hash() { cat "$ROOT"/capsule_sim/capsule_sim/model/*.py | sha256sum | cut -d' ' -f1; }
+kernel_hash() { cat "$ROOT"/capsule_model/capsule_model/*.py | sha256sum | cut -d' ' -f1; }
 kernel_ok() { [ "$(cat "$NUMBA_DIR/.kernel.stamp" 2>/dev/null)" = "$(kernel_hash)" ]; }
 
 is_set_up() { venv_ok && deps_ok && hook_ok && [ -f "$WS/install/capsule_env" ] && [ -z "$(stale_packages)" ] && kernel_ok; }
@@ -223,7 +223,7 @@ if ! kernel_ok; then
   say "compiling the model's kernel (numba, cached in .cache/numba)"
   mkdir -p "$NUMBA_DIR"
   env -u CAPSULE_NO_WS_HOOK NUMBA_CACHE_DIR="$NUMBA_DIR" "$VENV/bin/python" -c '
-from capsule_sim.model import Model, load_fold, simulate
+from capsule_model import Model, load_fold, simulate
 simulate(Model.build(fold=load_fold("case3")), 0.2, 45.0, 0.05)
 simulate(Model.build(closed_form=False), 0.2, 45.0, 0.05)' || die "compiling the model kernel"
   kernel_hash > "$NUMBA_DIR/.kernel.stamp"

@@ -125,17 +125,18 @@ def cdr_messages(duration: float, batch: int = 100, decimate: int = 10,
                 header=header(te, ""), batch_seq=b, events=events))
         for k in np.nonzero(idx % 1000 == 0)[0]:
             tk = float(s["t"][k])
+            n_slow = int(idx[k]) // 1000   # one controller status and one command per 100 ms
             if "/controller/status" in topics:
                 ph, label = phase_at(tk)
                 yield out("/controller/status", tk, T[TYPES["/controller/status"]](
-                    header=header(tk, ""), phase=ph, phase_label=label, x_c=float(s["x_c"][k]),
+                    header=header(tk, ""), seq=n_slow, phase=ph, phase_label=label, x_c=float(s["x_c"][k]),
                     v_avg=1e-3, fold_position=0.5e-3, folds_crossed=0,
                     commanded_amplitude=float(s["amplitude"][k]),
                     commanded_frequency=float(s["frequency"][k]), time_in_phase=0.0,
                     boost_time_used=0.0, message=""))
             if "/coil/command" in topics:
                 yield out("/coil/command", tk, T[TYPES["/coil/command"]](
-                    header=header(tk, ""), amplitude=float(s["amplitude"][k]),
+                    header=header(tk, ""), seq=n_slow, amplitude=float(s["amplitude"][k]),
                     frequency=float(s["frequency"][k]), ramp_time=0.0, start_phase=-1.0, burst_time=0.0))
 
 

@@ -5,6 +5,7 @@ uint8 STATE_ACTIVE=2
 uint8 STATE_FAULT=3
 
 std_msgs/Header header
+uint64 seq                        # 0, 1, 2, ... per publisher from its first message
 uint8 state                       # STATE_* above
 string state_label                # "unconfigured" | "inactive" | "active" | "fault"
 string driver                     # implementation name, e.g. "sim", "rl_coil"

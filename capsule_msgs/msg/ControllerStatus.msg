@@ -8,6 +8,7 @@ uint8 PHASE_ABORTED=5     # gave up and backed off
 uint8 PHASE_STALE=6       # state stream lost: commanding stopped
 
 std_msgs/Header header
+uint64 seq                    # 0, 1, 2, ... from the controller's first status
 uint8 phase                   # PHASE_* above
 string phase_label
 float64 x_c                   # capsule position, progress along the intestine [m]

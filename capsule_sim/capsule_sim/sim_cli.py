@@ -10,7 +10,7 @@ from pathlib import Path
 
 import yaml
 
-from .model.presets import repo_root
+from capsule_model.presets import repo_root
 
 
 def resolve_params(path: str) -> Path:

@@ -14,11 +14,11 @@ from typing import Any, Mapping
 
 import yaml
 
-from .coil import LIMIT_PARAMETERS, CoilDriverBase, CoilLimits, ParameterRangeError
-from .coils import DRIVERS, all_driver_parameters, make_driver
-from .model import CapsuleParams, FoldFit, Model, ParameterError
-from .model.params import CAPSULE_RANGES
-from .model.presets import FOLD_NAMES, fold_from_spec, repo_root
+from capsule_coil.contract import LIMIT_PARAMETERS, CoilDriverBase, CoilLimits, ParameterRangeError
+from capsule_coil.registry import drivers, make_driver, parameter_table
+from capsule_model import CapsuleParams, FoldFit, Model, ParameterError
+from capsule_model.params import CAPSULE_RANGES
+from capsule_model.presets import FOLD_NAMES, fold_from_spec, repo_root
 
 
 class ConfigError(ValueError):
@@ -60,8 +60,11 @@ RUN: dict[str, Spec] = {
     "start_paused": Spec(False, meaning="start paused (use /sim/step or /sim/pause false)"),
     "required_subscribers": Spec(0, 0, 1000, "", "wait until every lossless topic has this many subscribers"),
     "required_topics": Spec(["capsule/state", "capsule/state_batch", "capsule/events"],
-                            meaning="the lossless topics required_subscribers applies to"),
+                            meaning="the topics required_subscribers applies to (any of capsule/state, "
+                                    "capsule/state_batch, capsule/events, coil/status, clock)"),
     "subscriber_timeout": Spec(0.0, 0.0, 3600.0, "s", "give up waiting for subscribers after this wall time; 0: never"),
+    "wait_for_recorder": Spec("", meaning="recorder node name (e.g. capsule_recorder): publish nothing until it "
+                              "is matched on every topic the simulator publishes; empty: do not wait"),
     "chunk": Spec(0.01, 1e-4, 1.0, "s", "model time integrated per step in real-time mode (one state batch "
                   "per chunk; commands take effect at chunk boundaries)"),
     "fast_chunk": Spec(0.05, 1e-4, 1.0, "s", "chunk in fast mode (a lossless subscriber costs ~1 ms per "
@@ -71,6 +74,11 @@ RUN: dict[str, Spec] = {
     "clock_rate": Spec(100.0, 1.0, 1e6, "Hz", "/clock rate in model time"),
     "status_rate": Spec(50.0, 1.0, 1e4, "Hz", "/coil/status rate in model time"),
     "drain_timeout": Spec(10.0, 0.0, 3600.0, "s", "at exit, wall time allowed for lossless subscribers to catch up"),
+    "publish_timeout": Spec(1.0, 0.01, 3600.0, "s", "wall time a lossless publish may stay blocked by a "
+                            "subscriber that does not acknowledge (dead or stuck); then the simulator stops "
+                            "waiting for it, and ends the run as failed if the topic is in required_topics"),
+    "exclusive": Spec(True, meaning="refuse to run beside a second publisher of capsule/state, "
+                                    "capsule/state_batch or capsule/events on the domain (two runs mixing)"),
     "x_c0": Spec(0.0, -100.0, 100.0, "m", "initial capsule position"),
     "v_c0": Spec(0.0, -10.0, 10.0, "m/s", "initial capsule velocity"),
     "x_r0": Spec(0.0, -0.05, 0.05, "m", "initial relative displacement x_m - x_c"),
@@ -82,16 +90,15 @@ RUN: dict[str, Spec] = {
                                  "!= 1 refits the Table-2 presets from the fold geometry (~5-10 s per fold)",
                                  lo_open=True),
     "folds": Spec([""], meaning="more folds of a train: entries like 'case3@0.05' or 'x_b=0.05,h=1.6e-3,w=1.665e-3,E=25e3'"),
-    "coil.driver": Spec("sim", meaning=f"coil driver implementation: {', '.join(DRIVERS)}"),
+    "coil.driver": Spec("sim", meaning=f"coil driver implementation: {', '.join(drivers())}"),
     "coil.auto_activate": Spec(True, meaning="configure and activate the coil driver at start"),
 }
 CAPSULE: dict[str, Spec] = {
     f"capsule.{name}": Spec(getattr(CapsuleParams(), name), lo, hi, unit, meaning, lo_open=lo_open)
     for name, (lo, hi, lo_open, unit, meaning) in CAPSULE_RANGES.items()
 }
-COIL: dict[str, Spec] = {
-    f"coil.{name}": Spec(d, lo, hi, unit, meaning) for name, (d, lo, hi, unit, meaning) in
-    {**LIMIT_PARAMETERS, **all_driver_parameters()}.items()
+COIL: dict[str, Spec] = {   # one table with the driver node's (capsule_coil.registry.parameter_table)
+    name: Spec(d, lo, hi, unit, meaning) for name, (d, lo, hi, unit, meaning) in parameter_table().items()
 }
 PARAMETERS: dict[str, Spec] = {**RUN, **CAPSULE, **COIL}
 
@@ -142,7 +149,7 @@ def check_value(name: str, value: Any) -> Any:
             raise ConfigError(name, value, f"a list of strings: {spec.meaning}")
         value = [v for v in value if v.strip()]
         if name == "required_topics":
-            allowed = PARAMETERS["required_topics"].default
+            allowed = REQUIRABLE_TOPICS
             bad = [v for v in value if v.lstrip("/") not in allowed]
             if bad:
                 raise ConfigError(name, bad[0], f"some of {', '.join(allowed)}")
@@ -250,11 +257,11 @@ def build_config(overrides: Mapping[str, Any] | None = None) -> SimConfig:
         name = exc.name if exc.name in PARAMETERS or exc.name.startswith("fold") else f"capsule.{exc.name}"
         raise ConfigError(name, exc.value, exc.allowed) from None
     driver_name = values["coil.driver"]
-    if driver_name not in DRIVERS:
-        raise ConfigError("coil.driver", driver_name, f"one of {', '.join(DRIVERS)}")
+    if driver_name not in drivers():
+        raise ConfigError("coil.driver", driver_name, f"one of {', '.join(drivers())}")
     try:
         limits = CoilLimits(**{k: values[f"coil.{k}"] for k in LIMIT_PARAMETERS})
-        own = getattr(DRIVERS[driver_name], "PARAMETERS", {})
+        own = getattr(drivers()[driver_name], "PARAMETERS", {})
         settings = {k: values[f"coil.{k}"] for k in own}
         make_driver(driver_name, limits, settings)  # refuse now rather than at start
     except ParameterRangeError as exc:
@@ -309,3 +316,8 @@ def defaults_yaml() -> str:
 
 if __name__ == "__main__":
     print(defaults_yaml(), end="")
+
+
+# what `required_topics` may name: every topic the simulator publishes (a recorder of the whole
+# run needs all of them matched before the first message)
+REQUIRABLE_TOPICS = ("capsule/state", "capsule/state_batch", "capsule/events", "coil/status", "clock")

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import array
 import math
+import os
 import signal
 import sys
 import threading
@@ -36,8 +37,8 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool
 
-from .coil_ros import CoilEndpoint, stamp
-from .sim_config import PARAMETERS, ConfigError, SimConfig, build_config, describe
+from capsule_coil.ros import CoilEndpoint, stamp
+from .sim_config import PARAMETERS, ConfigError, SimConfig, build_config, check_value, describe
 from .sim_runner import Chunk, SimRunner
 
 NODE_NAME = "capsule_sim"
@@ -202,6 +203,9 @@ class SimNode(Node):
         self._next_status = 0.0
         self._ahead: Chunk | None = None  # integrated, not yet published
         self.exit_code = 0
+        self.stuck: set[str] = set()   # topics whose subscriber stopped acknowledging
+        self.max_stall = 0.0           # longest wall time one publish stayed blocked [s]
+        self._next_conflict_check = 0.0
 
     # --- requests from the executor thread ---------------------------------------------------
     def _notify(self) -> None:
@@ -231,6 +235,14 @@ class SimNode(Node):
         return resp
 
     def _on_reset(self, req: ResetSimulation.Request, resp: ResetSimulation.Response):
+        if req.use_state:  # the same ranges as the start-up parameters x_c0, v_c0, x_r0, v_r0
+            try:
+                for name in ("x_c", "v_c", "x_r", "v_r"):
+                    check_value(f"{name}0", getattr(req, name))
+            except ConfigError as exc:
+                resp.success, resp.message = False, f"reset refused: {name} = {getattr(req, name)!r}: " \
+                    f"allowed {exc.allowed} (as the start-up parameter {name}0)"
+                return resp
         r = self._submit(_Request("reset", use_state=req.use_state, x_c=req.x_c, v_c=req.v_c,
                                   x_r=req.x_r, v_r=req.v_r, fold=req.fold))
         resp.success, resp.message = r.ok, r.message
@@ -269,16 +281,32 @@ class SimNode(Node):
             self._finish()
 
     def _wait_for_subscribers(self) -> bool:
+        rec = self.config["wait_for_recorder"]
+        if rec:
+            from capsule_bag.bringup import wait_for_recorder
+            pubs = [self.state_pub, self.batch_pub, self.events_pub, self.coil.status_pub, self.clock_pub]
+            log(f"waiting for the recorder {rec} on every published topic")
+            timeout = self.config["subscriber_timeout"] or 1e9
+            short = wait_for_recorder(self, pubs, rec, timeout=timeout, stop=self.stop_requested)
+            if self.stop_requested.is_set():
+                return False
+            if short:
+                log(f"gave up after {timeout:g} s waiting for the recorder {rec} on {', '.join(short)}")
+                self.exit_code = 3
+                return False
         n = self.config["required_subscribers"]
         if n <= 0:
             return True
         by_topic = {"capsule/state": self.state_pub, "capsule/state_batch": self.batch_pub,
-                    "capsule/events": self.events_pub}
+                    "capsule/events": self.events_pub, "coil/status": self.coil.status_pub,
+                    "clock": self.clock_pub}
         pubs = [by_topic[t.lstrip("/")] for t in self.config["required_topics"]]
         timeout = self.config["subscriber_timeout"]
         log(f"waiting for {n} subscriber(s) on " + ", ".join(p.topic_name for p in pubs))
         start = time.monotonic()
         while not self.stop_requested.is_set():
+            if self._conflict():
+                return False
             short = [p.topic_name for p in pubs if p.get_subscription_count() < n]
             if not short:
                 time.sleep(0.2)  # let the subscribers' side of discovery match us too
@@ -355,7 +383,30 @@ class SimNode(Node):
         self.timing["integrate"] += time.perf_counter() - t0
         return chunk
 
+    def _conflict(self) -> bool:
+        """Another publisher of the simulator's own topics on this domain: two runs mix (each
+        controller would command both coils, each recorder record both capsules). Checked
+        every 0.5 s of wall time; says so once and ends the run as failed."""
+        now = time.monotonic()
+        if not self.config["exclusive"] or now < self._next_conflict_check:
+            return False
+        self._next_conflict_check = now + 0.5
+        for pub in (self.state_pub, self.batch_pub, self.events_pub):
+            n = self.count_publishers(pub.topic_name)
+            if n > 1:
+                others = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in
+                          self.get_publishers_info_by_topic(pub.topic_name)]
+                log(f"CONFLICT: {n} publishers of {pub.topic_name} on ROS_DOMAIN_ID="
+                    f"{os.environ.get('ROS_DOMAIN_ID', '0')} ({', '.join(others)}): another "
+                    "simulator runs on this domain and the runs would mix; stopping (run FAILED). "
+                    "Use another ROS_DOMAIN_ID (./capsule demo picks a free one).")
+                self.exit_code = 1
+                self.request_stop(drain=True)
+                return True
+        return False
+
     def _handle_requests(self) -> None:
+        self._conflict()
         if self.coil.apply_pending(self.runner.driver):
             self._publish_status()
         with self._wake:
@@ -465,15 +516,45 @@ class SimNode(Node):
         """Publish on a RELIABLE KEEP_ALL topic. When a subscriber is behind and the history is
         full for Fast DDS's max_blocking_time, rcl reports an error and the sample was not
         taken: that is back-pressure, so wait and offer it again (a second Ctrl-C gives up)."""
+        topic = pub.topic_name
+        if topic in self.stuck:
+            return  # a subscriber stopped acknowledging: no longer published (said so once)
+        t_block = None
         while True:
             try:
                 pub.publish(msg)
+                if t_block is not None:
+                    self.max_stall = max(self.max_stall, time.monotonic() - t_block)
                 return
             except RCLError:
                 self.counts["blocked"] += 1
+                now = time.monotonic()
+                if t_block is None:
+                    t_block = now
                 if self.stop_requested.is_set() and not self.drain:
                     self.counts["dropped"] += 1
                     return
+                if now - t_block > self.config["publish_timeout"]:
+                    self._give_up(pub, now - t_block)
+                    return
+
+    def _give_up(self, pub, stalled: float) -> None:
+        """A lossless subscriber has not acknowledged for publish_timeout (dead, stuck): stop
+        publishing that topic rather than freeze the model; a required topic fails the run."""
+        topic = pub.topic_name
+        self.stuck.add(topic)
+        self.max_stall = max(self.max_stall, stalled)
+        self.counts["dropped"] += 1
+        subs = ", ".join(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in
+                         self.get_subscriptions_info_by_topic(topic)) or "none left"
+        required = topic.lstrip("/") in [t.lstrip("/") for t in self.config["required_topics"]] \
+            and self.config["required_subscribers"] > 0
+        log(f"{topic}: publish blocked {stalled:.2f} s (publish_timeout {self.config['publish_timeout']:g} s): "
+            f"a subscriber is not acknowledging (dead or stuck; subscribers: {subs}); stopped publishing {topic}"
+            + ("; it is a required topic: ending the run as FAILED" if required else ""))
+        if required:
+            self.exit_code = 1
+            self.request_stop(drain=True)
 
     def _pace(self, t: float) -> None:
         now = time.monotonic()
@@ -496,11 +577,14 @@ class SimNode(Node):
         if self.drain:
             timeout = self.config["drain_timeout"]
             for pub in (self.state_pub, self.batch_pub, self.events_pub):
+                if pub.topic_name in self.stuck:
+                    continue
                 if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=timeout)):
                     log(f"{pub.topic_name}: subscribers did not acknowledge everything within {timeout:g} s")
         log(f"stopped at t = {self.runner.t:.6f} s model time: {c['state']} state, {c['batch']} batches, "
             f"{c['events']} events, {c['clock']} clock; real-time schedule restarted {c['late']} time(s); "
-            f"publish blocked {c['blocked']} time(s), dropped {c['dropped']} (only on a forced stop)")
+            f"publish blocked {c['blocked']} time(s), longest stall {self.max_stall:.3f} s, dropped {c['dropped']} "
+            f"(only on a forced stop or a subscriber given up)")
         n = int(self.lateness.sum())
         if n:
             cum = np.cumsum(self.lateness)

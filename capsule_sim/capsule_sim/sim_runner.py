@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .coil import CoilDriverBase, Piece, Transition
-from .model import HybridState, Model, Segment, advance, initial_state
+from capsule_coil.contract import CoilDriverBase, DriverState, Piece, Transition
+from capsule_model import HybridState, Model, Segment, advance, initial_state
 from .sim_config import SimConfig
 
 
@@ -45,18 +45,30 @@ class SimRunner:
 
     def reset(self, x_c: float | None = None, v_c: float | None = None, x_r: float | None = None,
               v_r: float | None = None, model: Model | None = None) -> None:
-        """Back to model time 0 with sequence numbers 0, a fresh driver (activated from zero
-        if coil.auto_activate), and the given (or configured) initial state."""
+        """Back to model time 0 with sequence numbers 0, the given (or configured) initial
+        state and a fresh driver: at start-up activated from zero if coil.auto_activate; on a
+        later reset in the lifecycle state the old driver was in (active again from zero
+        amplitude, a fault stays a fault)."""
         c = self.config
         if model is not None:
             self.model = model
         self.state = initial_state(
             self.model, c["x_c0"] if x_c is None else x_c, c["v_c0"] if v_c is None else v_c,
             c["x_r0"] if x_r is None else x_r, c["v_r0"] if v_r is None else v_r, dt_out=self.dt)
+        old = self.driver if getattr(self, "_reset_once", False) else None
+        self._reset_once = True
         self.driver = c.make_driver()
-        if c["coil.auto_activate"]:
+        # a reset restarts model time, never the coil's lifecycle: the fresh driver (its clock
+        # and phase at t = 0) is brought to the state the old one was in, fault included
+        # (a fault is left only through the driver's own reset_fault transition)
+        S = DriverState
+        target = old.state if old is not None else (S.ACTIVE if c["coil.auto_activate"] else S.UNCONFIGURED)
+        if target != S.UNCONFIGURED:
             self.driver.transition(Transition.CONFIGURE)
+        if target in (S.ACTIVE, S.FAULT):
             self.driver.transition(Transition.ACTIVATE)
+        if target == S.FAULT:
+            self.driver.fault(old.fault_reason or "fault before the simulator reset")
         self.batch_seq = 0
         self.event_seq = 0
 
@@ -83,16 +95,21 @@ class SimRunner:
             t1 = max(limit, t)
         return t1
 
-    def step(self, t1: float | None = None) -> Chunk:
-        """Integrate to t1 (default: the next chunk boundary) under the driver's excitation."""
+    def step(self, t1: float | None = None, pieces: list[Piece] | None = None) -> Chunk:
+        """Integrate to t1 (default: the next chunk boundary) under the driver's excitation, or
+        under `pieces` (coil.driver external: what a driver node applied, covering the chunk
+        from the current time; the chunk then ends where they end)."""
         t0 = self.state.t
         if t1 is None:
             t1 = self.next_boundary()
-        pieces = self.driver.update(t1)
+        if pieces is None:
+            pieces = self.driver.update(t1)
+        elif pieces:
+            t1 = pieces[-1].t1
         parts = []
         for p in pieces:
             self.state, seg = advance(self.model, self.state, p.t1, p.amplitude0, p.frequency0,
-                                      p.amplitude1, p.frequency1, dt_out=self.dt)
+                                      p.amplitude1, p.frequency1, dt_out=self.dt, phase=p.phase0)
             parts.append(seg)
         if not parts:  # t1 == t0: nothing to integrate
             self.state, seg = advance(self.model, self.state, t1, 0.0, self.driver.f, dt_out=self.dt)
@@ -103,15 +120,3 @@ class SimRunner:
         self.event_seq += len(seg.events)
         return chunk
 
-
-def replay(model: Model, driver: CoilDriverBase, state: HybridState, boundaries: np.ndarray,
-           dt_out: float) -> tuple[HybridState, Segment]:
-    """The trajectory the runner produces for a driver that gets no commands between the
-    given chunk boundaries (a test helper and a reference for benchmarks)."""
-    parts = []
-    for t1 in boundaries:
-        for p in driver.update(float(t1)):
-            state, seg = advance(model, state, p.t1, p.amplitude0, p.frequency0, p.amplitude1,
-                                 p.frequency1, dt_out=dt_out)
-            parts.append(seg)
-    return state, Segment.concat(parts)

@@ -1,0 +1,280 @@
+"""`./capsule demo`: the whole suite (recorder, simulator, controller, a capsule at rest before
+a fold) as child processes.
+
+The demo brings the suite up in the order of docs/ros-graph.md: the recorder first (waits for
+its READY line), then the simulator (it waits until the recorder and the controller have
+subscribed to its lossless topics before integrating), then the controller. The simulator
+runs a fixed budget of model time and exits after its subscribers have caught up; then the
+controller and the recorder are stopped with SIGINT and the bag is read back to say what
+happened: crossed or not (x_c past each fold's far end, which the demo knows and the
+controller does not), when, and the average speed.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from capsule_control.params import repo_root
+
+from .domains import allocate_domain_id
+from .supervisor import Child, Supervisor, describe_exit
+
+CLI = str(repo_root() / "tools" / "capsule_cli.py")
+# every topic the suite publishes (capsule_bag.recorder.SUITE_TOPICS, `record --suite`), and the
+# controller's parameters (the configuration `./capsule replay-controller` replays with)
+RECORD_ARGS = ["--suite", "--node-params", "capsule_controller"]
+# the topics a demo's bag must hold, each complete from its first message
+REQUIRED_TOPICS = ["/capsule/state", "/capsule/state_batch", "/capsule/events", "/coil/command",
+                   "/coil/status", "/controller/status"]
+
+
+def fold_extents(fold: str, train: str | None, sim_params: dict) -> list[tuple[float, float]]:
+    """(g_b, far_end) of each fold, in x_c, sorted: where contact starts and ends."""
+    from capsule_sim.sim_config import build_config
+
+    cfg = build_config({"fold": train or fold, **sim_params})
+    return sorted((f.g_b, f.far_end) for f in cfg.folds)
+
+
+def fold_far_ends(fold: str, train: str | None, sim_params: dict) -> list[float]:
+    return [fe for _, fe in fold_extents(fold, train, sim_params)]
+
+
+def outcome(bag: Path, far_ends: list[float], fold_starts: list[float] | None = None) -> dict:
+    import numpy as np
+    from capsule_bag.loader import load
+    from capsule_model.analysis import crossed
+
+    run = load(bag, topics=["/capsule/state_batch", "/controller/status"])
+    st = run.get("/capsule/state_batch")
+    if st is None or "x_c" not in st or len(st["x_c"]) < 2:
+        raise RuntimeError(f"{bag}: no recorded state")
+    t, x = np.asarray(st["t"]), np.asarray(st["x_c"])
+    times = [crossed(t, x, fe) for fe in far_ends]
+    crossed = bool(far_ends) and all(v is not None for v in times)
+    cs = run.get("/controller/status")
+    boost = float(cs["boost_time_used"][-1]) if cs is not None and len(cs.get("boost_time_used", [])) else 0.0
+    folds_ctrl = int(cs["folds_crossed"][-1]) if cs is not None and len(cs.get("folds_crossed", [])) else 0
+    labels = cs["phase_label"].tolist() if cs is not None and "phase_label" in cs else []
+    phases = sorted(set(labels))
+    sequence = [p for i, p in enumerate(labels) if i == 0 or labels[i - 1] != p]   # phases in order
+    t_end = float(t[-1])
+    return {"crossed": crossed, "crossing_time": times[-1] if crossed else None,
+            "crossing_times": times, "v_avg": float((x[-1] - x[0]) / (t[-1] - t[0])),
+            "x_c_final": float(x[-1]), "x_c_max": float(x.max()), "model_time": t_end,
+            "fold_starts": list(fold_starts or []), "fold_far_ends": far_ends,
+            "folds_crossed_by_controller": folds_ctrl, "boost_time_used": boost, "phases": phases,
+            "phase_sequence": sequence,
+            "continued_forward": bool(crossed and x[-1] > far_ends[-1]), "bag": str(bag)}
+
+
+def demo_main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="./capsule demo", description=__doc__.split("\n\n")[0])
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--fold", default="case3", help="fold preset (case2..case5, paper-fig2, preset@x_b)")
+    g.add_argument("--fold-train", metavar="FILE", help="fold YAML file (`folds: [...]`), e.g. config/sim/fold_train.yaml")
+    ap.add_argument("--fast", action="store_true", help="simulator fast mode (model time as fast as possible)")
+    ap.add_argument("--json", action="store_true", help="last line: the outcome as one JSON object")
+    ap.add_argument("--duration", type=float, help="model time budget [s] (default 2.5 + 10 per fold)")
+    ap.add_argument("-o", "--output", help="bag directory (default bags/demo-<time>)")
+    ap.add_argument("--sim-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="simulator parameter (repeatable), e.g. capsule.mu:=0.25")
+    ap.add_argument("--controller-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="controller parameter (repeatable), e.g. fixed_cruise:=true")
+    ap.add_argument("--controller-params", metavar="FILE", help="controller parameter file")
+    ap.add_argument("--verbose", action="store_true", help="echo the children's output on stderr")
+    ap.add_argument("--domain-id", type=int, metavar="N",
+                    help="ROS_DOMAIN_ID of the run (default: a free one, held by a lock file, whatever "
+                         "ROS_DOMAIN_ID says, so two runs never mix)")
+    a = ap.parse_args(argv[1:])
+
+    import yaml
+
+    sim_params = {}
+    for item in a.sim_param:
+        k, sep, v = item.partition(":=")
+        if not sep:
+            print(f"demo: --sim-param {item!r}: expected NAME:=VALUE", file=sys.stderr)
+            return 2
+        sim_params[k] = yaml.safe_load(v)
+    try:
+        extents = fold_extents(a.fold, a.fold_train, sim_params)
+    except Exception as exc:  # noqa: BLE001 - refuse before starting anything
+        print(f"demo: {exc}", file=sys.stderr)
+        return 2
+    if not extents:
+        print(f"demo: refused: {a.fold_train or a.fold!r} has no fold; the demo shows a capsule "
+              "crossing folds (use --fold case2..case5, preset@x_b, or --fold-train FILE)", file=sys.stderr)
+        return 2
+    a.sim_params = sim_params
+    far_ends = [fe for _, fe in extents]
+    fold_starts = [gb for gb, _ in extents]
+    # the controller's parameters are checked before anything starts
+    ctl_args = (["--params", a.controller_params] if a.controller_params else [])
+    for item in a.controller_param:
+        ctl_args += ["-p", item]
+    py = sys.executable
+    chk = subprocess.run([py, CLI, "control", *ctl_args, "--check"], capture_output=True, text=True,
+                         cwd=str(repo_root()))
+    if chk.returncode != 0:
+        print((chk.stderr or chk.stdout).strip(), file=sys.stderr)
+        return 2
+    duration = a.duration or 2.5 + 10.0 * max(1, len(far_ends))
+    if a.domain_id is not None and not 0 <= a.domain_id <= 232:
+        print(f"demo: --domain-id {a.domain_id}: allowed 0..232", file=sys.stderr)
+        return 2
+    if a.output:
+        bag = Path(a.output)
+        if not bag.is_absolute():
+            bag = repo_root() / bag
+    else:  # reserved by mkdir, so two demos started in the same second never share a bag
+        stem = repo_root() / "bags" / time.strftime("demo-%Y%m%d-%H%M%S")
+        stem.parent.mkdir(parents=True, exist_ok=True)
+        for k in range(1, 1000):
+            bag = stem if k == 1 else stem.with_name(f"{stem.name}-{k}")
+            try:
+                bag.mkdir()
+                break
+            except FileExistsError:
+                continue
+    say = (lambda s: print(s, file=sys.stderr, flush=True)) if a.json else (lambda s: print(s, flush=True))
+    # a run of its own: a ROS domain no other run holds (lock file), unless the user chose one
+    lock = None
+    if a.domain_id is None:
+        try:
+            domain, lock = allocate_domain_id()
+        except RuntimeError as exc:
+            print(f"demo: {exc}", file=sys.stderr)
+            return 1
+    else:
+        domain = a.domain_id
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    say(f"demo: ROS_DOMAIN_ID={domain} ({'chosen with --domain-id' if lock is None else 'a domain of its own; --domain-id N to choose'})")
+    sup = Supervisor(env=env, cwd=str(repo_root()), echo=a.verbose)
+    sup.install_signals()
+    error: str | None = None
+    ctl: Child | None = None
+    try:
+        error = _run(sup, a, py, ctl_args, bag, duration, far_ends, say)
+    finally:
+        sup.stop_all()
+        if error is None and sup.interrupted is None:
+            late = [c for c in sup.children if c.returncode not in (0, None) and c.name != "sim"]
+            if late:  # a child that failed while being stopped (e.g. the recorder could not close)
+                error = "; ".join(f"{c.exit_text()} when stopped" for c in late)
+        if lock is not None:
+            lock.close()
+    ctl = next((c for c in sup.children if c.name == "control"), None)
+    if sup.interrupted is not None and error is None:
+        error = f"interrupted by {signal.Signals(sup.interrupted).name}"
+    res: dict = {}
+    mcap = sorted(bag.glob("*.mcap")) if bag.is_dir() else []
+    try:
+        res = outcome(mcap[0] if mcap else bag, far_ends, fold_starts)
+        res["bag"] = str(mcap[0] if mcap else bag)
+    except Exception as exc:  # noqa: BLE001 - a failed run may leave no readable state
+        res = {"crossed": False, "bag": str(mcap[0] if mcap else bag)}
+        if error is None:
+            error = f"bag {bag}: {exc}"
+    if ctl is not None:
+        for line in ctl.lines:
+            if "phase " in line:
+                say(f"  {line}")
+    if "x_c_final" in res:
+        if res["crossed"]:
+            say(f"demo: CROSSED {len(far_ends)} fold(s); last fold passed at t = {res['crossing_time']:.3f} s "
+                f"(model), average speed {res['v_avg'] * 1e3:.2f} mm/s, boost used {res['boost_time_used']:.2f} s")
+        else:
+            say(f"demo: NOT crossed (x_c reached {res['x_c_final'] * 1e3:.2f} mm; fold ends "
+                f"{far_ends[-1] * 1e3:.2f} mm); average speed {res['v_avg'] * 1e3:.2f} mm/s")
+    # the proof that nothing was lost: sequence numbers in the recorded file (capsule_bag.info)
+    try:
+        from capsule_bag.info import bag_info
+
+        info = bag_info(bag)
+        res["messages_recorded"] = sum(s["count"] for s in info.seq.values()) if info.seq else 0
+        res["sequence_gaps"] = {t: len(g) for t, g in info.gaps.items()}
+        res["lossless"], res["lossless_problems"] = info.lossless(REQUIRED_TOPICS)
+        res["late_start"] = sorted(info.late_starts)     # topics the recorder joined late
+        res["sequence_checked"] = sorted(info.seq)
+        checked = ", ".join(f"{t} {s['count']} msgs" + (f" / {s['samples']} samples" if s["samples"] else "")
+                            for t, s in info.seq.items())
+        say(f"demo: sequence check {'complete, no message lost' if res['lossless'] else 'FAILED: ' + '; '.join(res['lossless_problems'])} ({checked})")
+    except Exception as exc:  # noqa: BLE001
+        res["lossless"] = False
+        say(f"demo: sequence check impossible: {exc}")
+    say(f"demo: bag {res['bag']}")
+    if error is None and not res["lossless"]:
+        error = "the recorded bag fails its sequence check: the run is not the whole record"
+    res["domain_id"] = domain
+    res["children"] = {c.name: {"pid": c.pid, "exit": describe_exit(c.returncode), "returncode": c.returncode}
+                       for c in sup.children}
+    if error is not None:
+        res["error"] = error
+        print(f"demo: FAILED: {error}", file=sys.stderr, flush=True)
+    if a.json:
+        print(json.dumps(res), flush=True)
+    if sup.interrupted is not None:
+        return 128 + sup.interrupted
+    return 1 if error is not None else 0
+
+
+def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], bag: Path,
+         duration: float, far_ends: list[float], say) -> str | None:
+    """Start the children in order and supervise them until the simulator has run its
+    duration. Returns None on success, else the error (which child ended, how, when)."""
+    def died(c: Child) -> str:
+        return f"{c.exit_text()} (last output:\n{c.tail()})"
+
+    rec = sup.start("record", [py, CLI, "record", "-o", str(bag), *RECORD_ARGS], role="recorder")
+    if rec.wait_for("READY", 60) is None:
+        if sup.interrupted is not None:
+            return None
+        return died(rec) if rec.t_exit is not None else "recorder did not print READY in 60 s"
+    say(f"demo: recorder ready -> {bag}")
+    sim_argv = [py, CLI, "sim", "--fold", a.fold_train or a.fold, "--duration", f"{duration:g}",
+                "--required-subscribers", "1",
+                "-p", "required_topics:=[capsule/state, capsule/state_batch, capsule/events]",
+                "-p", "wait_for_recorder:=capsule_recorder"]
+    if a.fast:
+        sim_argv += ["--fast", "-p", "fast_max_lead:=0.01"]
+    for k, v in a.sim_params.items():
+        sim_argv += ["-p", f"{k}:={v}"]
+    sim = sup.start("sim", sim_argv)
+    sup.expect_exit("sim")
+    ctl = sup.start("control", [py, CLI, "control", *ctl_args, "--wait-for-recorder"])
+    if ctl.wait_for("controller ready", 60) is None:
+        if sup.interrupted is not None:
+            return None
+        c = sup.ended()
+        return died(c) if c is not None else "controller did not print 'controller ready' in 60 s"
+    say(f"demo: simulator and controller up; {duration:g} s of model time "
+        f"({'fast' if a.fast else 'real time'}), folds end at "
+        + ", ".join(f"{x * 1e3:.1f} mm" for x in far_ends))
+    wall_budget = 120 + duration * (3 if a.fast else 2)
+    c = sup.wait_event(wall_budget)
+    if sup.interrupted is not None:
+        return None
+    if c is None:
+        return f"simulator still running after {wall_budget:.0f} s wall"
+    if sup.unexpected(c):
+        return died(c)
+    # the simulator ran its duration: a controller or recorder that died meanwhile still fails the run
+    others = [o for o in sup.children if o is not c and o.t_exit is not None]
+    if others:
+        return died(others[0])
+    conflict = [ln for ln in sim.lines if "CONFLICT" in ln]
+    if conflict:
+        return conflict[0]
+    return None
+
+
+def main(argv: list[str]) -> int:
+    return demo_main(argv)

@@ -1,0 +1,21 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypenamespace="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>capsule_bringup</name>
+  <version>0.1.0</version>
+  <description>Bring-up of the whole suite (the demo): recorder, simulator, controller (and a driver node) as supervised child processes.</description>
+  <maintainer email="capsule-suite@example.com">Capsule suite team</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>capsule_sim</exec_depend>
+  <exec_depend>capsule_control</exec_depend>
+  <exec_depend>capsule_bag</exec_depend>
+  <exec_depend>capsule_coil</exec_depend>
+  <exec_depend>capsule_model</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,132 @@
+"""The coil driver's face on the ROS graph (docs/ros-graph.md): `/coil/command` in,
+`/coil/status` out, `/coil/transition` served. The same glue serves the simulated coil inside
+the simulator and would serve a hardware driver in a node of its own; a controller sees only
+these names, so swapping the driver never touches it.
+
+Thread model: ROS callbacks only queue requests; the owner of the driver (the simulator's
+loop, or a hardware node's control loop) calls `apply_pending(driver)` between updates, so a
+driver is only ever touched by one thread.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from typing import Any, Callable
+
+from builtin_interfaces.msg import Time
+from capsule_msgs.msg import CoilDriverStatus, ExcitationCommand
+from capsule_msgs.srv import DriverTransition
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .contract import CoilDriver, DriverStatus, Transition
+
+CONTROL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+
+
+def stamp(t: float) -> Time:
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def status_to_msg(s: DriverStatus, t: float) -> CoilDriverStatus:
+    m = CoilDriverStatus()
+    m.header.stamp = stamp(t)
+    m.state = int(s.state)
+    m.state_label = s.state.label
+    m.driver = s.driver
+    m.applied_amplitude, m.applied_frequency = s.applied_amplitude, s.applied_frequency
+    m.target_amplitude, m.target_frequency = s.target_amplitude, s.target_frequency
+    m.command_age = s.command_age
+    m.continuous_amplitude_limit, m.peak_amplitude_limit = s.continuous_amplitude_limit, s.peak_amplitude_limit
+    m.boost_budget = s.boost_budget
+    m.frequency_min, m.frequency_max = s.frequency_min, s.frequency_max
+    m.commands_accepted = min(s.commands_accepted, 2**32 - 1)
+    m.commands_refused = min(s.commands_refused, 2**32 - 1)
+    m.last_refusal, m.fault_reason = s.last_refusal, s.fault_reason
+    return m
+
+
+class _Request:
+    def __init__(self, transition: int) -> None:
+        self.transition = transition
+        self.done = threading.Event()
+        self.result: Any = None
+
+
+class CoilEndpoint:
+    """Subscribes /coil/command, serves /coil/transition, publishes /coil/status for one driver."""
+
+    def __init__(self, node: Node, namespace: str = "coil", service_timeout: float = 5.0) -> None:
+        self.node = node
+        self._commands: deque[tuple[float, float, float, float, float]] = deque()
+        self._transitions: deque[_Request] = deque()
+        self._lock = threading.Lock()
+        self.service_timeout = service_timeout
+        self.on_request: Callable[[], None] = lambda: None  # wakes the owner's loop
+        # newest command stamp [s] and the wall time it arrived: how far the slowest
+        # commanding client has got, for a simulator that must not run away from it
+        self.client_time = -math.inf
+        self.client_wall = -math.inf
+        self.status_pub = node.create_publisher(CoilDriverStatus, f"{namespace}/status", CONTROL_QOS)
+        self.status_seq = 0
+        self.sub = node.create_subscription(ExcitationCommand, f"{namespace}/command", self._on_command, CONTROL_QOS)
+        self.srv = node.create_service(DriverTransition, f"{namespace}/transition", self._on_transition)
+
+    def _on_command(self, msg: ExcitationCommand) -> None:
+        with self._lock:
+            self._commands.append((msg.amplitude, msg.frequency, msg.ramp_time, msg.start_phase, msg.burst_time))
+            t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            if t > self.client_time:
+                self.client_time, self.client_wall = t, time.monotonic()
+        self.on_request()
+
+    def _on_transition(self, req: DriverTransition.Request, resp: DriverTransition.Response):
+        r = _Request(req.transition)
+        with self._lock:
+            self._transitions.append(r)
+        self.on_request()
+        if r.done.wait(self.service_timeout):
+            resp.success, resp.message, state = r.result
+            resp.state = int(state)
+        else:
+            resp.success, resp.message = False, "driver owner busy: transition not applied in time"
+        return resp
+
+    def pending(self) -> bool:
+        with self._lock:
+            return bool(self._commands or self._transitions)
+
+    def apply_pending(self, driver: CoilDriver) -> bool:
+        """Hand queued commands and transitions to the driver, in arrival order per kind
+        (transitions first). Returns True if a transition was applied."""
+        with self._lock:
+            commands, self._commands = list(self._commands), deque()
+            transitions, self._transitions = list(self._transitions), deque()
+        for r in transitions:
+            try:
+                tr = Transition(r.transition)
+            except ValueError:
+                r.result = (False, f"unknown transition {r.transition}", driver.state)
+            else:
+                res = driver.transition(tr)
+                r.result = (res.success, res.message, res.state)
+            r.done.set()
+        for A, f, ramp, psi, burst in commands:
+            driver.command(A, f, ramp, psi, burst)
+        return bool(transitions)
+
+    def cancel_pending(self, why: str, driver: CoilDriver) -> None:
+        with self._lock:
+            transitions, self._transitions = list(self._transitions), deque()
+        for r in transitions:
+            r.result = (False, why, driver.state)
+            r.done.set()
+
+    def publish_status(self, driver: CoilDriver, t: float) -> None:
+        m = status_to_msg(driver.status(), t)
+        m.seq = self.status_seq     # 0, 1, 2, ...: a recording's loss check covers /coil/status
+        self.status_pub.publish(m)
+        self.status_seq += 1

@@ -1,0 +1,22 @@
+"""ament_python build of capsule_model; colcon calls this, nobody else needs to."""
+from setuptools import find_packages, setup
+
+PACKAGE = "capsule_model"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*", "tests", "tests.*"]),
+    package_data={PACKAGE: ["py.typed", "data/*", "*.md"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="Capsule suite team",
+    maintainer_email="capsule-suite@example.com",
+    description="The capsule model of the paper: Eq. 1-19, the hybrid automaton of Table 3, fold presets. Pure Python with a numba kernel; imports no ROS.",
+    license="Apache-2.0",
+    entry_points={"console_scripts": []},
+)

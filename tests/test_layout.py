@@ -1,0 +1,76 @@
+"""The package layout's promises: what each package may import, checked in clean interpreters.
+
+- capsule_model is pure: it imports with no ROS on sys.path at all;
+- capsule_coil (contract, drivers, registry) imports without numba, scipy or the model, so a
+  lab installs a hardware driver without the physics;
+- capsule_analysis imports no ROS;
+- drivers are found through the `capsule_coil.drivers` entry points, not a list in our code.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from rosproc import REPO_ROOT
+
+
+def _run(code: str, env_extra: dict[str, str] | None = None, isolated: bool = False) -> subprocess.CompletedProcess:
+    import os
+
+    env = dict(os.environ, **(env_extra or {}))
+    argv = [sys.executable, "-c", code]
+    return subprocess.run(argv, capture_output=True, text=True, timeout=120, cwd=REPO_ROOT, env=env)
+
+
+BLOCK_ROS = """
+import importlib.abc, sys
+class NoRos(importlib.abc.MetaPathFinder):
+    # rclpy and every ROS Python package are not there for this interpreter
+    def find_spec(self, name, path=None, target=None):
+        if name.split('.')[0] in ('rclpy', 'rosidl_runtime_py', 'rpyutils', 'capsule_msgs', 'std_msgs',
+                                  'builtin_interfaces', 'rosgraph_msgs', 'rcl_interfaces', 'lifecycle_msgs'):
+            raise ModuleNotFoundError(f'No module named {name!r} (no ROS here)')
+sys.meta_path.insert(0, NoRos())
+"""
+
+
+def test_capsule_model_imports_without_rclpy_on_the_path():
+    code = BLOCK_ROS + (
+        "try:\n    import rclpy\nexcept ModuleNotFoundError:\n    pass\nelse:\n    raise SystemExit('rclpy importable')\n"
+        "import capsule_model\nm = capsule_model.Model.build(fold=capsule_model.load_fold('case3'))\n"
+        "st, seg = capsule_model.advance(m, capsule_model.initial_state(m), 0.01, 0.2, 45.0)\n"
+        "print(type(m).__name__, len(seg.t) > 0)")
+    res = _run(code)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["Model", "True"]
+
+
+def test_capsule_coil_imports_without_numba_scipy_or_the_model():
+    res = _run("import sys, capsule_coil; from capsule_coil import registry; registry.drivers(); "
+               "bad = sorted(m for m in sys.modules if m.split('.')[0] in "
+               "('numba', 'scipy', 'capsule_model', 'capsule_sim', 'rclpy')); print(bad)")
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "[]"
+
+
+def test_capsule_analysis_imports_no_ros():
+    res = _run("import sys, capsule_analysis.closed_loop, capsule_analysis.mapgen, capsule_analysis.sweeps, "
+               "capsule_analysis.continuation, capsule_analysis.executor; "
+               "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'capsule_msgs')))")
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "[]"
+
+
+def test_drivers_come_from_the_entry_point_group():
+    from importlib.metadata import entry_points
+
+    from capsule_coil import registry
+
+    eps = {ep.name: ep.value for ep in entry_points(group=registry.GROUP)}
+    assert eps["sim"] == "capsule_coil.drivers.sim:SimulatedCoil"
+    assert eps["rl_coil"] == "capsule_coil.drivers.rl:RLCoil"
+    assert set(registry.drivers()) >= {"sim", "rl_coil"}
+    with pytest.raises(ValueError, match="coil.driver"):
+        registry.make_driver("no_such_driver", registry.CoilLimits())
