@@ -16,6 +16,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("capsule_analysis.cli", "bifurcation diagrams and crossing maps over (A, f), local pool or Dask"),
     "continue": ("capsule_analysis.cli", "path-following of periodic orbits in A: folds, period doubling, V_avg = 0"),
     "sim": ("capsule_sim.sim_cli", "run the simulator node: --params FILE --fold caseN --rtf R | --fast"),
+    "coil": ("capsule_coil.node_cli", "run a coil driver as its own lifecycle node: --driver NAME [--params FILE] [-p NAME:=VALUE] [--use-sim-time] [--activate]"),
     "control": ("capsule_control.cli", "run the fold-crossing controller node: --params FILE, -p NAME:=VALUE, --check"),
     "demo": ("capsule_bringup.demo", "whole suite: recorder, simulator, controller crossing a fold [--fold caseN|--fold-train FILE] [--fast] [--json]"),
     "crossing-map": ("capsule_analysis.mapgen", "recompute the controller's crossing map from the model (config/crossing_map.yaml)"),
@@ -34,7 +35,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 
 
 # Subcommands that run a ROS node until SIGINT (exit 0 when stopped that way, as ROS nodes do).
-NODE_SUBCOMMANDS = {"sim", "control", "record", "play"}
+NODE_SUBCOMMANDS = {"sim", "control", "record", "play", "coil"}
 
 
 def usage() -> str:

@@ -1,0 +1,317 @@
+"""The coil driver as its own ROS 2 lifecycle node: `./capsule coil --driver NAME`.
+
+One driver (found by name in the registry) behind the standard lifecycle services
+(`<ns>/driver/change_state`, `get_state`, `get_available_transitions`; namespace `/coil` by
+default), so any lifecycle manager drives it, and behind the suite's own names:
+`<ns>/command` (ExcitationCommand, in), `<ns>/status` (CoilDriverStatus, out, `status_rate`
+Hz of wall time, and at every transition), `<ns>/applied` (CoilApplied, out, RELIABLE
+KEEP_ALL: every piece of excitation the driver applied, in order, tiling its time from its
+first update) and the contract's `<ns>/transition` service (DriverTransition, kept for existing
+clients; it triggers the same lifecycle transitions).
+
+The driver's clock: `time.monotonic()` since the node started, advanced `update_rate` times a
+wall second; under `use_sim_time` the model time of `/clock`, advanced at every /clock message
+(the simulator with `coil.driver: external` publishes /clock at each chunk's end before it
+integrates the chunk, and integrates exactly the pieces that come back).
+
+Lifecycle <-> contract (the contract's own state is what /coil/status reports):
+
+| lifecycle transition | driver (contract)                   | SUCCESS -> / FAILURE ->        |
+| configure            | CONFIGURE, or RESET_FAULT after a fault | inactive / unconfigured    |
+| activate             | ACTIVATE (output starts from zero)  | active / inactive              |
+| deactivate           | DEACTIVATE (amplitude ramps to zero)| inactive / active              |
+| cleanup              | CLEANUP                             | unconfigured / inactive        |
+| shutdown             | DEACTIVATE if active                | finalized                      |
+
+A contract fault (watchdog, a hardware error) is the lifecycle's error processing: the driver
+ramps its output to zero within `coil.fault_ramp_time`; once it is zero the node triggers
+deactivate, whose callback returns ERROR, and `on_error` returns SUCCESS: the node is then
+`unconfigured` while the driver stays in FAULT with its reason (so /coil/status still says why).
+To leave it: configure (= RESET_FAULT: the driver is inactive) and activate, as after any start.
+/coil/transition RESET_FAULT does that configure.
+
+Exit: SIGINT or SIGTERM stop the node (the driver is deactivated, a last status is published)
+with exit code 0; a refused parameter exits 2 with one line naming it.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+import rclpy
+from capsule_msgs.msg import CoilApplied, CoilDriverStatus, ExcitationCommand, ExcitationPiece
+from capsule_msgs.srv import DriverTransition
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from .contract import LIMIT_PARAMETERS, DriverState, ParameterRangeError, Piece, Transition
+from .registry import drivers, limits_and_settings, make_driver, parameter_table
+from .ros import CONTROL_QOS, stamp, status_to_msg
+
+NODE_NAME = "driver"
+NAMESPACE = "/coil"
+APPLIED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
+CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+# the node's own settings (beside coil.* of the registry and `driver`)
+NODE_PARAMETERS = {
+    "update_rate": (100.0, 1.0, 1e4, "Hz", "driver updates per wall second on the monotonic clock"),
+    "status_rate": (50.0, 1.0, 1e4, "Hz", "/coil/status messages per wall second"),
+}
+OK, FAIL, ERROR = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE, TransitionCallbackReturn.ERROR
+
+
+def log(msg: str) -> None:
+    print(f"coil driver node: {msg}", flush=True)
+
+
+def pieces_msg(pieces: list[Piece], seq: int, driver: str, state: DriverState) -> CoilApplied:
+    m = CoilApplied()
+    m.header.stamp = stamp(pieces[-1].t1)
+    m.seq, m.driver, m.state = seq, driver, int(state)
+    m.pieces = [ExcitationPiece(t0=p.t0, t1=p.t1, amplitude0=p.amplitude0, amplitude1=p.amplitude1,
+                                frequency0=p.frequency0, frequency1=p.frequency1, phase0=p.phase0) for p in pieces]
+    return m
+
+
+def msg_pieces(m: CoilApplied) -> list[Piece]:
+    return [Piece(p.t0, p.t1, p.amplitude0, p.frequency0, p.amplitude1, p.frequency1, p.phase0) for p in m.pieces]
+
+
+def check_settings(overrides: dict) -> tuple[str, dict]:
+    """The driver name and its settings (node's, limits, the driver's own; defaults filled in),
+    validated: ParameterRangeError naming the first value refused."""
+    overrides = dict(overrides)
+    overrides.pop("use_sim_time", None)
+    name = overrides.pop("driver", "sim")
+    if not isinstance(name, str) or name not in drivers():
+        raise ParameterRangeError("driver", name, f"one of {', '.join(drivers())}")
+    table = parameter_table()
+    mine = {f"coil.{k}" for k in (*LIMIT_PARAMETERS, *getattr(drivers()[name], "PARAMETERS", {}))}
+    values = {**{k: s[0] for k, s in NODE_PARAMETERS.items()}, **{k: float(table[k][0]) for k in mine}}
+    for key, v in overrides.items():
+        spec = NODE_PARAMETERS.get(key) or table.get(key)
+        if spec is None:
+            raise ParameterRangeError(key, v, "a parameter of the coil driver node: driver, "
+                                              f"{', '.join(NODE_PARAMETERS)}, coil.<limit or driver setting>")
+        if key in table and key not in mine:
+            raise ParameterRangeError(key, v, f"not a setting of the {name} driver")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not spec[1] <= v <= spec[2]:
+            raise ParameterRangeError(key, v, f"[{spec[1]:g}, {spec[2]:g}] {spec[3]}".rstrip())
+        values[key] = float(v)
+    limits_and_settings(name, values)   # limits consistent with each other (peak >= continuous, ...)
+    return name, values
+
+
+class CoilDriverNode(LifecycleNode):
+    def __init__(self, namespace: str = NAMESPACE) -> None:
+        super().__init__(NODE_NAME, namespace=namespace)
+        overrides = {n: p.value for n, p in getattr(self, "_parameter_overrides", {}).items()}
+        self.driver_name, values = check_settings(dict(overrides))
+        limits, settings = limits_and_settings(self.driver_name, values)
+        self.driver = make_driver(self.driver_name, limits, settings)
+        self._declare(values)
+        self.sim_time = bool(self.get_parameter("use_sim_time").value)
+        self._t_origin = time.monotonic()
+        self._clock_t: float | None = None   # newest /clock [s] under use_sim_time
+        self.applied_seq = 0
+        self.status_seq = 0
+        self._message = ""   # the driver's answer to the last transition
+        self.status_pub = self.create_publisher(CoilDriverStatus, "status", CONTROL_QOS)
+        self.applied_pub = self.create_publisher(CoilApplied, "applied", APPLIED_QOS)
+        self.create_subscription(ExcitationCommand, "command", self._on_command, CONTROL_QOS)
+        self.create_service(DriverTransition, "transition", self._on_transition)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0 / values["status_rate"], self.publish_status, clock=steady)
+        if self.sim_time:
+            self.create_subscription(ClockMsg, "/clock", self._on_clock, CLOCK_QOS)
+        else:
+            self.create_timer(1.0 / values["update_rate"], lambda: self.update(), clock=steady)
+
+    def _declare(self, values: dict) -> None:
+        d = ParameterDescriptor(name="driver", type=ParameterType.PARAMETER_STRING, read_only=True,
+                                description=f"coil driver implementation: {', '.join(drivers())}")
+        self.declare_parameter("driver", self.driver_name, d, ignore_override=True)
+        for name, (default, lo, hi, unit, meaning) in {**parameter_table(), **NODE_PARAMETERS}.items():
+            d = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+                                    description=f"{meaning}. range [{lo:g}, {hi:g}] {unit}".rstrip(),
+                                    floating_point_range=[FloatingPointRange(from_value=float(lo), to_value=float(hi))])
+            self.declare_parameter(name, float(values.get(name, default)), d, ignore_override=True)
+
+    # --- the driver's clock ----------------------------------------------------------------
+    def now(self) -> float | None:
+        if self.sim_time:
+            return self._clock_t
+        return time.monotonic() - self._t_origin
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        t = msg.clock.sec + msg.clock.nanosec * 1e-9
+        if self._clock_t is None or t > self._clock_t:
+            self._clock_t = t
+            self.update()
+
+    def update(self) -> None:
+        """Advance the driver to now, publish what it applied, and enter error processing
+        once a fault has brought the output to zero."""
+        t = self.now()
+        if t is None or t <= self.driver.t:
+            return
+        pieces = self.driver.update(t)
+        if pieces:
+            self.applied_pub.publish(pieces_msg(pieces, self.applied_seq, self.driver_name, self.driver.state))
+            self.applied_seq += 1
+        if self.driver.state == DriverState.FAULT and self.driver.A == 0.0 and self.lifecycle_state() == "active":
+            log(f"fault ({self.driver.fault_reason}): output at zero; lifecycle error processing")
+            self.trigger_deactivate()
+            self.publish_status()
+
+    def lifecycle_state(self) -> str:
+        return self._state_machine.current_state[1]
+
+    # --- inputs ------------------------------------------------------------------------------
+    def _on_command(self, msg: ExcitationCommand) -> None:
+        self.update()   # the command takes effect at the driver's present, not at its last tick
+        self.driver.command(msg.amplitude, msg.frequency, msg.ramp_time, msg.start_phase, msg.burst_time)
+
+    def _on_transition(self, req: DriverTransition.Request, resp: DriverTransition.Response):
+        self.update()
+        trigger = {Transition.CONFIGURE: self.trigger_configure, Transition.ACTIVATE: self.trigger_activate,
+                   Transition.DEACTIVATE: self.trigger_deactivate, Transition.CLEANUP: self.trigger_cleanup}
+        before = self.lifecycle_state()
+        self._message = ""
+        tr = req.transition
+        if tr == Transition.RESET_FAULT:
+            if self.driver.state == DriverState.FAULT and before == "unconfigured":
+                self.trigger_configure()
+            else:   # refused by the driver (still ramping down, or not in fault): it says why
+                self._message = self.driver.transition(Transition.RESET_FAULT).message
+        elif tr in trigger:
+            allowed = {Transition.CONFIGURE: "unconfigured", Transition.ACTIVATE: "inactive",
+                       Transition.DEACTIVATE: "active", Transition.CLEANUP: "inactive"}[Transition(tr)]
+            if before != allowed:
+                self._message = self.driver.transition(Transition(tr)).message \
+                    if self.driver.state != DriverState.FAULT else \
+                    f"cannot {Transition(tr).name.lower()}: driver in fault ({self.driver.fault_reason})"
+            else:
+                trigger[Transition(tr)]()
+        else:
+            self._message = f"unknown transition {tr}"
+        resp.success = self.lifecycle_state() != before or (tr == Transition.RESET_FAULT and
+                                                            self.driver.state == DriverState.INACTIVE)
+        resp.message = self._message or f"now {self.driver.state.label}"
+        resp.state = int(self.driver.state)
+        return resp
+
+    # --- lifecycle callbacks -------------------------------------------------------------------
+    def _driver(self, tr: Transition) -> bool:
+        r = self.driver.transition(tr)
+        self._message = r.message
+        log(f"{tr.name.lower()}: {r.message}")
+        self.publish_status()
+        return r.success
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """CONFIGURE (RESET_FAULT after a fault): SUCCESS -> inactive; FAILURE -> stays unconfigured."""
+        tr = Transition.RESET_FAULT if self.driver.state == DriverState.FAULT else Transition.CONFIGURE
+        return OK if self._driver(tr) else FAIL
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """ACTIVATE, output from zero: SUCCESS -> active; FAILURE -> stays inactive."""
+        return OK if self._driver(Transition.ACTIVATE) else FAIL
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """DEACTIVATE (ramp to zero): SUCCESS -> inactive. A driver in fault: ERROR -> on_error."""
+        if self.driver.state == DriverState.FAULT:
+            self._message = f"fault: {self.driver.fault_reason}"
+            return ERROR
+        return OK if self._driver(Transition.DEACTIVATE) else FAIL
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """CLEANUP (release resources): SUCCESS -> unconfigured; FAILURE -> stays inactive."""
+        return OK if self._driver(Transition.CLEANUP) else FAIL
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Deactivate if active: SUCCESS -> finalized."""
+        if self.driver.state == DriverState.ACTIVE:
+            self._driver(Transition.DEACTIVATE)
+        return OK
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """A contract fault, output at zero: SUCCESS -> unconfigured, the driver kept in FAULT
+        with its reason until configure (= RESET_FAULT)."""
+        log(f"error processing: unconfigured; driver {self.driver.state.label} ({self.driver.fault_reason}); "
+            "configure and activate to leave it")
+        return OK
+
+    # --- outputs ------------------------------------------------------------------------------
+    def publish_status(self) -> None:
+        m = status_to_msg(self.driver.status(), self.driver.t)
+        m.seq = self.status_seq
+        self.status_seq += 1
+        self.status_pub.publish(m)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the driver node until SIGINT/SIGTERM (exit 0); exit 2 on a refused parameter."""
+    args = list(sys.argv if argv is None else argv)
+    namespace = NAMESPACE
+    if "--namespace" in args:
+        i = args.index("--namespace")
+        if i + 1 >= len(args):
+            print("coil driver node: --namespace needs a value", file=sys.stderr)
+            return 2
+        namespace = "/" + args[i + 1].strip("/")
+        del args[i:i + 2]
+    activate = "--activate" in args
+    if activate:
+        args.remove("--activate")
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # rcl refuses an unreadable params file here
+        print(f"coil driver node: cannot start: {exc}", file=sys.stderr)
+        return 2
+    node = None
+    stop = []
+    try:
+        try:
+            node = CoilDriverNode(namespace)
+        except ParameterRangeError as exc:
+            print(f"coil driver node: refused to start: {exc}", file=sys.stderr, flush=True)
+            return 2
+
+        def on_signal(signum, frame) -> None:
+            stop.append(signum)
+
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        if activate:   # like the simulator's coil.auto_activate
+            node.trigger_configure()
+            node.trigger_activate()
+        clock = "/clock (use_sim_time)" if node.sim_time else "monotonic"
+        log(f"ready: driver {node.driver_name}, namespace {namespace}, clock {clock}; lifecycle "
+            f"{node.lifecycle_state()}: configure and activate it ({namespace}/{NODE_NAME}/change_state "
+            f"or {namespace}/transition)")
+        while not stop:
+            executor.spin_once(timeout_sec=0.05)
+        node.trigger_shutdown()
+        log(f"stopped by {signal.Signals(stop[0]).name}: {node.applied_seq} applied messages, "
+            f"{node.status_seq} status, driver {node.driver.state.label}")
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 130
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

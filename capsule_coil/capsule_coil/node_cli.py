@@ -1,0 +1,35 @@
+"""`./capsule coil`: start the coil driver lifecycle node (capsule_coil.node) with a few flags.
+
+Flags become ROS arguments (`--ros-args --params-file FILE -p name:=value`), so everything here
+can also be done with `coil_node --ros-args ...` (the console script).
+"""
+from __future__ import annotations
+
+import argparse
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog=f"./capsule {argv[0]}", description=__doc__.splitlines()[0])
+    ap.add_argument("--driver", default="sim", help="driver name from the registry (entry points "
+                    "`capsule_coil.drivers`): sim, rl_coil, ...")
+    ap.add_argument("--params", action="append", default=[], metavar="FILE",
+                    help="ROS parameter file (repeatable; node name `driver`, or `/**`)")
+    ap.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="a parameter, ROS syntax (repeatable): coil.<limit>, update_rate, status_rate")
+    ap.add_argument("--namespace", default="/coil", help="namespace of the node and its topics (default /coil)")
+    ap.add_argument("--use-sim-time", action="store_true", help="tick on /clock (model time) instead of "
+                    "the monotonic clock")
+    ap.add_argument("--activate", action="store_true", help="configure and activate at start")
+    a = ap.parse_args(argv[1:])
+    ros = ["--ros-args", "-p", f"driver:={a.driver}"]
+    for f in a.params:
+        ros += ["--params-file", f]
+    if a.use_sim_time:
+        ros += ["-p", "use_sim_time:=true"]
+    for p in a.param:
+        if ":=" not in p:
+            print(f"coil: -p {p}: expected NAME:=VALUE", flush=True)
+            return 2
+        ros += ["-p", p]
+    from .node import main as node_main  # ROS imports only when running
+    return node_main(["coil_node", "--namespace", a.namespace, *(["--activate"] if a.activate else []), *ros])
