@@ -1,0 +1,205 @@
+"""A bring-up as a supervisor: child processes in start order, noticed the moment any of them
+ends, stopped in order (producers first, the recorder last, so the bag closes whole).
+
+- Each child runs in a session (process group) of its own, so a signal reaches whatever it
+  spawned, and gets PR_SET_PDEATHSIG: if the supervisor dies, even by SIGKILL, the kernel sends
+  the child SIGTERM (a node's clean stop), so no child outlives its bring-up.
+- A thread per child reads its output (kept in memory, optionally echoed) and a thread per child
+  waits for its exit; `wait_event` returns the first child that ended (or a signal, or the
+  deadline), with when and how (`describe_exit`).
+- SIGINT and SIGTERM to the supervisor do not kill it: `install_signals` turns them into an
+  event the bring-up's loop sees, so it stops the children in order and reports.
+
+Children with `role="recorder"` are stopped last; all others in reverse start order before them.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from typing import Sequence
+
+PR_SET_PDEATHSIG = 1
+
+
+def _pdeathsig_sigterm() -> None:
+    """preexec_fn: the kernel sends this child SIGTERM when its parent dies."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    except Exception:  # noqa: BLE001 - not Linux: the process group stop still applies
+        pass
+
+
+def describe_exit(rc: int | None) -> str:
+    if rc is None:
+        return "still running"
+    if rc < 0:
+        try:
+            return f"killed by {signal.Signals(-rc).name}"
+        except ValueError:
+            return f"killed by signal {-rc}"
+    return f"exited with code {rc}"
+
+
+class Child:
+    """One supervised process: its output lines, its exit code and the monotonic time of its exit."""
+
+    def __init__(self, sup: "Supervisor", name: str, argv: Sequence[str], role: str,
+                 env: dict[str, str], cwd: str | None, echo: bool) -> None:
+        self.sup, self.name, self.role, self.argv = sup, name, role, list(argv)
+        self.lines: list[str] = []
+        self.cond = threading.Condition()
+        self.echo = echo
+        self.t_start = time.monotonic()
+        self.t_exit: float | None = None
+        self.stopping = False  # set when the supervisor asked it to stop
+        self.p = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                  start_new_session=True, env=env, cwd=cwd, bufsize=1,
+                                  preexec_fn=_pdeathsig_sigterm)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+        threading.Thread(target=self._reap, daemon=True).start()
+
+    @property
+    def pid(self) -> int:
+        return self.p.pid
+
+    @property
+    def returncode(self) -> int | None:
+        return self.p.returncode if self.t_exit is not None else None
+
+    def _read(self) -> None:
+        assert self.p.stdout is not None
+        for line in self.p.stdout:
+            line = line.rstrip("\n")
+            with self.cond:
+                self.lines.append(line)
+                self.cond.notify_all()
+            if self.echo:
+                print(f"[{self.name}] {line}", file=sys.stderr, flush=True)
+        with self.cond:
+            self.cond.notify_all()
+
+    def _reap(self) -> None:
+        self.p.wait()
+        self.t_exit = time.monotonic()
+        with self.cond:
+            self.cond.notify_all()
+        self.sup._notify()
+
+    def wait_for(self, text: str, timeout: float) -> str | None:
+        """The first output line containing `text`; None if the child exits, the supervisor is
+        interrupted, another child ends, or `timeout` passes first."""
+        end = time.monotonic() + timeout
+        i = 0
+        with self.cond:
+            while True:
+                while i < len(self.lines):
+                    if text in self.lines[i]:
+                        return self.lines[i]
+                    i += 1
+                if self.t_exit is not None or time.monotonic() >= end or self.sup.ended() is not None \
+                        or self.sup.interrupted is not None:
+                    return None
+                self.cond.wait(0.1)
+
+    def tail(self, n: int = 15) -> str:
+        self._reader.join(1.0)
+        return "\n".join(self.lines[-n:])
+
+    def exit_text(self) -> str:
+        when = f" {self.t_exit - self.sup.t0:.1f} s after the start" if self.t_exit is not None else ""
+        return f"{self.name} (pid {self.pid}) {describe_exit(self.returncode)}{when}"
+
+    def stop(self, sigint_timeout: float = 10.0) -> int:
+        """SIGINT to its process group, then SIGTERM, then SIGKILL; returns the exit code."""
+        self.stopping = True
+        for sig, t in ((signal.SIGINT, sigint_timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            if self.p.poll() is not None:
+                break
+            try:
+                os.killpg(self.p.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.p.wait(t)
+            except subprocess.TimeoutExpired:
+                continue
+        rc = self.p.wait()
+        try:  # anything the child left in its group goes with it
+            os.killpg(self.p.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        return rc
+
+
+class Supervisor:
+    def __init__(self, env: dict[str, str] | None = None, cwd: str | None = None, echo: bool = False) -> None:
+        self.env = dict(os.environ if env is None else env, PYTHONUNBUFFERED="1")
+        self.cwd, self.echo = cwd, echo
+        self.children: list[Child] = []
+        self.t0 = time.monotonic()
+        self.interrupted: int | None = None  # the signal number that asked the run to end
+        self._cond = threading.Condition()
+        self._expected: set[str] = set()
+
+    def start(self, name: str, argv: Sequence[str], role: str = "producer") -> Child:
+        c = Child(self, name, argv, role, self.env, self.cwd, self.echo)
+        self.children.append(c)
+        return c
+
+    def expect_exit(self, name: str) -> None:
+        """That child ending is the normal end of the run, not a failure (e.g. a simulator
+        that runs a fixed duration)."""
+        self._expected.add(name)
+
+    def _notify(self) -> None:
+        with self._cond:
+            self._cond.notify_all()
+
+    def install_signals(self) -> None:
+        def on_signal(signum, _frame) -> None:
+            if self.interrupted is None:
+                self.interrupted = signum
+            self._notify()
+            for c in self.children:
+                with c.cond:
+                    c.cond.notify_all()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, on_signal)
+
+    def ended(self) -> Child | None:
+        """The first child (by exit time) that ended without being asked to."""
+        done = [c for c in self.children if c.t_exit is not None and not c.stopping]
+        return min(done, key=lambda c: c.t_exit) if done else None  # type: ignore[arg-type,return-value]
+
+    def wait_event(self, timeout: float) -> Child | None:
+        """Block until a child ends on its own, the supervisor is signalled, or `timeout`
+        (seconds) passes. Returns the child that ended (None otherwise)."""
+        end = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                c = self.ended()
+                if c is not None or self.interrupted is not None:
+                    return c
+                left = end - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cond.wait(min(left, 0.2))
+
+    def unexpected(self, c: Child | None) -> bool:
+        return c is not None and (c.name not in self._expected or c.returncode != 0)
+
+    def stop_all(self) -> dict[str, int]:
+        """Stop every child still running: producers in reverse start order, then recorders.
+        Returns each child's exit code."""
+        order = [c for c in reversed(self.children) if c.role != "recorder"] + \
+                [c for c in self.children if c.role == "recorder"]
+        return {c.name: c.stop() for c in order}
+
+    def pgids(self) -> list[int]:
+        return [c.pid for c in self.children]
