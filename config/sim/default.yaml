@@ -14,8 +14,9 @@ capsule_sim:
     fast_lead_timeout: 1.0                    # fast mode: stop waiting for a commanding client whose command stamps have not advanced for this wall time; [0, 3600] s
     start_paused: false                       # start paused (use /sim/step or /sim/pause false)
     required_subscribers: 0                   # wait until every lossless topic has this many subscribers; [0, 1000]
-    required_topics: ["capsule/state", "capsule/state_batch", "capsule/events"]  # the lossless topics required_subscribers applies to
+    required_topics: ["capsule/state", "capsule/state_batch", "capsule/events"]  # the topics required_subscribers applies to (any of capsule/state, capsule/state_batch, capsule/events, coil/status, clock)
     subscriber_timeout: 0.0                   # give up waiting for subscribers after this wall time; 0: never; [0, 3600] s
+    wait_for_recorder: ""                     # recorder node name (e.g. capsule_recorder): publish nothing until it is matched on every topic the simulator publishes; empty: do not wait
     chunk: 0.01                               # model time integrated per step in real-time mode (one state batch per chunk; commands take effect at chunk boundaries); [0.0001, 1] s
     fast_chunk: 0.05                          # chunk in fast mode (a lossless subscriber costs ~1 ms per message here: 10 ms chunks cap fast mode near 10x); [0.0001, 1] s
     sample_period: 0.0001                     # integrator output sample spacing (>= 10 kHz); [1e-06, 0.0001] s
@@ -23,6 +24,8 @@ capsule_sim:
     clock_rate: 100.0                         # /clock rate in model time; [1, 1e+06] Hz
     status_rate: 50.0                         # /coil/status rate in model time; [1, 10000] Hz
     drain_timeout: 10.0                       # at exit, wall time allowed for lossless subscribers to catch up; [0, 3600] s
+    publish_timeout: 1.0                      # wall time a lossless publish may stay blocked by a subscriber that does not acknowledge (dead or stuck); then the simulator stops waiting for it, and ends the run as failed if the topic is in required_topics; [0.01, 3600] s
+    exclusive: true                           # refuse to run beside a second publisher of capsule/state, capsule/state_batch or capsule/events on the domain (two runs mixing)
     x_c0: 0.0                                 # initial capsule position; [-100, 100] m
     v_c0: 0.0                                 # initial capsule velocity; [-10, 10] m/s
     x_r0: 0.0                                 # initial relative displacement x_m - x_c; [-0.05, 0.05] m
