@@ -7,13 +7,16 @@ commanded excitation from an ExcitationCommand topic, when present.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from .loader import Run, load
+from .msgdefs import msg_text
 from .reader import BagError
 
 STATE_TYPES = ("capsule_msgs/msg/CapsuleStateBatch", "capsule_msgs/msg/CapsuleState")
@@ -21,12 +24,18 @@ STATUS_TYPE = "capsule_msgs/msg/ControllerStatus"
 COMMAND_TYPE = "capsule_msgs/msg/ExcitationCommand"
 
 
+@lru_cache(maxsize=1)
+def _mode_labels() -> dict[int, str]:
+    # the bag imports no model, so its Table 3 labels come from the message's own constants
+    # (MODE_CK1_VCP_CB=9 -> "Ck1-Vcp-Cb"); tests/test_one_definition.py holds the model's to them
+    text = msg_text("capsule_msgs/msg/CapsuleState")
+    return {int(v): "-".join(w.capitalize() for w in name.split("_"))
+            for name, v in re.findall(r"^\s*uint8\s+MODE_(\w+)\s*=\s*(\d+)", text, re.M)}
+
+
 def mode_label(m: int) -> str:
-    """Table 3 label of a mode index 6*sigma + 2*delta + theta."""
-    sigma, rest = divmod(int(m), 6)
-    delta, theta = divmod(rest, 2)
-    return "-".join((("Nck", "Ck1", "Ck2")[sigma] if sigma < 3 else f"?{sigma}",
-                     ("Vc0", "Vcp", "Vcn")[delta], ("Ncb", "Cb")[theta]))
+    """Table 3 label of a mode index (6*sigma + 2*delta + theta), as CapsuleState.msg names it."""
+    return _mode_labels().get(int(m), f"?{int(m)}")
 
 
 def find_topic(run: Run, types) -> str | None:
@@ -45,7 +54,11 @@ class Episode:
     x_end: float | None
 
     @property
-    def crossed(self) -> bool:
+    def left_forward(self) -> bool:
+        """Contact (the recorded H_fold flag) ended with the capsule ahead of where it began.
+        Contact begins at the fold's near end and ends at one of its two ends, so this is the
+        recording's reading of `capsule_model.analysis.crossed` (x_c past the far end), which
+        needs the fold's geometry that a bag does not carry (and the bag imports no model)."""
         return self.end is not None and self.x_end is not None and self.x_end > self.x_begin
 
 
@@ -139,7 +152,7 @@ def format_summary(sm: Summary) -> str:
             if e.end is None:
                 lines.append(f"  from {e.begin:.4f} s: still in contact at the end")
             else:
-                verdict = (f"crossed forward in {e.end - e.begin:.4f} s" if e.crossed
+                verdict = (f"crossed forward in {e.end - e.begin:.4f} s" if e.left_forward
                            else "left backward")
                 lines.append(f"  {e.begin:.4f} .. {e.end:.4f} s: {verdict}")
     else:

@@ -1,0 +1,100 @@
+"""Facts written once: the Python tables the code uses agree with the `.msg` constants that
+the wire carries (read here from the .msg files with a regular expression, not through rclpy),
+and "crossed" is one function with one meaning."""
+from __future__ import annotations
+
+import itertools
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rosproc import REPO_ROOT
+
+MSG = REPO_ROOT / "capsule_msgs" / "msg"
+
+# kernel constant -> HybridEvent.msg constant (the kernel's names are shorter)
+KERNEL_EVENTS = {"EV_K1_BEGIN": "IMPACT_K1_BEGIN", "EV_K1_END": "IMPACT_K1_END",
+                 "EV_K2_BEGIN": "IMPACT_K2_BEGIN", "EV_K2_END": "IMPACT_K2_END", "EV_STICK": "STICK",
+                 "EV_SLIP_FWD": "SLIP_FORWARD", "EV_SLIP_BWD": "SLIP_BACKWARD", "EV_REVERSE": "REVERSE",
+                 "EV_FOLD_BEGIN": "FOLD_CONTACT_BEGIN", "EV_FOLD_END": "FOLD_CONTACT_END",
+                 "EV_FOLD_SEGMENT": "FOLD_SEGMENT"}
+
+
+def msg_constants(path: Path, prefix: str = "") -> dict[str, int]:
+    """`uint8 NAME=value` lines of a .msg file (prefix stripped), in file order."""
+    out = {}
+    for name, value in re.findall(r"^\s*u?int\d+\s+([A-Z][A-Z0-9_]*)\s*=\s*(\d+)", path.read_text(), re.M):
+        if name.startswith(prefix):
+            out[name[len(prefix):]] = int(value)
+    return out
+
+
+def test_msg_constant_parser_reads_the_files():
+    modes = msg_constants(MSG / "CapsuleState.msg", "MODE_")
+    events = msg_constants(MSG / "HybridEvent.msg")
+    assert len(modes) == 18 and modes["CK1_VCP_CB"] == 9          # Table 3: 3 x 3 x 2 modes
+    assert len(events) == 11 and events["FOLD_SEGMENT"] == 10
+
+
+def test_model_mode_names_are_the_capsule_state_constants():
+    from capsule_model import MODE_NAMES
+    modes = msg_constants(MSG / "CapsuleState.msg", "MODE_")
+    assert {name.replace("-", "_").upper(): i for i, name in enumerate(MODE_NAMES)} == modes
+
+
+def test_kernel_mode_index_and_decode_agree_with_the_msg_names():
+    """mode_index(h1, h2, slide, contact) lands on the constant whose name says the same."""
+    from capsule_model import _kernel as K
+    from capsule_model.dynamics import decode_mode
+    modes = msg_constants(MSG / "CapsuleState.msg", "MODE_")
+    for h1, h2, slide, contact in itertools.product((0, 1), (0, 1), (0, 1, -1), (0, 1)):
+        if h1 and h2:
+            continue                      # both springs at once cannot happen (g_1, g_2 > 0)
+        name = "_".join(("CK1" if h1 else "CK2" if h2 else "NCK", {0: "VC0", 1: "VCP", -1: "VCN"}[slide],
+                         "CB" if contact else "NCB"))
+        m = int(K.mode_index(h1, h2, slide, contact))
+        assert m == modes[name], name
+        assert decode_mode(m) == (h1, h2, slide, contact), name
+
+
+def test_event_codes_are_the_hybrid_event_constants():
+    from capsule_model import EVENT_NAMES
+    from capsule_model import _kernel as K
+    events = msg_constants(MSG / "HybridEvent.msg")
+    assert {getattr(K, k): events[v] for k, v in KERNEL_EVENTS.items()} == {events[v]: events[v]
+                                                                            for v in KERNEL_EVENTS.values()}
+    assert sorted(KERNEL_EVENTS.values()) == sorted(events)
+    assert {n.upper(): i for i, n in enumerate(EVENT_NAMES)} == events
+
+
+def test_bag_mode_labels_are_the_model_mode_names():
+    from capsule_bag.analyze import mode_label
+    from capsule_model import MODE_NAMES
+    assert [mode_label(i) for i in range(len(MODE_NAMES))] == list(MODE_NAMES)
+    assert mode_label(18) == "?18"
+
+
+def test_controller_phases_and_driver_states_are_the_status_constants():
+    from capsule_coil.contract import DriverState
+    from capsule_control.logic import Phase
+    assert {p.name: p.value for p in Phase} == msg_constants(MSG / "ControllerStatus.msg", "PHASE_")
+    assert {s.name: s.value for s in DriverState} == msg_constants(MSG / "CoilDriverStatus.msg", "STATE_")
+
+
+@pytest.mark.parametrize("x_c, expect", [
+    ([0.0, 1.0, 2.0, 3.0], 2.0),            # first sample strictly beyond the far end (1.5)
+    ([0.0, 1.5, 1.5, 1.6], 3.0),            # at the far end is not past it
+    ([0.0, 1.0, 1.4, 1.0], None),           # never past
+])
+def test_crossed_is_the_first_sample_past_the_far_end(x_c, expect):
+    from capsule_model.analysis import crossed
+    assert crossed(np.arange(4.0), np.array(x_c), 1.5) == expect
+
+
+def test_crossed_has_one_definition():
+    """grep: one `def crossed` in the packages; the rest call it."""
+    hits = [str(p.relative_to(REPO_ROOT)) for p in REPO_ROOT.glob("capsule_*/capsule_*/**/*.py")
+            if re.search(r"^\s*def crossed\b", p.read_text(), re.M)]
+    assert hits == ["capsule_model/capsule_model/analysis.py"]
