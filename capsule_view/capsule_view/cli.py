@@ -13,6 +13,7 @@ import argparse
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 PREFIX = "view"
@@ -152,8 +153,13 @@ def live_main(a) -> int:
 
         def spin() -> None:
             try:
+                last = 0.0
                 while not stop.is_set():
-                    ex.spin_once(timeout_sec=0.1)
+                    ex.spin_once(timeout_sec=0.05)
+                    now = time.monotonic()
+                    if now - last >= 0.2:
+                        bridge.subscribe_published()
+                        last = now
             except (ExternalShutdownException, rclpy.executors.ShutdownException):
                 pass
         th = threading.Thread(target=spin, name="view-spin", daemon=True)

@@ -328,17 +328,26 @@ class LiveBridge:
         from capsule_msgs.msg import (CapsuleState, CapsuleStateBatch, ControllerStatus)
         self._types = {"/capsule/state_batch": CapsuleStateBatch, "/capsule/state": CapsuleState,
                        "/controller/status": ControllerStatus}
-        import importlib
-        self.subs = []
-        for topic, tname in LIVE_TOPICS.items():
-            pkg, _, typ = tname.split("/")
-            cls = getattr(importlib.import_module(f"{pkg}.msg"), typ)
-            self.subs.append(self.node.create_subscription(
-                cls, topic, lambda data, topic=topic: self._on_raw(topic, data), qos, raw=True))
+        self._qos = qos
+        self.subs: dict[str, object] = {}
+        # Subscribe to a topic only once its publisher exists: a bring-up starts the recorder
+        # before the simulator, so the view is never the subscriber a producer's
+        # `required_subscribers` wait counts before the recorder.
+        # (called from the spin loop, between spin_once calls: see cli.live_main)
         self.batches = 0
         self._rclpy = rclpy
 
     # --- callbacks (executor thread)
+    def subscribe_published(self) -> None:
+        import importlib
+        for topic, tname in LIVE_TOPICS.items():
+            if topic in self.subs or self.node.count_publishers(topic) == 0:
+                continue
+            pkg, _, typ = tname.split("/")
+            cls = getattr(importlib.import_module(f"{pkg}.msg"), typ)
+            self.subs[topic] = self.node.create_subscription(
+                cls, topic, lambda data, topic=topic: self._on_raw(topic, data), self._qos, raw=True)
+
     def _on_raw(self, topic: str, data: bytes) -> None:
         from rclpy.serialization import deserialize_message
         try:
