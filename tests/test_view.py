@@ -272,22 +272,34 @@ def live_run(tmp_path_factory):
     procs = ProcessTracker()
     http = None
     try:
-        demo = procs.start([CAPSULE, "demo", "--fold", "case3", "--duration", "4", "--json",
-                            "-o", str(bag), "--view", "--view-port", str(port)], name="demo")
-        m = demo.wait_for_line(r"view: READY (ws://127\.0\.0\.1:\d+)", timeout=120)
-        url = m.group(1)
+        import subprocess
+        demo_help = subprocess.run([CAPSULE, "demo", "--help"], capture_output=True, text=True,
+                                   timeout=120).stdout
+        argv = [CAPSULE, "demo", "--fold", "case3", "--duration", "4", "--json", "-o", str(bag)]
+        view = None
+        if "--view" in demo_help:
+            demo = procs.start(argv + ["--view", "--view-port", str(port)], name="demo")
+            url = demo.wait_for_line(r"view: READY (ws://127\.0\.0\.1:\d+)", timeout=120).group(1)
+        else:   # a demo without the --view hook: the view beside it, on the demo's domain
+            view = procs.start([CAPSULE, "view", "--live", "--port", "0", "--fold", "case3"], name="view")
+            url = view.wait_for_line(r"view: READY (ws://127\.0\.0\.1:\d+)", timeout=120).group(1)
+            if "--domain-id" in demo_help:
+                argv += ["--domain-id", os.environ["ROS_DOMAIN_ID"]]
+            demo = procs.start(argv, name="demo")
         browser = None
         if CHROMIUM:
             _Reports.reports = []
             http = ThreadingHTTPServer(("127.0.0.1", 0), _Reports)
             threading.Thread(target=http.serve_forever, daemon=True).start()
-            page = f"http://127.0.0.1:{http.server_address[1]}/?ws={url}&ms=2500"
+            page = f"http://127.0.0.1:{http.server_address[1]}/?ws={url}&ms=2000"
             browser = procs.start([CHROMIUM, "--headless=new", "--no-sandbox", "--disable-gpu",
                                    "--no-first-run", "--disable-dev-shm-usage",
                                    f"--user-data-dir={bag.parent / 'chromium'}", page], name="chromium")
         got = collect(url, topics=["/view/scene", "/view/state", "/view/intestine", "/controller/status"],
-                      until=lambda o: False, timeout=60)      # until the demo stops its view
+                      until=lambda o: not demo.alive, timeout=90)   # until the demo has ended
         rc = demo.wait(timeout=120)
+        if view is not None:
+            assert view.stop() == 0
         if browser is not None:
             deadline = time.monotonic() + 20
             while not _Reports.reports and time.monotonic() < deadline and browser.alive:
