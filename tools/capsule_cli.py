@@ -26,6 +26,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "analyze": ("capsule_bag.cli", "summary of a recorded run (V_avg, crossing, modes) + PNGs"),
     "bag": ("capsule_bag.cli", "bag maintenance: `bag recover FILE` rewrites a damaged bag"),
     "view": ("capsule_view.cli", "the run in Foxglove: `view --live` bridges the running suite, `view BAG` replays (WebSocket, port 8765)"),
+    "view": ("capsule_view.cli", "the run in Foxglove: `view --live` bridges the running suite, `view BAG` replays (WebSocket, port 8765)"),
     "topic": ("capsule_inspect.cli", "ros2 topic without ros2cli: list, info, hz, bw, echo, pub"),
     "node": ("capsule_inspect.cli", "ros2 node: list, info"),
     "param": ("capsule_inspect.cli", "ros2 param: list, get, set, dump, describe (through the node's parameter services)"),
