@@ -81,6 +81,8 @@ def demo_main(argv: list[str]) -> int:
     g.add_argument("--fold", default="case3", help="fold preset (case2..case5, paper-fig2, preset@x_b)")
     g.add_argument("--fold-train", metavar="FILE", help="fold YAML file (`folds: [...]`), e.g. config/sim/fold_train.yaml")
     ap.add_argument("--fast", action="store_true", help="simulator fast mode (model time as fast as possible)")
+    ap.add_argument("--external-coil", metavar="DRIVER", help="run the coil driver DRIVER as its own lifecycle "
+                    "node (./capsule coil) and the simulator with coil.driver external (it integrates /coil/applied)")
     ap.add_argument("--json", action="store_true", help="last line: the outcome as one JSON object")
     ap.add_argument("--duration", type=float, help="model time budget [s] (default 2.5 + 10 per fold)")
     ap.add_argument("-o", "--output", help="bag directory (default bags/demo-<time>)")
@@ -201,7 +203,7 @@ def demo_main(argv: list[str]) -> int:
         info = bag_info(bag)
         res["messages_recorded"] = sum(s["count"] for s in info.seq.values()) if info.seq else 0
         res["sequence_gaps"] = {t: len(g) for t, g in info.gaps.items()}
-        res["lossless"], res["lossless_problems"] = info.lossless(REQUIRED_TOPICS)
+        res["lossless"], res["lossless_problems"] = info.lossless(REQUIRED_TOPICS + ["/coil/applied"])
         res["late_start"] = sorted(info.late_starts)     # topics the recorder joined late
         res["sequence_checked"] = sorted(info.seq)
         checked = ", ".join(f"{t} {s['count']} msgs" + (f" / {s['samples']} samples" if s["samples"] else "")
@@ -247,6 +249,15 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
         sim_argv += ["--fast", "-p", "fast_max_lead:=0.01"]
     for k, v in a.sim_params.items():
         sim_argv += ["-p", f"{k}:={v}"]
+    if a.external_coil:   # the driver node first: the simulator waits for it before integrating
+        coil = sup.start("coil", [py, CLI, "coil", "--driver", a.external_coil, "--use-sim-time", "--activate",
+                                  "--wait-for-recorder"])
+        if coil.wait_for("ready:", 60) is None:
+            if sup.interrupted is not None:
+                return None
+            return died(coil) if coil.t_exit is not None else "coil driver node did not print 'ready:' in 60 s"
+        say(f"demo: coil driver node {a.external_coil} up (lifecycle active, ticking on /clock)")
+        sim_argv += ["-p", "coil.driver:=external"]
     sim = sup.start("sim", sim_argv)
     sup.expect_exit("sim")
     ctl = sup.start("control", [py, CLI, "control", *ctl_args, "--wait-for-recorder"])

@@ -270,6 +270,11 @@ def main(argv: list[str] | None = None) -> int:
     activate = "--activate" in args
     if activate:
         args.remove("--activate")
+    recorder = None
+    if "--wait-for-recorder" in args:   # NODE: the recorder hears every message from the first
+        i = args.index("--wait-for-recorder")
+        recorder = args[i + 1]
+        del args[i:i + 2]
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # rcl refuses an unreadable params file here
@@ -289,6 +294,13 @@ def main(argv: list[str] | None = None) -> int:
 
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
+        if recorder:
+            from capsule_bag.bringup import wait_for_recorder   # only for a recorded run
+            short = wait_for_recorder(node, [node.status_pub, node.applied_pub], recorder, timeout=60.0)
+            if short:
+                print(f"coil driver node: gave up after 60 s waiting for the recorder {recorder} on "
+                      f"{', '.join(short)}", file=sys.stderr, flush=True)
+                return 1
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         if activate:   # like the simulator's coil.auto_activate

@@ -20,6 +20,8 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--use-sim-time", action="store_true", help="tick on /clock (model time) instead of "
                     "the monotonic clock")
     ap.add_argument("--activate", action="store_true", help="configure and activate at start")
+    ap.add_argument("--wait-for-recorder", nargs="?", const="capsule_recorder", default=None, metavar="NODE",
+                    help="publish nothing until the recorder NODE is matched on /coil/status and /coil/applied")
     a = ap.parse_args(argv[1:])
     ros = ["--ros-args", "-p", f"driver:={a.driver}"]
     for f in a.params:
@@ -32,4 +34,5 @@ def main(argv: list[str]) -> int:
             return 2
         ros += ["-p", p]
     from .node import main as node_main  # ROS imports only when running
-    return node_main(["coil_node", "--namespace", a.namespace, *(["--activate"] if a.activate else []), *ros])
+    return node_main(["coil_node", "--namespace", a.namespace, *(["--activate"] if a.activate else []),
+                      *(["--wait-for-recorder", a.wait_for_recorder] if a.wait_for_recorder else []), *ros])

@@ -21,6 +21,9 @@ from capsule_model.params import CAPSULE_RANGES
 from capsule_model.presets import FOLD_NAMES, fold_from_spec, repo_root
 
 
+EXTERNAL = "external"   # coil.driver: the driver runs as its own node (capsule_coil.node)
+
+
 class ConfigError(ValueError):
     """A setting is invalid: names the parameter, the value and what is allowed."""
 
@@ -90,7 +93,8 @@ RUN: dict[str, Spec] = {
                                  "!= 1 refits the Table-2 presets from the fold geometry (~5-10 s per fold)",
                                  lo_open=True),
     "folds": Spec([""], meaning="more folds of a train: entries like 'case3@0.05' or 'x_b=0.05,h=1.6e-3,w=1.665e-3,E=25e3'"),
-    "coil.driver": Spec("sim", meaning=f"coil driver implementation: {', '.join(drivers())}"),
+    "coil.driver": Spec("sim", meaning=f"coil driver implementation: {', '.join(drivers())}, or external "
+                        "(integrate /coil/applied of a driver node in another process)"),
     "coil.auto_activate": Spec(True, meaning="configure and activate the coil driver at start"),
 }
 CAPSULE: dict[str, Spec] = {
@@ -124,8 +128,15 @@ class SimConfig:
         """The chunk in use: fast_chunk in fast mode, chunk otherwise."""
         return self.values["fast_chunk"] if self.values["fast"] else self.values["chunk"]
 
+    @property
+    def external(self) -> bool:
+        """coil.driver external: the excitation is what a driver node publishes on /coil/applied."""
+        return self.driver_name == EXTERNAL
+
     def make_driver(self) -> CoilDriverBase:
-        return make_driver(self.driver_name, self.limits, self.driver_settings)
+        """The in-process driver (external: an ideal one that is never commanded, so its output is
+        zero; the node integrates the external pieces instead)."""
+        return make_driver("sim" if self.external else self.driver_name, self.limits, self.driver_settings)
 
 
 def check_value(name: str, value: Any) -> Any:
@@ -257,13 +268,14 @@ def build_config(overrides: Mapping[str, Any] | None = None) -> SimConfig:
         name = exc.name if exc.name in PARAMETERS or exc.name.startswith("fold") else f"capsule.{exc.name}"
         raise ConfigError(name, exc.value, exc.allowed) from None
     driver_name = values["coil.driver"]
-    if driver_name not in drivers():
-        raise ConfigError("coil.driver", driver_name, f"one of {', '.join(drivers())}")
+    if driver_name not in drivers() and driver_name != EXTERNAL:
+        raise ConfigError("coil.driver", driver_name, f"one of {', '.join(drivers())}, {EXTERNAL}")
     try:
         limits = CoilLimits(**{k: values[f"coil.{k}"] for k in LIMIT_PARAMETERS})
-        own = getattr(drivers()[driver_name], "PARAMETERS", {})
+        own = getattr(drivers()[driver_name], "PARAMETERS", {}) if driver_name != EXTERNAL else {}
         settings = {k: values[f"coil.{k}"] for k in own}
-        make_driver(driver_name, limits, settings)  # refuse now rather than at start
+        if driver_name != EXTERNAL:
+            make_driver(driver_name, limits, settings)  # refuse now rather than at start
     except ParameterRangeError as exc:
         raise ConfigError(exc.name, exc.value, exc.allowed) from None
     dt = values["sample_period"]

@@ -37,7 +37,11 @@ from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool
 
+from capsule_coil.contract import Piece, piece_from
+from capsule_coil.node import msg_pieces, pieces_msg
 from capsule_coil.ros import CoilEndpoint, stamp
+from capsule_coil.ros import CONTROL_QOS
+from capsule_msgs.msg import CoilApplied, ExcitationCommand
 from .sim_config import PARAMETERS, ConfigError, SimConfig, build_config, check_value, describe
 from .sim_runner import Chunk, SimRunner
 
@@ -168,6 +172,25 @@ def declare_parameters(node: Node) -> SimConfig:
     return config
 
 
+class _NoEndpoint:
+    """coil.driver external: the driver node serves /coil/*; the simulator serves nothing of it."""
+
+    client_time = client_wall = -math.inf
+    on_request: Callable[[], None] = staticmethod(lambda: None)
+
+    def apply_pending(self, driver) -> bool:
+        return False
+
+    def pending(self) -> bool:
+        return False
+
+    def cancel_pending(self, why: str, driver) -> None:
+        pass
+
+    def publish_status(self, driver, t: float) -> None:
+        pass
+
+
 class SimNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
@@ -181,7 +204,18 @@ class SimNode(Node):
         self.events_pub = self.create_publisher(HybridEventArray, "capsule/events", LOSSLESS_QOS)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
         self.writer = StateWriter()
-        self.coil = CoilEndpoint(self)
+        self.external = c.external
+        self._pieces: list[Piece] = []   # external: received from /coil/applied, not yet integrated
+        self._starved = False            # external: integrating with zero force (no pieces in time)
+        self.applied_seq = 0
+        if self.external:
+            self.coil = _NoEndpoint()
+            self.create_subscription(CoilApplied, "/coil/applied", self._on_applied, LOSSLESS_QOS)
+            # only to see how far a commanding client has got (fast_max_lead), as CoilEndpoint does
+            self.create_subscription(ExcitationCommand, "/coil/command", self._on_command_seen, CONTROL_QOS)
+        else:
+            self.coil = CoilEndpoint(self)
+            self.applied_pub = self.create_publisher(CoilApplied, "/coil/applied", LOSSLESS_QOS)
         self.create_service(SetBool, "sim/pause", self._on_pause)
         self.create_service(StepSimulation, "sim/step", self._on_step)
         self.create_service(ResetSimulation, "sim/reset", self._on_reset)
@@ -194,7 +228,8 @@ class SimNode(Node):
         self._wake = threading.Condition()
         self._requests: list[_Request] = []
         self.coil.on_request = self._notify
-        self.counts = {"state": 0, "batch": 0, "events": 0, "clock": 0, "late": 0, "blocked": 0, "dropped": 0}
+        self.counts = {"state": 0, "batch": 0, "events": 0, "clock": 0, "late": 0, "blocked": 0, "dropped": 0,
+                       "zero_force": 0}
         self.timing = {k: 0.0 for k in ("integrate", "build_batch", "publish_batch", "wait_client")}
         self.t_start = time.perf_counter()
         # real-time mode: histogram of publish time - deadline, 10 us bins up to 100 ms
@@ -269,8 +304,10 @@ class SimNode(Node):
         try:
             if not self._wait_for_subscribers():
                 return
+            if self.external and not self._wait_for_driver():
+                return
             mode = "fast" if self.fast else f"real-time x{self.rtf:g}"
-            log(f"running ({mode}, {len(self.config.folds)} fold(s), coil driver {self.runner.driver.name}, "
+            log(f"running ({mode}, {len(self.config.folds)} fold(s), coil driver {'external (/coil/applied)' if self.external else self.runner.driver.name}, "
                 f"state {self.config['state_rate']:g} Hz, batch every {self.config.chunk * 1e3:g} ms)")
             self._loop()
         except Exception as exc:  # the node must not hang with a dead simulation thread
@@ -280,11 +317,30 @@ class SimNode(Node):
         finally:
             self._finish()
 
+    def _wait_for_driver(self) -> bool:
+        """coil.driver external: until a driver node publishes /coil/applied and hears /clock (else
+        the first chunks would be zero force for nothing); bounded by subscriber_timeout."""
+        timeout = self.config["subscriber_timeout"]
+        log("coil external: waiting for a driver node on /coil/applied and /clock")
+        start = time.monotonic()
+        while not self.stop_requested.is_set():
+            if self.count_publishers("/coil/applied") and self.clock_pub.get_subscription_count():
+                time.sleep(0.2)   # let the driver's side of discovery match us too
+                return True
+            if timeout and time.monotonic() - start > timeout:
+                log(f"gave up after {timeout:g} s waiting for a coil driver node")
+                self.exit_code = 3
+                return False
+            time.sleep(0.01)
+        return False
+
     def _wait_for_subscribers(self) -> bool:
         rec = self.config["wait_for_recorder"]
         if rec:
             from capsule_bag.bringup import wait_for_recorder
-            pubs = [self.state_pub, self.batch_pub, self.events_pub, self.coil.status_pub, self.clock_pub]
+            pubs = [self.state_pub, self.batch_pub, self.events_pub, self.clock_pub,
+                # coil.driver external: /coil/status and /coil/applied are the driver node's
+                *([] if self.external else [self.coil.status_pub, self.applied_pub])]
             log(f"waiting for the recorder {rec} on every published topic")
             timeout = self.config["subscriber_timeout"] or 1e9
             short = wait_for_recorder(self, pubs, rec, timeout=timeout, stop=self.stop_requested)
@@ -298,9 +354,9 @@ class SimNode(Node):
         if n <= 0:
             return True
         by_topic = {"capsule/state": self.state_pub, "capsule/state_batch": self.batch_pub,
-                    "capsule/events": self.events_pub, "coil/status": self.coil.status_pub,
+                    "capsule/events": self.events_pub, "coil/status": getattr(self.coil, "status_pub", None),
                     "clock": self.clock_pub}
-        pubs = [by_topic[t.lstrip("/")] for t in self.config["required_topics"]]
+        pubs = [p for p in (by_topic[t.lstrip("/")] for t in self.config["required_topics"]) if p is not None]
         timeout = self.config["subscriber_timeout"]
         log(f"waiting for {n} subscriber(s) on " + ", ".join(p.topic_name for p in pubs))
         start = time.monotonic()
@@ -371,6 +427,65 @@ class SimNode(Node):
                 self._wake.wait(0.01)
         self.timing["wait_client"] += time.perf_counter() - t0
 
+    # --- coil.driver external ------------------------------------------------------------------
+    def _on_command_seen(self, msg: ExcitationCommand) -> None:
+        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        with self._wake:
+            if t > self.coil.client_time:
+                self.coil.client_time, self.coil.client_wall = t, time.monotonic()
+
+    def _on_applied(self, msg: CoilApplied) -> None:
+        with self._wake:
+            self._pieces.extend(msg_pieces(msg))
+            self._wake.notify_all()
+
+    def _external_pieces(self, t1: float) -> list[Piece]:
+        """The driver node's pieces from now to t1. Its clock is our /clock, so /clock = t1 goes
+        out first and the driver answers with what it applied up to t1. Late pieces are waited
+        for (nothing is invented) up to the driver's watchdog horizon of wall time; then the
+        chunk is integrated with zero force, said once in the log and counted. Pieces for
+        times already integrated are dropped; a gap before the driver's first piece is zero force."""
+        t = self.runner.t
+        ns = int(round(t1 * 1e9))
+        clk = Clock()
+        clk.clock.sec, clk.clock.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        self.clock_pub.publish(clk)
+        self.counts["clock"] += 1
+        horizon = self.config["coil.watchdog_timeout"] or 0.5
+        deadline = time.monotonic() + horizon
+        eps = 1e-9 * self.config.chunk
+        out: list[Piece] = []
+        f = self.runner.driver.limits.frequency_min
+        with self._wake:
+            while True:
+                while self._pieces and t < t1 - eps:
+                    p = self._pieces.pop(0)
+                    if p.t1 <= t + eps:
+                        continue
+                    if p.t0 > t + eps:   # the driver's time starts later: no force before it
+                        out.append(Piece(t, p.t0, 0.0, p.frequency0, 0.0, p.frequency0, self.runner.state.phase))
+                    elif p.t0 < t - eps:
+                        p = piece_from(p, t)
+                    out.append(p)
+                    t = p.t1
+                if t >= t1 - eps or self.stop_requested.is_set():
+                    break
+                if time.monotonic() > deadline:
+                    if not out:
+                        out.append(Piece(t, t1, 0.0, f, 0.0, f, self.runner.state.phase))
+                    break
+                self._wake.wait(0.005)
+        if out and all(p.amplitude0 == p.amplitude1 == 0.0 for p in out) and t < t1 - eps:
+            self.counts["zero_force"] += 1
+            if not self._starved:
+                log(f"coil external: no /coil/applied up to t = {t1:.6f} s within {horizon:g} s (the driver's "
+                    "watchdog horizon): integrating with zero force until pieces come back")
+            self._starved = True
+        elif self._starved and t >= t1 - eps:
+            log(f"coil external: pieces from the driver again at t = {t1:.6f} s")
+            self._starved = False
+        return out
+
     def _compute(self, limit: float = 0.0, wait: bool = True) -> Chunk:
         if wait:
             self._wait_for_clients()
@@ -379,7 +494,11 @@ class SimNode(Node):
         if duration and (not limit or duration < limit):
             limit = duration
         t0 = time.perf_counter()
-        chunk = self.runner.step(self.runner.next_boundary(limit))
+        if self.external:
+            t1 = self.runner.next_boundary(limit)
+            chunk = self.runner.step(t1, self._external_pieces(t1) if t1 > self.runner.t else [])
+        else:
+            chunk = self.runner.step(self.runner.next_boundary(limit))
         self.timing["integrate"] += time.perf_counter() - t0
         return chunk
 
@@ -430,6 +549,10 @@ class SimNode(Node):
             self._publish_status()
 
     def _reset(self, r: _Request) -> None:
+        if self.external:
+            r.finish(False, "coil.driver external: the driver node's clock cannot go back to 0; "
+                            "restart the driver node and the simulator instead", self.runner.t)
+            return
         self._ahead = None  # integrated but never published: dropping it leaves no trace
         a = r.args
         model = None
@@ -469,7 +592,8 @@ class SimNode(Node):
         se, ce = c.state_every, c.clock_every
         want_state = se and self.state_pub.get_subscription_count() > 0
         idx_state = np.nonzero(seq % se == 0)[0] if want_state else np.empty(0, dtype=np.int64)
-        idx_clock = np.nonzero(seq % ce == 0)[0]
+        # external coil: /clock goes out at each chunk's end before the chunk (_external_pieces)
+        idx_clock = np.nonzero(seq % ce == 0)[0] if not self.external else np.empty(0, dtype=np.int64)
         idx = np.union1d(idx_state, idx_clock).tolist()
         is_state = np.isin(idx, idx_state).tolist()
         is_clock = np.isin(idx, idx_clock).tolist()
@@ -508,6 +632,10 @@ class SimNode(Node):
         if self.events_pub.get_subscription_count():
             self._publish(self.events_pub, events_msg(chunk))
             self.counts["events"] += len(seg.events)
+        if not self.external and chunk.pieces:   # what the in-process driver applied, as a driver node says it
+            self._publish(self.applied_pub, pieces_msg(chunk.pieces, self.applied_seq, self.runner.driver.name,
+                                                       self.runner.driver.state))
+            self.applied_seq += 1
         if chunk.t1 >= self._next_status:
             self.coil.publish_status(self.runner.driver, chunk.t1)
             self._next_status = chunk.t1 + 1.0 / c["status_rate"] - 1e-12
@@ -584,7 +712,8 @@ class SimNode(Node):
         log(f"stopped at t = {self.runner.t:.6f} s model time: {c['state']} state, {c['batch']} batches, "
             f"{c['events']} events, {c['clock']} clock; real-time schedule restarted {c['late']} time(s); "
             f"publish blocked {c['blocked']} time(s), longest stall {self.max_stall:.3f} s, dropped {c['dropped']} "
-            f"(only on a forced stop or a subscriber given up)")
+            f"(only on a forced stop or a subscriber given up)"
+            + (f"; coil external: {c['zero_force']} chunk(s) at zero force (no pieces in time)" if self.external else ""))
         n = int(self.lateness.sum())
         if n:
             cum = np.cumsum(self.lateness)
