@@ -4,7 +4,8 @@ SHELL := /bin/bash
 .DEFAULT_GOAL := help
 
 # Per-test timeout in seconds (pytest-timeout); a test may ask for more with
-# @pytest.mark.timeout(N). PYTEST_ARGS passes anything else, e.g. PYTEST_ARGS='-k msgs -x'.
+# @pytest.mark.timeout(N). PYTEST_ARGS passes anything else, e.g. PYTEST_ARGS='-k msgs -x';
+# naming test files there (PYTEST_ARGS='tests/test_x.py -x') runs only those.
 PYTEST_TIMEOUT ?= 300
 PYTEST_ARGS ?=
 
@@ -22,7 +23,7 @@ setup:
 
 test: setup
 	@source tools/env.sh && cd "$$CAPSULE_ROOT" && \
-	  python -m pytest tests -o timeout=$(PYTEST_TIMEOUT) $(PYTEST_ARGS)
+	  python -m pytest $(if $(filter tests/%,$(PYTEST_ARGS)),,tests) -o timeout=$(PYTEST_TIMEOUT) $(PYTEST_ARGS)
 
 demo: setup
 	@./capsule demo
