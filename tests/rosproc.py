@@ -363,3 +363,11 @@ def call(node, srv_type, name, request, timeout=30.0):
         time.sleep(0.01)
     assert fut.done(), f"{name}: no response"
     return fut.result()
+
+
+def wait_until(pred, timeout: float = 30.0, what: str = "condition") -> None:
+    """Poll pred() every 10 ms until it is true; fail naming `what` after `timeout` s."""
+    end = time.monotonic() + timeout
+    while not pred():
+        assert time.monotonic() < end, f"timed out waiting for {what}"
+        time.sleep(0.01)

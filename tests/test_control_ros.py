@@ -16,11 +16,10 @@ import time
 
 import pytest
 
-from rosproc import REPO_ROOT, call, ros_client  # noqa: F401  (fixture)
+from rosproc import REPO_ROOT, call, ros_client, wait_until  # noqa: F401  (fixture)
 
 
 BUDGET = 12.0  # [s] model time for one fold (the controller gives up after 11 s engaged)
-PHASE_STALE = 6
 
 
 def demo(ros_procs, tmp_path, *args: str, timeout: float = 150) -> dict:
@@ -114,13 +113,6 @@ def test_demo_without_a_fold_is_refused(ros_procs, tmp_path, fold):
 # --- state-stream stop on the live system ---------------------------------------------------
 
 
-def wait_until(pred, timeout=30.0, what="condition"):
-    end = time.monotonic() + timeout
-    while not pred():
-        assert time.monotonic() < end, f"timed out waiting for {what}"
-        time.sleep(0.01)
-
-
 @pytest.mark.timeout(90)
 def test_state_stream_stop_stops_commanding_and_the_watchdog_zeroes_the_coil(ros_procs, ros_client):
     from capsule_msgs.msg import CoilDriverStatus, ControllerStatus, ExcitationCommand
@@ -151,7 +143,7 @@ def test_state_stream_stop_stops_commanding_and_the_watchdog_zeroes_the_coil(ros
         assert coil and coil[-1].state == CoilDriverStatus.STATE_ACTIVE
     r = call(ros_client, SetBool, "sim/pause", SetBool.Request(data=True))
     assert r.success, r.message
-    wait_until(lambda: status and status[-1].phase == PHASE_STALE, 5, "stale status")
+    wait_until(lambda: status and status[-1].phase == ControllerStatus.PHASE_STALE, 5, "stale status")
     with lock:
         msg = status[-1].message
     assert "no /capsule/state" in msg and "stopped commanding" in msg, msg
@@ -161,7 +153,7 @@ def test_state_stream_stop_stops_commanding_and_the_watchdog_zeroes_the_coil(ros
     time.sleep(1.5)
     with lock:
         assert len(cmds) == n, f"{len(cmds) - n} commands while the state stream was stopped"
-        assert status[-1].phase == PHASE_STALE
+        assert status[-1].phase == ControllerStatus.PHASE_STALE
     # model time advances (paused simulator stepped) with no command arriving: the driver's
     # watchdog (0.5 s) faults and the coil goes to zero
     r = call(ros_client, StepSimulation, "sim/step", StepSimulation.Request(duration=0.8))

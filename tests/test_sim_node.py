@@ -6,7 +6,6 @@ from __future__ import annotations
 import copy
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,7 @@ import pytest
 from capsule_coil.contract import DriverState
 from capsule_sim.sim_config import build_config
 from capsule_sim.sim_runner import SimRunner
-from rosproc import call, ros_client  # noqa: F401  (fixture)
+from rosproc import call, ros_client, wait_until  # noqa: F401  (fixture)
 
 PROBE = str(Path(__file__).with_name("sim_probe.py"))
 SIM = ["-m", "capsule_sim.sim_node", "--ros-args"]
@@ -302,19 +301,7 @@ def test_repo_param_files_are_accepted(name):
         assert len(cfg.folds) == 2
 
 
-if __name__ == "__main__":
-    sys.exit(pytest.main([__file__, "-v"]))
-
-
 # --- services: step, pause/resume, reset (a client in this process, the simulator in its own) --
-
-
-def wait_until(pred, timeout=30.0):
-    import time
-    end = time.monotonic() + timeout
-    while not pred():
-        assert time.monotonic() < end, "timed out"
-        time.sleep(0.01)
 
 
 def test_step_pause_resume_and_reset_services(ros_procs, ros_client):

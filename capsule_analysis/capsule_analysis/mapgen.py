@@ -31,7 +31,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from capsule_control.crossing_map import CrossingEntry, CrossingMap, FlatPoint
+from capsule_control.crossing_map import MAP_INPUTS, CrossingEntry, CrossingMap, FlatPoint, inputs_hash
 from capsule_control.params import repo_root
 
 CASES = ("case2", "case3", "case4", "case5", "train")
@@ -224,9 +224,13 @@ def main(argv: list[str]) -> int:
                           "kick_phases": list(KICK_PHASES), "late_commands": LATE,
                           "duration": EVAL_DURATION},
         "units": "SI (N, Hz, m/s, s)",
+        # what the map was computed from: the controller and `./capsule control --check` compare
+        # this with the same hash of today's files and say "stale" when they differ
+        "inputs_sha256": inputs_hash(repo_root()),
+        "inputs": list(MAP_INPUTS),
     }
     cmap.save(args.output, header="Crossing map of the fold-crossing controller (capsule_control).\n"
-              "Regenerate: ./capsule crossing-map   (see capsule_control/mapgen.py)")
+              "Regenerate: ./capsule crossing-map   (see capsule_analysis/mapgen.py)")
     best = cmap.crossing[:5]
     for e in best:
         print(f"A = {e.amplitude:.3f} N  f = {e.frequency:4.1f} Hz  kick phase {e.start_phase:.2f} rad  "

@@ -13,11 +13,64 @@ A map file (YAML, written by `./capsule crossing-map`, see mapgen.py) holds
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
+
+# What a map is computed from, as repo-relative paths (directories: every *.py in them): the
+# model, the coil driver and the simulator's loop that the closed loop steps, the controller's
+# logic and parameter table, the map generator and its grids, the fold presets and the train.
+# A change to any of these bytes (a comment too: the hash cannot tell) makes a map stale.
+MAP_INPUTS = (
+    "capsule_model/capsule_model",
+    "capsule_coil/capsule_coil/contract.py",
+    "capsule_coil/capsule_coil/drivers/sim.py",
+    "capsule_sim/capsule_sim/sim_runner.py",
+    "capsule_sim/capsule_sim/sim_config.py",
+    "capsule_control/capsule_control/logic.py",
+    "capsule_control/capsule_control/params.py",
+    "capsule_control/capsule_control/crossing_map.py",
+    "capsule_analysis/capsule_analysis/closed_loop.py",
+    "capsule_analysis/capsule_analysis/mapgen.py",
+    "config/folds.yaml",
+    "config/fold_train_mixed.yaml",
+)
+
+
+def inputs_hash(root: str | Path) -> str | None:
+    """sha256 over the MAP_INPUTS under `root` (path and bytes of each file, in sorted order);
+    None when one is missing (an installed copy without the source tree cannot tell)."""
+    root = Path(root)
+    files: list[Path] = []
+    for rel in MAP_INPUTS:
+        p = root / rel
+        if p.is_dir():
+            files += sorted(p.glob("*.py"))
+        elif p.is_file():
+            files.append(p)
+        else:
+            return None
+    h = hashlib.sha256()
+    for f in sorted(files):
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def staleness(cmap: "CrossingMap", root: str | Path) -> str:
+    """"" if the map's recorded inputs hash is today's; else one line saying why it may be stale."""
+    recorded = cmap.meta.get("inputs_sha256")
+    now = inputs_hash(root)
+    if now is None:
+        return "crossing map freshness unknown: its inputs (model, controller logic) are not under " + str(root)
+    if not recorded:
+        return "crossing map carries no inputs hash: it may be stale (regenerate: ./capsule crossing-map)"
+    if recorded != now:
+        return (f"crossing map is stale: made from inputs {str(recorded)[:12]}, the model/controller/"
+                f"parameters are now {now[:12]} (regenerate: ./capsule crossing-map, ~15 min)")
+    return ""
 
 
 @dataclass(frozen=True)

@@ -32,9 +32,9 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from .crossing_map import CrossingMap
+from .crossing_map import CrossingMap, staleness
 from .logic import ControllerConfig, DriverInfo, FoldCrossingController, Phase
-from .params import NODE_NAME, PARAMETERS, ParamError, check, load_file, resolve, validate
+from .params import NODE_NAME, PARAMETERS, ParamError, check, load_file, repo_root, resolve, validate
 
 LOSSLESS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
 CONTROL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
@@ -92,6 +92,9 @@ class ControllerNode(Node):
         log(f"cruise A = {cr.amplitude:.3f} N at f = {cr.frequency:.1f} Hz"
             + (f", started at drive phase {cr.start_phase:.2f} rad" if cr.start_phase >= 0 else "")
             + f" (map {c.crossing_map})")
+        stale = staleness(self.ctrl.map, repo_root())
+        if stale:
+            log(stale)
         log("controller ready")
 
     # --- parameters ----------------------------------------------------------------------
@@ -208,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
         cr = ctrl.cruise_command
         print(f"{NODE_NAME}: parameters and map OK; cruise A = {cr.amplitude:.3f} N, f = {cr.frequency:.1f} Hz"
               + (f", start phase {cr.start_phase:.2f} rad" if cr.start_phase >= 0 else ""))
+        stale = staleness(ctrl.map, repo_root())
+        print(f"{NODE_NAME}: {stale or 'crossing map is current (inputs hash matches)'}")
         return 0
     # SIGINT / SIGTERM only set a flag; the loop below then stops spinning and shuts down in
     # order. (rclpy's own handler shuts the context down under a running executor, which can
