@@ -1,6 +1,14 @@
 # Crossing map of the fold-crossing controller (capsule_control).
 # Regenerate: ./capsule crossing-map   (see capsule_control/mapgen.py)
 meta:
+  inputs_sha256: 6c5738ea69bf5efe545882f66be2bae7fb235249a0fe4d7e8340760a53e46a02
+  inputs: [capsule_model/capsule_model, capsule_coil/capsule_coil/contract.py, capsule_coil/capsule_coil/drivers/sim.py,
+    capsule_sim/capsule_sim/sim_runner.py, capsule_sim/capsule_sim/sim_config.py, capsule_control/capsule_control/logic.py,
+    capsule_control/capsule_control/params.py, capsule_control/capsule_control/crossing_map.py,
+    capsule_analysis/capsule_analysis/closed_loop.py, capsule_analysis/capsule_analysis/mapgen.py, config/folds.yaml,
+    config/fold_train_mixed.yaml]
+  inputs_note: hash written at commit 77d4fb9 for the map as generated at commit 411c3af (not regenerated, ~13 min);
+    it vouches for the inputs as of that commit, not for those of 411c3af
   cruise:
     amplitude: 0.15
     frequency: 50.0
