@@ -12,7 +12,6 @@
 """
 from __future__ import annotations
 
-import fcntl
 import os
 import shutil
 import tempfile
@@ -23,33 +22,18 @@ import pytest
 
 from rosproc import REPO_ROOT, ros_procs  # noqa: F401  (re-exported fixture)
 
-DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "capsule-ros-domains"
-DOMAIN_RANGE = range(1, 101)
-
 _state: dict[str, object] = {}
 
 
 def allocate_domain_id() -> tuple[int, IO[str] | None]:
-    """A domain id no other live test run holds, and the open lock file that holds it."""
+    """A domain id no other live run holds (capsule_bringup.domains: the demo uses the same
+    locks), and the open lock file that holds it."""
     forced = os.environ.get("CAPSULE_TEST_DOMAIN_ID")
     if forced:
         return int(forced), None
-    DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
-    n = len(DOMAIN_RANGE)
-    first = os.getpid() % n  # spread concurrent runs, then probe upward
-    for k in range(n):
-        domain = DOMAIN_RANGE[(first + k) % n]
-        lock = open(DOMAIN_LOCK_DIR / f"{domain}.lock", "w")
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            lock.close()
-            continue
-        lock.write(f"{os.getpid()}\n")
-        lock.flush()
-        return domain, lock
-    raise RuntimeError(f"every ROS domain id in {DOMAIN_RANGE} is held by another test run "
-                       f"(locks in {DOMAIN_LOCK_DIR})")
+    from capsule_bringup.domains import allocate_domain_id as allocate
+
+    return allocate()
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -268,7 +268,8 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
         return died(c) if c is not None else "controller did not print 'controller ready' in 60 s"
     say(f"demo: simulator and controller up; {duration:g} s of model time "
         f"({'fast' if a.fast else 'real time'}), folds end at "
-        + ", ".join(f"{x * 1e3:.1f} mm" for x in far_ends))
+        + ", ".join(f"{x * 1e3:.1f} mm" for x in far_ends)
+        + "; children: " + ", ".join(f"{c.name} pid {c.pid}" for c in sup.children))
     wall_budget = 120 + duration * (3 if a.fast else 2)
     c = sup.wait_event(wall_budget)
     if sup.interrupted is not None:

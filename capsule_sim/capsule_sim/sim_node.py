@@ -241,6 +241,7 @@ class SimNode(Node):
         self.stuck: set[str] = set()   # topics whose subscriber stopped acknowledging
         self.max_stall = 0.0           # longest wall time one publish stayed blocked [s]
         self._next_conflict_check = 0.0
+        self._conflict_stop_at: float | None = None
 
     # --- requests from the executor thread ---------------------------------------------------
     def _notify(self) -> None:
@@ -505,8 +506,14 @@ class SimNode(Node):
     def _conflict(self) -> bool:
         """Another publisher of the simulator's own topics on this domain: two runs mix (each
         controller would command both coils, each recorder record both capsules). Checked
-        every 0.5 s of wall time; says so once and ends the run as failed."""
+        every 0.5 s of wall time; said once; the run ends as failed 1 s later (not at once, so
+        that the other simulator sees the conflict too before this one's publishers vanish)."""
         now = time.monotonic()
+        if self._conflict_stop_at is not None:
+            if now >= self._conflict_stop_at:
+                self.request_stop(drain=True)
+                return True
+            return False
         if not self.config["exclusive"] or now < self._next_conflict_check:
             return False
         self._next_conflict_check = now + 0.5
@@ -520,8 +527,8 @@ class SimNode(Node):
                     "simulator runs on this domain and the runs would mix; stopping (run FAILED). "
                     "Use another ROS_DOMAIN_ID (./capsule demo picks a free one).")
                 self.exit_code = 1
-                self.request_stop(drain=True)
-                return True
+                self._conflict_stop_at = now + 1.0
+                return False
         return False
 
     def _handle_requests(self) -> None:
