@@ -98,6 +98,11 @@ def info_main(argv: list[str]) -> int:
         print(f"info: {a.bag}: messages missing (gaps in {', '.join(info.gaps)})",
               file=sys.stderr)
         return 1
+    if info.late_starts:
+        print(f"info: {a.bag}: the recording starts after the first messages of "
+              f"{', '.join(info.late_starts)} (counters not from 0: the recorder joined late)",
+              file=sys.stderr)
+        return 1
     return 0
 
 

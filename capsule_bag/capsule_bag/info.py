@@ -29,6 +29,24 @@ class Info:
     def gaps(self) -> dict[str, list]:
         return {t: s["gaps"] for t, s in self.seq.items() if s["gaps"]}
 
+    @property
+    def late_starts(self) -> dict[str, dict]:
+        """Topics whose first recorded counter is not 0: the recorder joined late."""
+        return {t: s["first"] for t, s in self.seq.items() if s.get("late_start")}
+
+    def lossless(self, required: list[str] = ()) -> tuple[bool, list[str]]:
+        """Every topic with a counter complete from its publisher's first message, the file
+        readable, and each of `required` present. Returns (ok, the reasons it is not)."""
+        why = [f"{t}: {len(g)} gap(s), first {g[0][1]} -> {g[0][2]}" for t, g in self.gaps.items()]
+        why += [f"{t}: recorder joined late, first recorded " +
+                ", ".join(f"{k} {v}" for k, v in first.items())
+                for t, first in self.late_starts.items()]
+        why += [f"{t}: not recorded" for t in required if t not in self.seq]
+        why += list(self.problems)
+        if not self.seq:
+            why.append("no topic with a sequence field")
+        return not why, why
+
 
 def bag_info(path: str | Path) -> Info:
     """Read the whole bag once: topics, counts, times, sequence gaps, problems."""
@@ -98,6 +116,9 @@ def format_info(info: Info) -> str:
         verdict = "complete" if not s["gaps"] else f"{len(s['gaps'])} GAPS: " + "; ".join(
             f"{k} {a} -> {b}" for k, a, b in s["gaps"][:10]) + (" ..." if len(s["gaps"]) > 10
                                                                   else "")
+        if s.get("late_start"):
+            verdict = ("LATE START (the recorder missed the first messages)" if not s["gaps"]
+                       else "LATE START, " + verdict)
         lines.append(f"{pad}{t}: {s['count']} messages, {rng}{extra}: {verdict}")
     if info.problems:
         lines.append("Problems:          " + info.problems[0])

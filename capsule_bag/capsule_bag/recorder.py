@@ -34,7 +34,11 @@ from .writer import BagWriter
 
 
 # The suite's topics (docs/ros-graph.md): requested by name, they are subscribed at once,
-# before any publisher exists, which is what bring-up needs.
+# before any publisher exists, which is what bring-up needs. "Every topic the suite publishes":
+# these; each capsule_msgs type carries a sequence number from 0 (the loss check), /clock is
+# rosgraph_msgs (none). ROS's own /rosout and /parameter_events are not the suite's (add them
+# by name or with -a); the nodes' parameters are stored as the capsule_parameters record
+# (--node-params).
 SUITE_TOPICS = {
     "/clock": "rosgraph_msgs/msg/Clock",
     "/capsule/state": "capsule_msgs/msg/CapsuleState",
@@ -42,6 +46,7 @@ SUITE_TOPICS = {
     "/capsule/events": "capsule_msgs/msg/HybridEventArray",
     "/coil/command": "capsule_msgs/msg/ExcitationCommand",
     "/coil/status": "capsule_msgs/msg/CoilDriverStatus",
+    "/coil/applied": "capsule_msgs/msg/CoilApplied",
     "/controller/status": "capsule_msgs/msg/ControllerStatus",
 }
 
@@ -198,7 +203,10 @@ class Recorder:
                         list(self.subs.values()))
         return self._ws
 
-    def drain(self, limit: int = 100_000) -> int:
+    DRAIN_LIMIT = 100_000
+    reorder_window_ns = 50_000_000     # see spin(); 14.8 ms was the worst disorder measured
+
+    def drain(self, limit: int = DRAIN_LIMIT) -> int:
         """Take every message waiting on every subscription (up to `limit` in all)."""
         n = 0
         write = self.writer.write
@@ -268,7 +276,12 @@ class Recorder:
                 for s in subs:
                     ws.add_subscription(s.sub.handle)
                 ws.wait(50_000_000)
-                self.drain()
+                # everything received before this pass began is taken by it (unless the
+                # limit cut it short), so what is older than that, less a margin for the
+                # middleware's stamp-to-queue delay, can be written in log-time order
+                started = time.time_ns()
+                if self.drain() < self.DRAIN_LIMIT:
+                    self.writer.release(started - self.reorder_window_ns)
             else:
                 time.sleep(0.05)
             self.writer.tick()
@@ -343,7 +356,7 @@ def record_main(args) -> int:
     try:
         writer = BagWriter(out, max_duration_ns=int((args.max_duration or 0) * 1e9),
                            max_size=int(args.max_size or 0), chunk_size=args.chunk_size,
-                           flush_interval=args.flush_interval, run_metadata=meta)
+                           flush_interval=args.flush_interval, run_metadata=meta, reorder=True)
     except (FileExistsError, OSError) as e:
         print(f"record: {e}", file=sys.stderr)
         return 2
@@ -388,5 +401,7 @@ def record_main(args) -> int:
     rate = f" (taken in {span:.3f} s: {(rec.received - 1) / span:.0f} msg/s)" if span > 0 else ""
     print(f"record: {rec.received} messages{rate} into {writer.path} "
           f"({len(writer.files)} file{'s' if len(writer.files) > 1 else ''}): {counts}; "
-          f"sequence check: {'GAPS ' + repr(gaps) if gaps else 'complete'}", file=sys.stderr)
+          f"sequence check: {'GAPS ' + repr(gaps) if gaps else 'complete'}; "
+          f"{'log times never decrease' if not writer.out_of_order else f'{writer.out_of_order} messages out of log-time order (older than the reorder window)'}",
+          file=sys.stderr)
     return 0

@@ -164,9 +164,16 @@ class TopicSeq:
             self._next_first_seq = v["first_seq"] + v["n"]
             self.samples += v["n"]
 
+    @property
+    def late_start(self) -> bool:
+        """The first recorded message is not its publisher's first (counters start at 0):
+        the recorder was matched late, what came before is not in the file."""
+        return any(v != 0 for v in self.first.values())
+
     def summary(self) -> dict:
         return {"count": self.count, "first": self.first, "last": self.last,
-                "gaps": self.gaps, "restarts": self.restarts, "samples": self.samples}
+                "gaps": self.gaps, "restarts": self.restarts, "samples": self.samples,
+                "late_start": self.late_start}
 
 
 class SeqChecker:

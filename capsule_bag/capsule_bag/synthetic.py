@@ -270,6 +270,7 @@ def main(argv: list[str] | None = None) -> int:
                     m.fold_position = 0.5e-3
                     m.commanded_amplitude = float(s["amplitude"][k])
                     m.commanded_frequency = float(s["frequency"][k])
+                    m.seq = counts["/controller/status"]     # 0, 1, 2, ... as the controller's
                     pubs["/controller/status"].publish(m)
                     counts["/controller/status"] += 1
                 if "/coil/command" in pubs:
@@ -277,6 +278,7 @@ def main(argv: list[str] | None = None) -> int:
                     _stamp(m.header, t)
                     m.amplitude = float(s["amplitude"][k])
                     m.frequency = float(s["frequency"][k])
+                    m.seq = counts["/coil/command"]
                     pubs["/coil/command"].publish(m)
                     counts["/coil/command"] += 1
         acked = all(p.wait_for_all_acked(Duration(seconds=30)) for p in pubs.values())

@@ -11,6 +11,7 @@ in progress; everything before it is recovered by `capsule_bag.recover`.
 """
 from __future__ import annotations
 
+import heapq
 import os
 import time
 from dataclasses import dataclass
@@ -73,11 +74,16 @@ class BagWriter:
         chunk_size: uncompressed bytes per chunk (zstd compressed on close).
         flush_interval: close the open chunk at least this often [s] (bounds crash loss).
         run_metadata: extra metadata records {name: {key: value}} written into every file.
+        reorder: hold messages until `release(t)` and write them in log-time order across
+            topics (what `mcap doctor --strict-message-order` checks; a recorder takes its
+            subscriptions one after another, so arrival order is not log-time order); close()
+            and a split write everything held first.
     """
 
     def __init__(self, path: str | Path, *, max_duration_ns: int = 0, max_size: int = 0,
                  chunk_size: int = 1 << 20, flush_interval: float = 1.0,
-                 run_metadata: dict[str, dict[str, str]] | None = None) -> None:
+                 run_metadata: dict[str, dict[str, str]] | None = None,
+                 reorder: bool = False) -> None:
         self.path = Path(path)
         if self.path.exists() and any(self.path.iterdir()):
             raise FileExistsError(f"{self.path}: output bag directory exists and is not empty")
@@ -99,6 +105,11 @@ class BagWriter:
         self._last_flush = time.monotonic()
         self._schema_ids: dict[str, int] = {}
         self.closed = False
+        self.reorder = reorder
+        self._held: list = []          # heap of (log_time, n, topic, data, publish_time, sequence)
+        self._held_n = 0
+        self.last_log_time = -1        # of the last message written
+        self.out_of_order = 0          # written with a log time before the previous one
         self._open_file()     # the file exists (header, run metadata) before any message
 
     # -- files ------------------------------------------------------------------------------
@@ -174,9 +185,37 @@ class BagWriter:
 
     def write(self, topic: str, log_time: int, data: bytes, publish_time: int | None = None,
               sequence: int = 0) -> None:
-        """Append one message (CDR bytes). Splits before it if a limit is reached."""
+        """Append one message (CDR bytes). Splits before it if a limit is reached. With
+        `reorder`, the message is held until release() passes its log time."""
         if self._writer is None:
             raise ValueError(f"{self.path}: bag is closed")
+        if self.reorder:
+            self._held_n += 1
+            heapq.heappush(self._held, (log_time, self._held_n, topic, data, publish_time, sequence))
+            return
+        self._write_now(topic, log_time, data, publish_time, sequence)
+
+    def release(self, upto_ns: int | None = None) -> int:
+        """With `reorder`: write, in log-time order, every held message with a log time up to
+        `upto_ns` (None: all). The caller promises that nothing older is still to come."""
+        n = 0
+        held = self._held
+        while held and (upto_ns is None or held[0][0] <= upto_ns):
+            lt, _, topic, data, pt, sq = heapq.heappop(held)
+            self._write_now(topic, lt, data, pt, sq)
+            n += 1
+        return n
+
+    @property
+    def held(self) -> int:
+        return len(self._held)
+
+    def _write_now(self, topic: str, log_time: int, data: bytes, publish_time: int | None,
+                   sequence: int) -> None:
+        if log_time < self.last_log_time:
+            self.out_of_order += 1
+        else:
+            self.last_log_time = log_time
         if self._file_count and (
                 (self.max_duration_ns and log_time - self._file_start >= self.max_duration_ns)
                 or (self.max_size and self._out.tell() + self._chunk_bytes >= self.max_size)):
@@ -219,6 +258,8 @@ class BagWriter:
         """Finish the current file (summary, metadata) and write metadata.yaml."""
         if self.closed:
             return
+        if self._writer is not None:
+            self.release()
         self._close_file()
         self.closed = True
 

@@ -59,11 +59,25 @@ def descriptor(name: str) -> ParameterDescriptor:
     return d
 
 
+def driver_info(m: CoilDriverStatus) -> DriverInfo:
+    """What the logic takes from a /coil/status message (also used by capsule_control.replay)."""
+    return DriverInfo(
+        m.state == CoilDriverStatus.STATE_ACTIVE, m.continuous_amplitude_limit, m.peak_amplitude_limit,
+        m.boost_budget, m.frequency_min, m.frequency_max, m.applied_amplitude, m.applied_frequency,
+        m.state_label, m.fault_reason)
+
+
+def command_due(cmd, last_sent, t: float, t_last: float, period: float) -> bool:
+    """The node's send rule: a command goes out when it changes and every `period` of model
+    time (also used by capsule_control.replay)."""
+    return cmd is not None and (cmd != last_sent or t - t_last >= period - 1e-9)
+
+
 def build_controller(values: dict[str, Any]) -> FoldCrossingController:
     """The logic with its map; raises ValueError if the map is missing or has no cruise."""
     cmap = CrossingMap.load(resolve(values["crossing_map"]))
     ctrl = FoldCrossingController(ControllerConfig(values), cmap)
-    ctrl.cruise_command  # choose now: refuse a map without a usable cruise before starting
+    ctrl.cruise_command  # noqa: B018 (a property with a check)  choose now: refuse a map without a usable cruise before starting
     return ctrl
 
 
@@ -88,6 +102,7 @@ class ControllerNode(Node):
         self._wall_status = 0.0
         self._last_sent = None
         self._phase_seen = None
+        self._seq_cmd = self._seq_status = 0     # 0, 1, 2, ... per topic: the loss check's counters
         cr = self.ctrl.cruise_command
         log(f"cruise A = {cr.amplitude:.3f} N at f = {cr.frequency:.1f} Hz"
             + (f", started at drive phase {cr.start_phase:.2f} rad" if cr.start_phase >= 0 else "")
@@ -116,22 +131,21 @@ class ControllerNode(Node):
 
     # --- callbacks -----------------------------------------------------------------------
     def _on_driver(self, m: CoilDriverStatus) -> None:
-        self.ctrl.on_driver_status(DriverInfo(
-            m.state == CoilDriverStatus.STATE_ACTIVE, m.continuous_amplitude_limit, m.peak_amplitude_limit,
-            m.boost_budget, m.frequency_min, m.frequency_max, m.applied_amplitude, m.applied_frequency,
-            m.state_label, m.fault_reason))
+        self.ctrl.on_driver_status(driver_info(m))
 
     def _on_state(self, m: CapsuleState) -> None:
         t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
         self._last_state_wall = time.monotonic()
         cmd = self.ctrl.on_state(t, m.x_c, m.v_c)
         c = self.ctrl.cfg
-        if cmd is not None and (cmd != self._last_sent or t - self._t_cmd >= c.command_period - 1e-9):
+        if command_due(cmd, self._last_sent, t, self._t_cmd, c.command_period):
             out = ExcitationCommand()
             out.header.stamp = to_stamp(t)
             out.amplitude, out.frequency, out.ramp_time = cmd.amplitude, cmd.frequency, cmd.ramp_time
             out.start_phase, out.burst_time = cmd.start_phase, cmd.burst_time
+            out.seq = self._seq_cmd
             self.pub_cmd.publish(out)
+            self._seq_cmd += 1
             self._last_sent, self._t_cmd = cmd, t
         if t - self._t_status >= c.status_period - 1e-9 or self.ctrl.phase != self._phase_seen:
             self._publish_status()
@@ -162,7 +176,9 @@ class ControllerNode(Node):
         m.folds_crossed = s.folds_crossed
         m.commanded_amplitude, m.commanded_frequency = s.commanded_amplitude, s.commanded_frequency
         m.time_in_phase, m.boost_time_used, m.message = s.time_in_phase, s.boost_time_used, s.message
+        m.seq = self._seq_status
         self.pub_status.publish(m)
+        self._seq_status += 1
         if s.phase != self._phase_seen:
             self._phase_seen = s.phase
             log(f"phase {s.phase_label} t={s.stamp:.3f} x_c={s.x_c * 1e3:.2f}mm "
@@ -175,6 +191,11 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                     help="controller parameter file (ROS layout; later files win); default config/controller.yaml")
     ap.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE", help="one parameter")
     ap.add_argument("--check", action="store_true", help="validate the parameters and the map, then exit")
+    ap.add_argument("--wait-for-recorder", nargs="?", const="capsule_recorder", default=None, metavar="NODE",
+                    help="publish nothing (and take no input) until the recorder node (default capsule_recorder) "
+                         "is matched on /coil/command and /controller/status: the bag then holds the first status")
+    ap.add_argument("--recorder-timeout", type=float, default=30.0, metavar="S",
+                    help="with --wait-for-recorder: give up (exit 1) after S s of wall time")
     if "--ros-args" in argv:
         i = argv.index("--ros-args")
         return ap.parse_args(argv[:i]), argv[i:]
@@ -224,6 +245,19 @@ def main(argv: list[str] | None = None) -> int:
     node = None
     try:
         node = ControllerNode(values)
+        if args.wait_for_recorder:
+            # the recorder is matched before the first message (idle status, first command),
+            # or that message would never reach it: the bag would start mid-run
+            from capsule_bag.bringup import wait_for_recorder
+            short = wait_for_recorder(node, [node.pub_cmd, node.pub_status], args.wait_for_recorder,
+                                      timeout=args.recorder_timeout, stop=stop)
+            if stop.is_set():
+                return 0
+            if short:
+                print(f"{NODE_NAME}: gave up after {args.recorder_timeout:g} s waiting for the recorder "
+                      f"{args.wait_for_recorder} on {', '.join(short)}", file=sys.stderr, flush=True)
+                return 1
+            log(f"recorder {args.wait_for_recorder} matched on /coil/command and /controller/status")
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():

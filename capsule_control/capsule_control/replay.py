@@ -1,0 +1,190 @@
+"""`./capsule replay-controller BAG`: a recorded run's inputs through the controller's pure logic,
+its commands compared with the recorded /coil/command, message by message (regression test).
+
+What is fed is what the node consumed, in the order the recorder wrote it (log time): every
+/capsule/state (`on_state` with the stamp, x_c, v_c) and every /coil/status
+(`on_driver_status`). The node's one input that is not on the bag is its wall-clock staleness
+check; the recorded /controller/status says when it fired (phase stale), and the replay applies
+it there. One more thing is not on the bag: whether the node took the run's first states
+before or after the driver's first status (two topics, delivered independently); the replay
+starts as the recorded run did: driver statuses are held back (the newest kept) until the
+state of the first recorded command. The configuration is the controller's parameters recorded in the bag (the
+`capsule_parameters` record, `record --node-params capsule_controller`, which the demo does),
+unless overridden with -p NAME:=VALUE; a bag without them is replayed with
+config/controller.yaml and says so.
+
+Exit 0: every replayed command equals the recorded one (stamp and every field, exactly) and
+there are as many; 1: the first divergence is reported; 2: bad input (no bag, no state in it,
+a bad parameter).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+COMMAND_FIELDS = ("amplitude", "frequency", "ramp_time", "start_phase", "burst_time")
+INPUTS = ("/capsule/state", "/coil/status", "/controller/status")
+
+
+class ReplayError(Exception):
+    """Bad input: the message names what is wrong (exit 2)."""
+
+
+def recorded_config(bag: str | Path) -> tuple[dict[str, Any] | None, str]:
+    """The controller's parameters recorded in the bag, or None; and where they came from."""
+    import yaml
+
+    from capsule_bag.reader import BagReader
+    from capsule_bag.rosbag2_format import PARAMS_RECORD
+
+    from .params import NODE_NAME
+
+    meta = BagReader(bag).read_all().metadata.get(PARAMS_RECORD, {})
+    text = meta.get("/" + NODE_NAME)
+    if not text or text.startswith("#"):
+        return None, f"the bag holds no parameters of /{NODE_NAME}"
+    data = yaml.safe_load(text) or {}
+    from .params import PARAMETERS
+
+    vals = {k: v for k, v in data.get("/" + NODE_NAME, {}).get("ros__parameters", {}).items()
+            if k in PARAMETERS}     # not rclpy's own (use_sim_time, start_type_description_service)
+    return vals, f"recorded in the bag ({PARAMS_RECORD} /{NODE_NAME})"
+
+
+def _stamp_ns(m) -> int:
+    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+
+def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run the replay; returns the report (see module docstring). Raises ReplayError."""
+    from capsule_bag.reader import BagError, BagReader
+    from capsule_msgs.msg import CapsuleState, ControllerStatus, CoilDriverStatus, ExcitationCommand
+    from rclpy.serialization import deserialize_message
+
+    from .logic import Phase
+    from .node import build_controller, command_due, driver_info, to_stamp
+    from .params import ParamError, resolve, load_file, validate
+
+    try:
+        vals, source = recorded_config(bag)
+    except BagError as exc:
+        raise ReplayError(str(exc)) from None
+    try:
+        if vals is None:
+            source += "; replayed with config/controller.yaml"
+            vals = load_file(resolve("config/controller.yaml"))
+        values = validate({**vals, **(overrides or {})})
+        ctrl = build_controller(values)
+    except (ParamError, ValueError) as exc:
+        raise ReplayError(f"controller configuration: {exc}") from None
+    period = ctrl.cfg.command_period
+    types = {"/capsule/state": CapsuleState, "/coil/status": CoilDriverStatus,
+             "/controller/status": ControllerStatus, "/coil/command": ExcitationCommand}
+    recorded: list = []
+    replayed: list = []
+    n_in = {t: 0 for t in INPUTS}
+    last_sent, t_cmd = None, -float("inf")
+    stale_applied = 0
+    reader = BagReader(bag)
+    first_cmd = None
+    for raw in BagReader(bag).messages(topics={"/coil/command"}):
+        first_cmd = _stamp_ns(deserialize_message(raw.data, ExcitationCommand)) * 1e-9
+        break
+    t_state = -float("inf")
+    held = None          # driver status held back until the recorded run's first command
+    # the recorder writes in log-time order; older bags (arrival order) are reordered
+    for raw in reader.messages_by_time(set(types)):
+        m = deserialize_message(raw.data, types[raw.topic])
+        if raw.topic == "/coil/command":
+            recorded.append(m)
+            continue
+        n_in[raw.topic] += 1
+        if raw.topic == "/coil/status":
+            if first_cmd is not None and not replayed and t_state < first_cmd - 1e-9 \
+                    and not (ctrl.driver is not None and ctrl.driver.active):
+                held = m
+            else:
+                ctrl.on_driver_status(driver_info(m))
+        elif raw.topic == "/controller/status":
+            if m.phase == Phase.STALE and ctrl.phase != Phase.STALE:
+                ctrl.on_stale(m.message)       # the node's wall-clock input, as it fired
+                last_sent = None
+                stale_applied += 1
+        else:
+            t = t_state = _stamp_ns(m) * 1e-9
+            if held is not None and t >= first_cmd - 1e-9:
+                ctrl.on_driver_status(driver_info(held))
+                held = None
+            cmd = ctrl.on_state(t, m.x_c, m.v_c)
+            if command_due(cmd, last_sent, t, t_cmd, period):
+                st = to_stamp(t)
+                replayed.append((st.sec * 1_000_000_000 + st.nanosec, cmd))
+                last_sent, t_cmd = cmd, t
+    if reader.contents.problems:
+        raise ReplayError("; ".join(reader.contents.problems[:3]))
+    if not n_in["/capsule/state"]:
+        raise ReplayError(f"{bag}: no /capsule/state recorded (the controller's input): "
+                          "record it (`record --suite`)")
+    divergence = None
+    for i in range(max(len(recorded), len(replayed))):
+        rec = recorded[i] if i < len(recorded) else None
+        rep = replayed[i] if i < len(replayed) else None
+        if rec is None or rep is None:
+            have = rec if rec is not None else None
+            divergence = {"index": i, "time": (_stamp_ns(have) if have is not None else rep[0]) * 1e-9,
+                          "field": "count", "recorded": len(recorded), "replayed": len(replayed)}
+            break
+        pairs = [("stamp", _stamp_ns(rec), rep[0])] + \
+                [(f, getattr(rec, f), getattr(rep[1], f)) for f in COMMAND_FIELDS]
+        bad = next(((f, a, b) for f, a, b in pairs if a != b), None)
+        if bad is not None:
+            divergence = {"index": i, "time": _stamp_ns(rec) * 1e-9, "field": bad[0],
+                          "recorded": bad[1] * 1e-9 if bad[0] == "stamp" else bad[1],
+                          "replayed": bad[2] * 1e-9 if bad[0] == "stamp" else bad[2]}
+            break
+    return {"bag": str(bag), "configuration": source, "overrides": dict(overrides or {}),
+            "inputs": {t.lstrip("/"): n for t, n in n_in.items()}, "stale_applied": stale_applied,
+            "recorded_commands": len(recorded), "replayed_commands": len(replayed),
+            "divergence": divergence, "identical": divergence is None}
+
+
+def main(argv: list[str]) -> int:
+    import yaml
+
+    ap = argparse.ArgumentParser(prog="./capsule replay-controller", description=__doc__.split("\n\n")[0])
+    ap.add_argument("bag", help="bag directory or .mcap file")
+    ap.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="override a recorded controller parameter (repeatable)")
+    ap.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    a = ap.parse_args(argv[1:])
+    overrides: dict[str, Any] = {}
+    for item in a.param:
+        name, sep, text = item.partition(":=")
+        if not sep:
+            print(f"replay-controller: -p {item!r}: expected NAME:=VALUE", file=sys.stderr)
+            return 2
+        overrides[name] = yaml.safe_load(text)
+    try:
+        rep = replay(a.bag, overrides)
+    except ReplayError as exc:
+        print(f"replay-controller: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    if a.json:
+        print(json.dumps(rep))
+    else:
+        print(f"replay-controller: {a.bag}: {rep['inputs']['capsule/state']} states, "
+              f"{rep['inputs']['coil/status']} driver statuses through the controller "
+              f"(configuration {rep['configuration']}"
+              + (f", overridden: {rep['overrides']}" if rep["overrides"] else "") + ")")
+        d = rep["divergence"]
+        if d is None:
+            print(f"replay-controller: no divergence: {rep['replayed_commands']} commands, each equal to the recorded one")
+        else:
+            print(f"replay-controller: first divergence at command {d['index']} (t = {d['time']:.6f} s): "
+                  f"{d['field']} recorded {d['recorded']!r}, replayed {d['replayed']!r}")
+    return 0 if rep["identical"] else 1

@@ -1,0 +1,146 @@
+"""Issue 11: a run wholly on record, in order, and replayable into the controller.
+
+Evidence comes from readers independent of capsule_bag: rosbags (decodes every message from
+the schemas in the file: sequence numbers, stamps) and the mcap library reading the file in
+file order (what a streaming reader sees). The demo and the controller are real processes over
+DDS.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from rosproc import REPO_ROOT
+
+CLI = [sys.executable, str(REPO_ROOT / "tools" / "capsule_cli.py")]
+SUITE_SEQ_TOPICS = {"/capsule/state": "seq", "/capsule/state_batch": "batch_seq",
+                    "/capsule/events": "batch_seq", "/coil/command": "seq", "/coil/status": "seq",
+                    "/controller/status": "seq"}
+
+
+def rosbags_read(bag) -> dict[str, list]:
+    out: dict[str, list] = {}
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        for conn, _t, raw in r.messages():
+            out.setdefault(conn.topic, []).append(r.deserialize(raw, conn.msgtype))
+    return out
+
+
+def file_order_log_times(bag) -> list[int]:
+    times = []
+    for f in sorted(bag.glob("*.mcap")):
+        with open(f, "rb") as fh:
+            times += [m.log_time for _s, _c, m in make_reader(fh).iter_messages(log_time_order=False)]
+    return times
+
+
+@pytest.fixture(scope="module")
+def demo_bag(tmp_path_factory):
+    """One default demo (case 3, real time), shortened to 3 s of model time: the crossing
+    happens at about 1.5 s."""
+    out = tmp_path_factory.mktemp("demo") / "bag"
+    p = subprocess.run([*CLI, "demo", "--fold", "case3", "--duration", "3", "--json", "-o", str(out)],
+                       capture_output=True, text=True, timeout=150, cwd=str(REPO_ROOT))
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    return out, json.loads(p.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.timeout(180)
+def test_demo_bag_holds_every_suite_topic_complete_from_seq_0_and_state_at_1ms(demo_bag):
+    bag, res = demo_bag
+    msgs = rosbags_read(bag)
+    for topic, field in SUITE_SEQ_TOPICS.items():
+        seqs = [getattr(m, field) for m in msgs.get(topic, [])]
+        assert seqs, f"{topic} not recorded"
+        # complete from the publisher's first message: 0, 1, 2, ... with nothing missing
+        assert seqs == list(range(len(seqs))), (topic, seqs[:5], len(seqs))
+    st = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in msgs["/capsule/state"]])
+    assert st[0] == 0.0 and np.allclose(np.diff(st), 1e-3, atol=1e-9)     # per-sample state, 1 kHz
+    assert len(st) == 3001                                                   # 0 .. 3 s inclusive
+    # the outcome's loss verdict covers every one of those topics
+    assert res["lossless"], res["lossless_problems"]
+    assert set(SUITE_SEQ_TOPICS) <= set(res["sequence_checked"]), res["sequence_checked"]
+    assert res["late_start"] == []
+    # the controller's first status (idle) and first command are on record
+    first = msgs["/controller/status"][0]
+    assert (first.seq, first.phase_label) == (0, "idle")
+    assert res["phase_sequence"][0] == "idle", res["phase_sequence"]
+    assert msgs["/coil/command"][0].seq == 0
+
+
+@pytest.mark.timeout(180)
+def test_demo_bag_log_times_never_decrease_in_file_order(demo_bag):
+    bag, _ = demo_bag
+    t = np.array(file_order_log_times(bag), dtype=np.int64)
+    assert len(t) > 4000          # 3 s: 3001 states, 300 batches, 300 event arrays, ...
+    assert int((np.diff(t) < 0).sum()) == 0      # mcap doctor --strict-message-order
+
+
+@pytest.mark.timeout(180)
+def test_replay_controller_reproduces_every_recorded_command_and_finds_a_changed_parameter(demo_bag):
+    bag, _ = demo_bag
+    p = subprocess.run([*CLI, "replay-controller", str(bag), "--json"], capture_output=True, text=True,
+                       timeout=120, cwd=str(REPO_ROOT))
+    assert p.returncode == 0, p.stdout + p.stderr
+    rep = json.loads(p.stdout)
+    n_cmd = len(rosbags_read(bag)["/coil/command"])
+    assert rep["divergence"] is None and rep["replayed_commands"] == rep["recorded_commands"] == n_cmd
+    assert rep["configuration"].startswith("recorded in the bag")
+    # the kick's burst is 80 ms in config/controller.yaml; replayed with 50 ms the first kick
+    # command differs in burst_time, and nothing before it does
+    p = subprocess.run([*CLI, "replay-controller", str(bag), "--json", "-p", "kick_time:=0.05"],
+                       capture_output=True, text=True, timeout=120, cwd=str(REPO_ROOT))
+    assert p.returncode == 1, p.stdout + p.stderr
+    d = json.loads(p.stdout)["divergence"]
+    assert (d["field"], d["recorded"], d["replayed"]) == ("burst_time", 0.08, 0.05), d
+    assert 0 < d["index"] < n_cmd and 0.5 < d["time"] < 3.0
+
+
+def test_replay_controller_refuses_a_missing_bag_with_exit_2(tmp_path):
+    p = subprocess.run([*CLI, "replay-controller", str(tmp_path / "nope")], capture_output=True, text=True,
+                       timeout=60, cwd=str(REPO_ROOT))
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    assert "nope" in p.stderr
+
+
+def _record_controller(ros_procs, tmp_path, wait: bool) -> tuple[int, str, list]:
+    """The controller starts (no simulator: it publishes its idle status every 0.5 s), the
+    recorder only 2 s later: a deliberately late recorder match."""
+    argv = ["./capsule", "control"] + (["--wait-for-recorder"] if wait else [])
+    ctl = ros_procs.start(argv, name="control")
+    ctl.wait_for_line("controller ready", timeout=60)
+    time.sleep(2.0)
+    bag = tmp_path / "bag"
+    rec = ros_procs.start(["./capsule", "record", "--suite", "-o", str(bag)], name="record")
+    rec.wait_for_line("READY", timeout=60)
+    if wait:
+        ctl.wait_for_line("recorder capsule_recorder matched", timeout=30)
+    time.sleep(1.5)
+    ctl.stop()
+    rec.stop()
+    info = subprocess.run([*CLI, "info", str(bag)], capture_output=True, text=True, timeout=60,
+                          cwd=str(REPO_ROOT))
+    return info.returncode, info.stdout + info.stderr, rosbags_read(bag).get("/controller/status", [])
+
+
+@pytest.mark.timeout(120)
+def test_controller_waiting_for_a_late_recorder_has_its_first_status_on_record(ros_procs, tmp_path):
+    rc, out, status = _record_controller(ros_procs, tmp_path, wait=True)
+    assert status and (status[0].seq, status[0].phase_label) == (0, "idle"), [s.seq for s in status]
+    assert rc == 0, out
+
+
+@pytest.mark.timeout(120)
+def test_a_recorder_that_joins_late_is_named_never_lossless(ros_procs, tmp_path):
+    rc, out, status = _record_controller(ros_procs, tmp_path, wait=False)
+    # 2 s of idle statuses at 2 Hz were published before the recorder existed
+    assert status and status[0].seq >= 3, [s.seq for s in status]
+    assert rc == 1 and "LATE START" in out and "/controller/status" in out, out
