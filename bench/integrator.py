@@ -11,7 +11,6 @@ Runge-Kutta everywhere at rtol 1e-13) on x_c at the end of the horizon. Prints a
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import numpy as np

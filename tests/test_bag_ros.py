@@ -207,7 +207,7 @@ def test_replay_rerecorded_is_the_same_messages_in_the_same_order_within_1ms(
         idx[t] = idx.get(t, -1) + 1
         keys_a.append((t, idx[t]))
     order_b = sorted(range(len(keys_a)), key=lambda i: tb[i])
-    for k, (i, j) in enumerate(zip(range(len(keys_a)), order_b)):
+    for i, j in zip(range(len(keys_a)), order_b):
         if i != j:
             assert abs(ta[i] - ta[j]) < 1e6, (keys_a[i], keys_a[j])
 

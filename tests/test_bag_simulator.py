@@ -68,7 +68,7 @@ def test_recorded_simulator_run_reads_back_the_same_with_rosbags_mcap_and_loader
     n = 0
     for f in sorted(bag.glob("*.mcap")):
         with open(f, "rb") as fh:
-            for _s, ch, _m, dec in make_reader(fh, decoder_factories=[DecoderFactory()]) \
+            for _s, _ch, _m, dec in make_reader(fh, decoder_factories=[DecoderFactory()]) \
                     .iter_decoded_messages(topics=["/capsule/state_batch"]):
                 assert list(dec.x_c) == list(b["x_c"][b["batch_seq"] == dec.batch_seq])
                 n += 1

@@ -15,7 +15,6 @@ import re
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 import yaml
@@ -356,7 +355,7 @@ def _interface_names() -> list[str]:
 
 def _sample(t, k: int):
     """A distinctive value of rosidl type t (k varies it between fields and items)."""
-    from rosidl_parser.definition import (AbstractNestedType, AbstractSequence, AbstractString,
+    from rosidl_parser.definition import (AbstractNestedType, AbstractString,
                                           AbstractWString, Array, BasicType, BoundedSequence,
                                           NamespacedType)
 

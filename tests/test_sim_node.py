@@ -179,7 +179,7 @@ def test_clock_is_monotonic_and_matches_state_stamps(stream):
 
 def test_frequency_change_keeps_the_force_continuous(stream):
     d = stream
-    t, f_e, freq, ph, A = d["batch_t"], d["batch_f_e"], d["batch_frequency"], d["batch_phase"], d["batch_amplitude"]
+    f_e, freq, ph, A = d["batch_f_e"], d["batch_frequency"], d["batch_phase"], d["batch_amplitude"]
     changing = np.nonzero((freq > 45.0) & (freq < 55.0))[0]
     assert len(changing) > 10  # slewed at 200 Hz/s: 50 ms from 45 to 55 Hz
     # (linear interpolation inside advance() may put a sample an ulp past the ramp's end)

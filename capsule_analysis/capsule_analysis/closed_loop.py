@@ -15,7 +15,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from capsule_control.crossing_map import CrossingMap
-from capsule_control.logic import Command, ControllerConfig, CrossingEvent, DriverInfo, FoldCrossingController, Phase
+from capsule_control.logic import Command, ControllerConfig, CrossingEvent, DriverInfo, FoldCrossingController
 from capsule_model.analysis import crossed
 
 

@@ -29,14 +29,13 @@ Method, and why:
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
 from capsule_model.analysis import classify
-from capsule_model.dynamics import IntegrationError, Model, initial_state
+from capsule_model.dynamics import IntegrationError, Model
 from .monodromy import FlowResult, GrazingError, flow
 
 # Scales of (x_c, v_c, x_r, v_r) and of (A, f) in the continuation's coordinates.

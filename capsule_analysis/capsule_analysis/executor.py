@@ -9,7 +9,7 @@ import concurrent.futures as cf
 import multiprocessing as mp
 import os
 from contextlib import contextmanager
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 from .sweeps import SweepInputError
 

@@ -120,7 +120,7 @@ def _shift(state: HybridState, dx: float) -> HybridState:
 
 
 def settle(model: Model, amplitude: float, frequency: float, state: HybridState | None = None,
-           settings: PointSettings = PointSettings(), sweep: str = "rest") -> PointResult:
+           settings: PointSettings = PointSettings(), sweep: str = "rest") -> PointResult:  # noqa: B008 (frozen)
     """The steady motion from `state` (rest by default) at constant (A, f), and with a fold its fate.
 
     Without a fold this is one `classify`. With a fold, analysis windows follow one another

@@ -282,7 +282,7 @@ class FoldCrossingController:
         if len(self._hist) < 2:
             return math.nan
         t1, x1 = self._hist[-1]
-        for t0, x0 in self._hist:
+        for t0, x0 in self._hist:  # noqa: B007 (the last (t0, x0) before the window is the answer)
             if t0 >= t1 - window - 1e-9:
                 break
         return (x1 - x0) / (t1 - t0) if t1 > t0 else math.nan

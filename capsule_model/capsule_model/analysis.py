@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from . import _kernel as K
-from .dynamics import HybridState, Model, Segment, advance, initial_state, simulate
+from .dynamics import HybridState, Model, Segment, advance, initial_state
 from .params import check_number, validate_excitation
 
 # Poincare points closer than these (per component: x_r, v_r, v_c) are the same point.

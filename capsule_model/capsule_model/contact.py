@@ -282,9 +282,11 @@ def fit_fold_force(x: np.ndarray, fx: np.ndarray, source: str = "") -> FoldFit:
         eta, r2 = _cubic_lsq(s_all[~m1] - m_b, y_all[~m1])
         if best is None or r1 + r2 < best[0]:
             best = (r1 + r2, l_b, beta, eta)
+    assert best is not None   # 197 candidates tried
     _, l_b, beta, eta = best
     fit = FoldFit(g_b=g_b, l_b=float(l_b), m_b=float(m_b), g_l=g_l,
-                  beta=tuple(float(b) for b in beta), eta=tuple(float(e) for e in eta), source=source)
+                  beta=(float(beta[0]), float(beta[1]), float(beta[2])),
+                  eta=(float(eta[0]), float(eta[1]), float(eta[2])), source=source)
     err = fold_force_b(x, fit) - fx
     return FoldFit(**{**fit.__dict__, "rms_error": float(np.sqrt(np.mean(err**2))),
                       "max_error": float(np.max(np.abs(err)))})

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Iterable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -66,7 +66,7 @@ class Model:
               rtol: float = 1e-10, max_step: float = 2e-3, closed_form: bool = True) -> "Model":
         rtol = check_number("rtol", rtol, 1e-14, 1e-3)
         max_step = check_number("max_step", max_step, 0.0, 1.0, lo_open=True, unit="s")
-        atol = tuple(a * rtol / 1e-10 for a in (1e-13, 1e-10, 1e-13, 1e-10))
+        atol = (1e-13 * rtol / 1e-10, 1e-10 * rtol / 1e-10, 1e-13 * rtol / 1e-10, 1e-10 * rtol / 1e-10)
         return Model(params or CapsuleParams(), _as_ppoly(fold), rtol, atol, max_step, bool(closed_form))
 
     @property
@@ -173,7 +173,7 @@ class Segment:
     def concat(parts: Sequence["Segment"]) -> "Segment":
         if len(parts) == 1:
             return parts[0]
-        kw = {f: np.concatenate([getattr(p, f) for p in parts]) for f in Segment.FIELDS}
+        kw: dict[str, Any] = {f: np.concatenate([getattr(p, f) for p in parts]) for f in Segment.FIELDS}
         kw["events"] = np.concatenate([p.events for p in parts])
         kw["poincare"] = np.concatenate([p.poincare for p in parts])
         kw["steps"] = sum(p.steps for p in parts)
@@ -271,10 +271,10 @@ def _make_segment(model, state, t, y, disc, t0, A0, dA, f0, df, ev, pc, steps, r
     K.sample_forces(y, disc, amp, phase, model.P, model.fold.breaks, model.fold.coef, model.fold.contact,
                     f_e, f_i, f_b, f_f, mode, contact)
     events = np.zeros(len(ev), dtype=EVENT_DTYPE)
-    for j, name in enumerate(EVENT_DTYPE.names):
+    for j, name in enumerate(EVENT_DTYPE.names or ()):
         events[name] = ev[:, j]
     poincare = np.zeros(len(pc), dtype=POINCARE_DTYPE)
-    for j, name in enumerate(POINCARE_DTYPE.names):
+    for j, name in enumerate(POINCARE_DTYPE.names or ()):
         poincare[name] = pc[:, j]
     seq = np.arange(state.sample, state.sample + n, dtype=np.int64)
     return Segment(t, y[:, 0].copy(), y[:, 1].copy(), y[:, 2].copy(), y[:, 3].copy(), amp, freq,

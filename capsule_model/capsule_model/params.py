@@ -7,7 +7,7 @@ value raises one `ParameterError` naming the parameter, the value and the allowe
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Mapping
 
 GRAVITY = 9.81  # [m/s^2]; the paper's g = 9810 mm/s^2

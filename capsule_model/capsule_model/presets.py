@@ -105,6 +105,7 @@ def preset_fold(name: str, cp: CapsuleParams | None = None, stiffness_scale: flo
     if _contact_is_table1(cp) and scale == 1.0:
         return load_fold(key)
     base = FOLD_CASES[key]
+    assert base is not None
     return fit_geometry(Fold(x_b=base.x_b, h=base.h, w=base.w, E=base.E * scale), cp)
 
 
@@ -121,7 +122,9 @@ def fold_from_spec(spec: Any, cp: CapsuleParams | None = None, stiffness_scale: 
         if base is None:
             return None
         if "x_b" in spec:
-            return base.shifted(float(spec["x_b"]) - FOLD_CASES["case2"].x_b)
+            case2 = FOLD_CASES["case2"]
+            assert case2 is not None
+            return base.shifted(float(spec["x_b"]) - case2.x_b)
         return base
     if {"h", "w", "E"} <= set(spec):
         fold = Fold(x_b=spec.get("x_b", 12.66e-3), h=spec["h"], w=spec["w"], E=float(spec["E"]) * stiffness_scale)
@@ -140,6 +143,7 @@ def regenerate(path: Path | None = None, step: float = 0.02e-3, progress=print) 
     fits = {}
     for name in ("case2", "case3", "case4", "case5"):
         fold = FOLD_CASES[name]
+        assert fold is not None
         x, fx = tabulate_resistance(fold, cp, step=step)
         fits[name] = fit_fold_force(x, fx, source=f"Eq. 1-14 tabulated every {step*1e3:g} mm, "
                                     f"fitted to Eq. 15 ({name}: h={fold.h*1e3:g} mm, w={fold.w*1e3:g} mm, "

@@ -394,9 +394,9 @@ class SimNode(Node):
             chunk = self._ahead if self._ahead is not None else self._compute()
             self._ahead = None
 
-            def compute_ahead() -> None:
+            def compute_ahead() -> None:   # called by _play below, for this chunk
                 if not self.paused and not self.stop_requested.is_set() and not self._request_pending() \
-                        and not (duration and chunk.t1 >= duration - 1e-12):
+                        and not (duration and chunk.t1 >= duration - 1e-12):  # noqa: B023
                     self._ahead = self._compute()
 
             self._play(chunk, compute_ahead)

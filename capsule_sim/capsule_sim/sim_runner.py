@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
 
 from capsule_coil.contract import CoilDriverBase, DriverState, Piece, Transition
 from capsule_model import HybridState, Model, Segment, advance, initial_state

@@ -58,7 +58,7 @@ def _geometry_from_args(a):
         if a.fold:
             return Geometry(shapes([a.fold]), source=f"--fold {a.fold}")
     except FoldSpecError as exc:
-        raise SystemExit(_fail(str(exc)))
+        raise SystemExit(_fail(str(exc))) from None
     return None
 
 
