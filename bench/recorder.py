@@ -104,7 +104,7 @@ def run_case(kind: str, rate: float, seconds: float, batch: int, tmp: Path) -> d
              "batch": "/bench/state_batch:capsule_msgs/msg/CapsuleStateBatch"}[kind]
     n = max(2, int(rate * seconds))
     out = tmp / f"{kind}_{int(rate)}"
-    rec = subprocess.Popen([sys.executable, str(CLI), "record", "-o", str(out), topic],
+    rec = subprocess.Popen([sys.executable, str(CLI), "record", "-o", str(out), *RECORD_ARGS, topic],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            start_new_session=True)
     try:
@@ -152,6 +152,9 @@ def ladder(kind: str, rates: list[float], seconds: float, batch: int, tmp: Path)
     return best
 
 
+RECORD_ARGS: list[str] = []
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--seconds", type=float, default=2.0, help="length of each rung")
@@ -163,7 +166,10 @@ def main() -> int:
     p.add_argument("--produce", choices=["state", "batch"], help=argparse.SUPPRESS)
     p.add_argument("--n", type=int, help=argparse.SUPPRESS)
     p.add_argument("--rate", type=float, default=0.0, help=argparse.SUPPRESS)
+    p.add_argument("--record-arg", action="append", default=[], metavar="ARG",
+                   help="pass ARG to the recorder, e.g. --record-arg=--reorder-window=0 (arrival order)")
     a = p.parse_args()
+    RECORD_ARGS[:] = a.record_arg
     if a.produce:
         produce(a.produce, a.n, a.batch, a.rate)
         return 0

@@ -32,6 +32,9 @@ def _record_parser() -> argparse.ArgumentParser:
     p.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
                    help="close the open chunk at least every S seconds: at most that much "
                         "is lost if the recorder is killed (default 1)")
+    p.add_argument("--reorder-window", type=float, default=0.05, metavar="S",
+                   help="write in log-time order across topics, holding messages this long past "
+                        "the take loop's watermark (default 0.05); 0: in arrival order, as rosbag2")
     p.add_argument("--stop-after", type=float, default=None, metavar="S",
                    help="stop recording after S seconds (default: until SIGINT/SIGTERM)")
     p.add_argument("--param-file", action="append", metavar="YAML",

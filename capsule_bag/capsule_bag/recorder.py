@@ -356,7 +356,8 @@ def record_main(args) -> int:
     try:
         writer = BagWriter(out, max_duration_ns=int((args.max_duration or 0) * 1e9),
                            max_size=int(args.max_size or 0), chunk_size=args.chunk_size,
-                           flush_interval=args.flush_interval, run_metadata=meta, reorder=True)
+                           flush_interval=args.flush_interval, run_metadata=meta,
+                           reorder=args.reorder_window > 0)
     except (FileExistsError, OSError) as e:
         print(f"record: {e}", file=sys.stderr)
         return 2
@@ -370,6 +371,7 @@ def record_main(args) -> int:
     node = rclpy.create_node(args.node_name)
     rec = Recorder(node, writer, topics, all_topics=args.all, exclude=args.exclude,
                    include_hidden=args.include_hidden)
+    rec.reorder_window_ns = int(args.reorder_window * 1e9)
 
     def on_signal(signum, _frame):
         rec.stop = True
