@@ -156,3 +156,42 @@ def test_reset_keeps_the_coil_in_fault():
     assert run.driver.transition(Transition.RESET_FAULT).success and run.driver.state == DriverState.INACTIVE
     run.reset()
     assert run.driver.state == DriverState.INACTIVE  # an inactive driver stays inactive
+
+
+# --- one exit-code convention (README "Exit codes"): bad input or usage -> 2, one line, no traceback
+
+BAD_INPUT = [
+    ("unknown subcommand", ["nosuch"]),
+    ("sim: YAML syntax error", ["sim", "--params", "{bad_yaml}"]),
+    ("sim: file keyed to another node", ["sim", "--params", "{controller_file}"]),
+    ("sim: out-of-range parameter", ["sim", "-p", "capsule.k:=-5.0"]),
+    ("control: YAML syntax error", ["control", "--params", "{bad_yaml}", "--check"]),
+    ("control: file keyed to another node", ["control", "--params", "{sim_file}", "--check"]),
+    ("demo: unknown fold", ["demo", "--fold", "case9"]),
+    ("demo: domain id out of range", ["demo", "--domain-id", "999"]),
+    ("record: no topics", ["record"]),
+    ("play: missing bag", ["play", "/nonexistent/bag"]),
+    ("info: missing bag", ["info", "/nonexistent/bag"]),
+    ("analyze: missing bag", ["analyze", "/nonexistent/bag"]),
+    ("bag recover: missing file", ["bag", "recover", "/nonexistent/x.mcap"]),
+    ("classify: missing option", ["classify", "--amplitude", "0.2"]),
+    ("sweep: unknown kind", ["sweep", "bogus"]),
+    ("continue: bad number", ["continue", "--frequency", "abc"]),
+]
+
+
+@pytest.mark.parametrize("what,argv", BAD_INPUT, ids=[w for w, _ in BAD_INPUT])
+def test_bad_input_exits_2_with_one_clear_line(what, argv, tmp_path):
+    import subprocess
+    import sys
+    (tmp_path / "bad.yaml").write_text("capsule_sim:\n  ros__parameters: [\n")
+    (tmp_path / "ctl.yaml").write_text("capsule_controller:\n  ros__parameters:\n    settle_time: 0.3\n")
+    (tmp_path / "sim.yaml").write_text("capsule_sim:\n  ros__parameters:\n    fold: case3\n")
+    files = {"bad_yaml": tmp_path / "bad.yaml", "controller_file": tmp_path / "ctl.yaml", "sim_file": tmp_path / "sim.yaml"}
+    argv = [a.format(**files) for a in argv]
+    p = subprocess.run([sys.executable, str(Path(__file__).resolve().parent.parent / "tools" / "capsule_cli.py"), *argv],
+                       capture_output=True, text=True, timeout=120)
+    err = p.stderr + p.stdout
+    assert p.returncode == 2, f"{what}: rc {p.returncode}\n{err}"
+    assert "Traceback" not in err, err
+    assert err.strip(), "refused without saying why"

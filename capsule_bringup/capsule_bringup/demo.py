@@ -241,8 +241,8 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
         return died(rec) if rec.t_exit is not None else "recorder did not print READY in 60 s"
     say(f"demo: recorder ready -> {bag}")
     sim_argv = [py, CLI, "sim", "--fold", a.fold_train or a.fold, "--duration", f"{duration:g}",
-                "--required-subscribers", "1",
-                "-p", "required_topics:=[capsule/state, capsule/state_batch, capsule/events]",
+                # the recorder (wait_for_recorder, every topic) and the controller on the state it follows
+                "--required-subscribers", "2", "-p", "required_topics:=[capsule/state]",
                 "-p", "wait_for_recorder:=capsule_recorder"]
     if a.fast:
         sim_argv += ["--fast", "-p", "fast_max_lead:=0.01"]

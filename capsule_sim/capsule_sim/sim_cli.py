@@ -6,6 +6,7 @@ here can also be done with `python -m capsule_sim.sim_node --ros-args ...`.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import yaml
@@ -22,17 +23,30 @@ def resolve_params(path: str) -> Path:
     raise SystemExit(f"sim: parameter file {path} not found (also looked in config/sim/)")
 
 
+def _refuse(msg: str) -> SystemExit:
+    print(msg, file=sys.stderr, flush=True)
+    return SystemExit(2)  # bad input: the one exit-code convention (README)
+
+
 def check_params_file(path: Path) -> None:
-    """Refuse a file that is not ROS parameter YAML before rcl does, with a readable reason."""
+    """Refuse a file that is not ROS parameter YAML before rcl does, or that sets nothing for
+    this node (e.g. a file keyed to another node, which rcl would ignore silently): one line
+    with the reason, exit 2."""
     try:
         data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise _refuse(f"sim: {path}: cannot read: {exc.strerror}") from None
     except yaml.YAMLError as exc:
-        raise SystemExit(f"sim: {path}: not valid YAML: {exc}") from None
+        raise _refuse(f"sim: {path}: not valid YAML: {' '.join(str(exc).split())}") from None
     ok = isinstance(data, dict) and data and all(
         isinstance(v, dict) and isinstance(v.get("ros__parameters"), dict) for v in data.values())
     if not ok:
-        raise SystemExit(f"sim: {path}: expected ROS parameter YAML: `capsule_sim:` (or `/**:`) "
-                         "then `ros__parameters:` then name: value")
+        raise _refuse(f"sim: {path}: expected ROS parameter YAML: `capsule_sim:` (or `/**:`) "
+                      "then `ros__parameters:` then name: value")
+    mine = [k for k in data if str(k).lstrip("/") in ("capsule_sim", "**")]
+    if not mine or not any(data[k]["ros__parameters"] for k in mine):
+        raise _refuse(f"sim: {path}: sets no parameter of node capsule_sim (it holds "
+                      f"{', '.join(map(str, data))}): refused")
 
 
 def main(argv: list[str]) -> int:

@@ -682,8 +682,9 @@ class SimNode(Node):
         self.counts["dropped"] += 1
         subs = ", ".join(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in
                          self.get_subscriptions_info_by_topic(topic)) or "none left"
-        required = topic.lstrip("/") in [t.lstrip("/") for t in self.config["required_topics"]] \
-            and self.config["required_subscribers"] > 0
+        required = (topic.lstrip("/") in [t.lstrip("/") for t in self.config["required_topics"]]
+                    and self.config["required_subscribers"] > 0) \
+            or bool(self.config["wait_for_recorder"] and self.config["wait_for_recorder"] in subs)
         log(f"{topic}: publish blocked {stalled:.2f} s (publish_timeout {self.config['publish_timeout']:g} s): "
             f"a subscriber is not acknowledging (dead or stuck; subscribers: {subs}); stopped publishing {topic}"
             + ("; it is a required topic: ending the run as FAILED" if required else ""))
