@@ -233,6 +233,8 @@ def test_bad_input_is_one_line_and_exit_2(sim):
         ["topic", "hz"],
         ["topic", "echo", "/coil/status", "--field", "no_such_field"],
         ["topic", "list", "--domain-id", "999"],
+        ["service", "call", "/sim/pause", "std_srvs/srv/NoSuch", "{data: true}"],
+        ["service", "call", "/sim/no_such_service", "std_srvs/srv/SetBool", "{data: true}", "--timeout", "1"],
     )
     expect = [("unknown topic /no/such/topic",), ("unknown topic /no/such/topic",), ("unknown node /nobody",),
               ("unknown node /nobody",), ("has type capsule_msgs/msg/CoilDriverStatus, not std_msgs/msg/String",),
@@ -241,7 +243,9 @@ def test_bad_input_is_one_line_and_exit_2(sim):
               ("unknown msg type 'nope_msgs/msg/Nope'",), ("unknown msg type 'capsule_msgs/msg/NoSuchType'",),
               ("malformed YAML",), ("has no field 'amp'",), ("amplitude: expected a number",),
               ("malformed YAML",), ("has no parameter 'no.such.parameter'",), ("malformed YAML",),
-              ("required",), ("no field 'no_such_field'",), ("999 is outside 0..232",)]
+              ("required",), ("no field 'no_such_field'",), ("999 is outside 0..232",),
+              ("unknown srv type 'std_srvs/srv/NoSuch'",), ("unknown service /sim/no_such_service",)]
+    assert len(runs) == len(expect)
     for run, e in zip(runs, expect):
         bad_input(run, *e)
 
@@ -320,7 +324,7 @@ def test_service_call_pause_stops_the_state_stream(sim, ros_client):
     assert resp["success"] is True and resp["message"].startswith("paused"), str(run)
     try:
         t_paused = time.monotonic()
-        hz = capsule("topic", "hz", "/capsule/state", "--duration", "2.5")
+        hz = capsule("topic", "hz", "/capsule/state", "--duration", "2")
         reports = ok(hz).strip().splitlines()
         assert reports and all(r == "no new messages" for r in reports), str(hz)
         assert not [t for t in got if t > t_paused + 0.5], "state kept arriving while paused"

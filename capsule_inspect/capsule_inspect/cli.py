@@ -28,10 +28,13 @@ from typing import Any, Callable
 from .convert import (ConversionError, TypeLookupError, from_dict, get_field, get_interface,
                       parse_yaml, to_csv, to_dict, to_yaml, type_name)
 
-DEFAULT_SPIN_TIME = 0.5      # lists: at least this long gathering discovery [s]
+# Lists: gather discovery at least this long [s]. Measured here (Fast DDS, loopback): a new
+# participant sees the others 0.04-2.7 s after it starts, each at its own time, so a list
+# that stops at the first quiet moment misses nodes (ros2cli without its daemon does).
+DEFAULT_SPIN_TIME = 3.0
 DEFAULT_TIMEOUT = 5.0        # a named target must appear within this [s]
 SETTLE_TIME = 0.3            # lists: ... and until the graph has not changed for this long
-SETTLE_MAX = 3.0             # lists: ... but no longer than spin time + this (an empty graph)
+SETTLE_MAX = 2.0             # lists: ... but no longer than spin time + this (an empty graph)
 DEFAULT_TRUNCATE = 16        # echo: arrays longer than this are abbreviated unless --full
 
 
@@ -102,15 +105,16 @@ class Ros:
             self.executor.spin_once(timeout_sec=0.05)
 
     def settle(self, spin_time: float, snapshot: Callable[[], Any]) -> Any:
-        """Gather discovery for at least spin_time, until another node has been seen (first
-        discovery takes ~0.8 s with Fast DDS here) and snapshot() has not changed for
+        """Gather discovery for at least spin_time, until a node that is not hidden (other
+        inspectors are) has been seen (first discovery takes up to ~1 s with Fast DDS here;
+        a node's name arrives after its endpoints) and snapshot() has not changed for
         SETTLE_TIME; at most spin_time + SETTLE_MAX. Returns the last snapshot."""
         end_min = time.monotonic() + spin_time
         end_max = end_min + SETTLE_MAX
         last, since = snapshot(), time.monotonic()
         while True:
             now = time.monotonic()
-            if now >= end_max or (now >= end_min and now - since >= SETTLE_TIME and self.nodes()):
+            if now >= end_max or (now >= end_min and now - since >= SETTLE_TIME and self.visible_nodes()):
                 return last
             self.executor.spin_once(timeout_sec=0.05)
             cur = snapshot()
@@ -128,6 +132,9 @@ class Ros:
         """(namespace, name) of every node but this one."""
         me = self.node.get_name()
         return sorted((ns, n) for n, ns in self.node.get_node_names_and_namespaces() if n != me)
+
+    def visible_nodes(self) -> list[tuple[str, str]]:
+        return [(ns, n) for ns, n in self.nodes() if not hidden(full_node_name(ns, n))]
 
     def find_topic(self, name: str, timeout: float) -> list[str]:
         types = self.wait_for(lambda: self.topics().get(name), timeout)
@@ -284,7 +291,8 @@ def topic_list(ros: Ros, a) -> int:
 def topic_info(ros: Ros, a) -> int:
     name = absolute(a.topic)
     types = ros.find_topic(name, a.timeout)
-    ros.settle(min(a.spin_time, 0.5), lambda: (len(ros.node.get_publishers_info_by_topic(name)),
+    # endpoints of other participants arrive at their own time: gather like a list
+    ros.settle(a.spin_time, lambda: (len(ros.node.get_publishers_info_by_topic(name)),
                                                len(ros.node.get_subscriptions_info_by_topic(name))))
     pubs = [i for i in ros.node.get_publishers_info_by_topic(name) if i.node_name != ros.node.get_name()]
     subs = [i for i in ros.node.get_subscriptions_info_by_topic(name) if i.node_name != ros.node.get_name()]
@@ -525,9 +533,8 @@ def node_info(ros: Ros, a) -> int:
                 sorted(map(tuple, n.get_publisher_names_and_types_by_node(name, ns))),
                 sorted(map(tuple, n.get_service_names_and_types_by_node(name, ns))),
                 sorted(map(tuple, n.get_client_names_and_types_by_node(name, ns))))
-    snap = ros.settle(min(a.spin_time, 0.5), lambda: repr(snapshot()))
+    ros.settle(min(a.spin_time, 0.5), lambda: repr(snapshot()))  # one participant: all at once
     subs, pubs, srvs, clis = snapshot()
-    del snap
 
     def split_actions(entries):
         plain, actions = [], {}
@@ -866,7 +873,8 @@ def build_parser(cmd: str) -> argparse.ArgumentParser:
     g.add_argument("--domain-id", type=_domain, metavar="N",
                    help="ROS domain of the run (default: $ROS_DOMAIN_ID, else 0); a demo prints its domain")
     g.add_argument("--spin-time", type=_nonneg, default=DEFAULT_SPIN_TIME, metavar="S",
-                   help=f"lists: gather discovery at least this long (default {DEFAULT_SPIN_TIME:g} s)")
+                   help=f"lists: gather discovery at least this long (default {DEFAULT_SPIN_TIME:g} s: "
+                        "participants on this machine are discovered up to ~3 s after start)")
     g.add_argument("--timeout", type=_positive(float), default=DEFAULT_TIMEOUT, metavar="S",
                    help=f"wait this long for a named topic/node/service or a response (default {DEFAULT_TIMEOUT:g} s)")
 
