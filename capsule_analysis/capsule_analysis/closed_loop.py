@@ -19,17 +19,6 @@ from capsule_control.logic import Command, ControllerConfig, CrossingEvent, Driv
 from capsule_model.analysis import crossed
 
 
-def driver_info(status: Any) -> DriverInfo:
-    """DriverInfo from a capsule_coil.contract.DriverStatus (or a CoilDriverStatus message)."""
-    state = getattr(status, "state", 0)
-    return DriverInfo(int(state) == 2, float(status.continuous_amplitude_limit),
-                      float(status.peak_amplitude_limit), float(status.boost_budget),
-                      float(status.frequency_min), float(status.frequency_max),
-                      float(status.applied_amplitude), float(status.applied_frequency),
-                      getattr(status, "state_label", "") or getattr(getattr(status, "state", None), "label", ""),
-                      str(getattr(status, "fault_reason", "")))
-
-
 @dataclass
 class RunResult:
     t: np.ndarray                 # 1 kHz samples
@@ -96,7 +85,7 @@ def run(cmap: CrossingMap, duration: float, fold: str | None = "case3", folds: l
             drv.command(held.amplitude, held.frequency, held.ramp_time, held.start_phase, held.burst_time)
             held = None
         seg = ch.seg
-        ctrl.on_driver_status(driver_info(drv.status()))
+        ctrl.on_driver_status(DriverInfo.from_status(drv.status()))
         cmd = None
         for i in range(0, len(seg.t), stride):
             t = float(seg.t[i])

@@ -187,6 +187,50 @@ class CoilLimits:
         return cls(**dict(data))
 
 
+class Envelope(NamedTuple):
+    """The amplitudes and the band a driver accepts (SI): what a client may ask for."""
+
+    continuous_amplitude: float   # [N] allowed indefinitely
+    peak_amplitude: float         # [N] allowed while the boost budget lasts
+    frequency_min: float          # [Hz]
+    frequency_max: float          # [Hz]
+
+
+def envelope(source: Any) -> Envelope:
+    """The envelope of a `CoilLimits`, or of a status that reports it (`DriverStatus`, a
+    capsule_msgs/CoilDriverStatus, anything with the ``*_amplitude_limit`` fields)."""
+    if isinstance(source, CoilLimits):
+        return Envelope(source.continuous_amplitude, source.peak_amplitude, source.frequency_min,
+                        source.frequency_max)
+    return Envelope(float(source.continuous_amplitude_limit), float(source.peak_amplitude_limit),
+                    float(source.frequency_min), float(source.frequency_max))
+
+
+def admissible(source: Any, amplitude: float, frequency: float) -> str:
+    """"" if a driver with this envelope (see `envelope`) accepts A and f as far as its limits
+    go (A above continuous is then boost, granted while the budget lasts); else the reason.
+    The driver's own command check is this function; a client asks it instead of copying it."""
+    e = envelope(source)
+    if amplitude > e.peak_amplitude:
+        return f"amplitude = {amplitude:g} N above the peak limit {e.peak_amplitude:g} N"
+    if not e.frequency_min <= frequency <= e.frequency_max:
+        return f"frequency = {frequency:g} Hz outside the band [{e.frequency_min:g}, {e.frequency_max:g}] Hz"
+    return ""
+
+
+def frequency_taken_at_once(amplitude: float, setpoint_amplitude: float = 0.0) -> bool:
+    """The driver's frequency rule: while a force is applied f slews at most at
+    `frequency_slew`; with the amplitude (applied and setpoint) zero there is nothing to keep
+    continuous and a new f is taken at once. A client that wants a new f without sweeping
+    through the ones between asks for A = 0 first and waits until this holds."""
+    return amplitude == 0.0 and setpoint_amplitude == 0.0
+
+
+def is_active(status: Any) -> bool:
+    """True if a status (`DriverStatus` or a CoilDriverStatus message) says the driver is active."""
+    return int(getattr(status, "state", DriverState.UNCONFIGURED)) == DriverState.ACTIVE
+
+
 @runtime_checkable
 class CoilDriver(Protocol):
     """The contract. The simulator, the ROS glue (coil_ros.py) and a hardware node talk to a
@@ -406,10 +450,9 @@ class CoilDriverBase:
                 return f"{name} = {v:g} is negative"
         if psi >= TWO_PI:
             return f"start_phase = {psi:g} rad not below 2 pi (< 0: start at once)"
-        if A > lim.peak_amplitude:
-            return f"amplitude = {A:g} N above the peak limit {lim.peak_amplitude:g} N"
-        if not lim.frequency_min <= f <= lim.frequency_max:
-            return f"frequency = {f:g} Hz outside the band [{lim.frequency_min:g}, {lim.frequency_max:g}] Hz"
+        reason = admissible(lim, A, f)
+        if reason:
+            return reason
         if ramp > lim.max_ramp_time:
             return f"ramp_time = {ramp:g} s above the limit {lim.max_ramp_time:g} s"
         if self._state != DriverState.ACTIVE:
@@ -449,7 +492,7 @@ class CoilDriverBase:
         if not (self.A == self.A_sp == self.cmd_A and self.f == self.cmd_f) or self.sync_phase >= 0.0 \
                 or self.burst_time > 0.0:
             return None
-        if self.A > lim.continuous_amplitude or (self.A_sp == 0.0 and self.f != self.cmd_f):
+        if self.A > lim.continuous_amplitude or (frequency_taken_at_once(self.A, self.A_sp) and self.f != self.cmd_f):
             return None
         if lim.watchdog_timeout > 0.0 and self.t_command is not None:
             due = lim.watchdog_timeout - 1e-12
@@ -485,8 +528,8 @@ class CoilDriverBase:
             self.fault(f"watchdog: no valid command for {lim.watchdog_timeout:g} s")
         A0, f0 = self.A, self.f
         if self._state == DriverState.ACTIVE:
-            if self.A_sp == 0.0 and A0 == 0.0:
-                f0 = self.f = self.cmd_f  # no force: nothing to keep continuous, take f at once
+            if frequency_taken_at_once(A0, self.A_sp):
+                f0 = self.f = self.cmd_f
             target = self.cmd_A
             if self.sync_phase >= 0.0:
                 # the phase reaches start_phase within this tick: start now (at most a tick early)

@@ -45,6 +45,8 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any, Mapping
 
+from capsule_coil.contract import envelope, frequency_taken_at_once, is_active
+
 from .crossing_map import CrossingEntry, CrossingMap
 from .params import validate
 
@@ -81,6 +83,16 @@ class DriverInfo:
     applied_frequency: float
     state_label: str = "active"
     fault_reason: str = ""
+
+    @classmethod
+    def from_status(cls, status: Any) -> "DriverInfo":
+        """From a capsule_coil.contract.DriverStatus or a capsule_msgs/CoilDriverStatus message."""
+        label = getattr(status, "state_label", "") or getattr(getattr(status, "state", None), "label", "")
+        return cls(is_active(status), float(status.continuous_amplitude_limit),
+                   float(status.peak_amplitude_limit), float(status.boost_budget),
+                   float(status.frequency_min), float(status.frequency_max),
+                   float(status.applied_amplitude), float(status.applied_frequency),
+                   str(label), str(getattr(status, "fault_reason", "")))
 
 
 @dataclass(frozen=True)
@@ -182,10 +194,10 @@ class FoldCrossingController:
         """(continuous A, peak A, f_min, f_max): the controller's own, narrowed by the driver's."""
         c = self.cfg
         a, p, lo, hi = c.amplitude_limit, c.peak_amplitude_limit, c.frequency_min, c.frequency_max
-        d = self.driver
-        if d is not None:
-            a, p = min(a, d.continuous_amplitude_limit), min(p, d.peak_amplitude_limit)
-            lo, hi = max(lo, d.frequency_min), min(hi, d.frequency_max)
+        if self.driver is not None:   # what the driver says it accepts (capsule_coil's rule)
+            e = envelope(self.driver)
+            a, p = min(a, e.continuous_amplitude), min(p, e.peak_amplitude)
+            lo, hi = max(lo, e.frequency_min), min(hi, e.frequency_max)
         return a, max(a, p), lo, hi
 
     def _choose_cruise(self) -> None:
@@ -305,13 +317,14 @@ class FoldCrossingController:
 
     def _set(self, cmd: Command | None) -> None:
         """Ask for `cmd`. A change of frequency goes through zero amplitude: the driver slews f
-        slowly (200 Hz/s by default) but takes a new f at once while A is zero, and sweeping
-        through the frequencies in between at full amplitude can throw the capsule backwards
-        (the flat-substrate speed changes sign many times below 35 Hz)."""
+        under force but takes a new f at once while A is zero (capsule_coil.contract.
+        frequency_taken_at_once), and sweeping through the frequencies in between at full
+        amplitude can throw the capsule backwards (the flat-substrate speed changes sign many
+        times below 35 Hz)."""
         self._target = cmd
         d = self.driver
         if cmd is not None and d is not None and cmd.amplitude > 0 and \
-                abs(d.applied_frequency - cmd.frequency) > 0.5 and d.applied_amplitude > 0:
+                abs(d.applied_frequency - cmd.frequency) > 0.5 and not frequency_taken_at_once(d.applied_amplitude):
             cmd = Command(0.0, cmd.frequency, cmd.ramp_time)
         elif cmd is not None and d is not None and abs(d.applied_frequency - cmd.frequency) > 0.5 \
                 and self._cmd is not None and self._cmd.amplitude == 0.0 and cmd.amplitude > 0:
