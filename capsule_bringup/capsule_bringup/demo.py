@@ -82,6 +82,10 @@ def demo_main(argv: list[str]) -> int:
     ap.add_argument("--fast", action="store_true", help="simulator fast mode (model time as fast as possible)")
     ap.add_argument("--external-coil", metavar="DRIVER", help="run the coil driver DRIVER as its own lifecycle "
                     "node (./capsule coil) and the simulator with coil.driver external (it integrates /coil/applied)")
+    ap.add_argument("--coil-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="with --external-coil: a driver node parameter (repeatable), e.g. coil.port:=/dev/ttyUSB0")
+    ap.add_argument("--amplifier-sim", action="store_true", help="with --external-coil serial_coil: start the "
+                    "simulated amplifier (capsule_coil.amplifier_sim) as a child and point coil.port at its pty")
     ap.add_argument("--json", action="store_true", help="last line: the outcome as one JSON object")
     ap.add_argument("--duration", type=float, help="model time budget [s] (default 2.5 + 10 per fold)")
     ap.add_argument("-o", "--output", help="bag directory (default bags/demo-<time>)")
@@ -249,8 +253,18 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
     for k, v in a.sim_params.items():
         sim_argv += ["-p", f"{k}:={v}"]
     if a.external_coil:   # the driver node first: the simulator waits for it before integrating
-        coil = sup.start("coil", [py, CLI, "coil", "--driver", a.external_coil, "--use-sim-time", "--activate",
-                                  "--wait-for-recorder"])
+        coil_argv = [py, CLI, "coil", "--driver", a.external_coil, "--use-sim-time", "--activate",
+                     "--wait-for-recorder", *(x for p in a.coil_param for x in ("-p", p))]
+        if a.amplifier_sim:   # the far end of serial_coil's line, before the driver opens it
+            amp = sup.start("amplifier", [py, "-m", "capsule_coil.amplifier_sim"])
+            line = amp.wait_for("PORT ", 30)
+            if line is None:
+                if sup.interrupted is not None:
+                    return None
+                return died(amp) if amp.t_exit is not None else "simulated amplifier did not print 'PORT' in 30 s"
+            coil_argv += ["-p", f"coil.port:={line.split()[1]}"]
+            say(f"demo: simulated amplifier on {line.split()[1]}")
+        coil = sup.start("coil", coil_argv)
         if coil.wait_for("ready:", 60) is None:
             if sup.interrupted is not None:
                 return None
