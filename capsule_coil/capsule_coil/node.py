@@ -94,7 +94,14 @@ def check_settings(overrides: dict) -> tuple[str, dict]:
     table = parameter_table()
     mine = {f"coil.{k}" for k in (*LIMIT_PARAMETERS, *getattr(drivers()[name], "PARAMETERS", {}))}
     values = {**{k: s[0] for k, s in NODE_PARAMETERS.items()}, **{k: float(table[k][0]) for k in mine}}
+    strings = string_settings(name)
+    values.update({k: d for k, (d, _) in strings.items()})
     for key, v in overrides.items():
+        if key in strings:   # a text setting of this driver (serial_coil's coil.port, ...)
+            if not isinstance(v, str):
+                raise ParameterRangeError(key, v, f"a string: {strings[key][1]}")
+            values[key] = v
+            continue
         spec = NODE_PARAMETERS.get(key) or table.get(key)
         if spec is None:
             raise ParameterRangeError(key, v, "a parameter of the coil driver node: driver, "
@@ -106,6 +113,11 @@ def check_settings(overrides: dict) -> tuple[str, dict]:
         values[key] = float(v)
     limits_and_settings(name, values)   # limits consistent with each other (peak >= continuous, ...)
     return name, values
+
+
+def string_settings(name: str) -> dict[str, tuple[str, str]]:
+    """`coil.<name>` -> (default, meaning) of the driver's text settings (its STRING_PARAMETERS)."""
+    return {f"coil.{k}": spec for k, spec in getattr(drivers()[name], "STRING_PARAMETERS", {}).items()}
 
 
 class CoilDriverNode(LifecycleNode):
@@ -142,6 +154,10 @@ class CoilDriverNode(LifecycleNode):
                                     description=f"{meaning}. range [{lo:g}, {hi:g}] {unit}".rstrip(),
                                     floating_point_range=[FloatingPointRange(from_value=float(lo), to_value=float(hi))])
             self.declare_parameter(name, float(values.get(name, default)), d, ignore_override=True)
+        for name, (default, meaning) in string_settings(self.driver_name).items():
+            d = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_STRING, read_only=True,
+                                    description=meaning)
+            self.declare_parameter(name, str(values.get(name, default)), d, ignore_override=True)
 
     # --- the driver's clock ----------------------------------------------------------------
     def now(self) -> float | None:
@@ -305,7 +321,12 @@ def main(argv: list[str] | None = None) -> int:
         executor.add_node(node)
         if activate:   # like the simulator's coil.auto_activate
             node.trigger_configure()
-            node.trigger_activate()
+            if node.lifecycle_state() == "inactive":   # activate exists only from inactive
+                node.trigger_activate()
+            if node.lifecycle_state() != "active":   # e.g. serial_coil without coil.port
+                print(f"coil driver node: refused to start: --activate: {node._message} (lifecycle "
+                      f"{node.lifecycle_state()})", file=sys.stderr, flush=True)
+                return 2
         clock = "/clock (use_sim_time)" if node.sim_time else "monotonic"
         log(f"ready: driver {node.driver_name}, namespace {namespace}, clock {clock}; lifecycle "
             f"{node.lifecycle_state()}: configure and activate it ({namespace}/{NODE_NAME}/change_state "
