@@ -53,6 +53,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from .contract import LIMIT_PARAMETERS, DriverState, ParameterRangeError, Piece, Transition
 from .registry import drivers, limits_and_settings, make_driver, parameter_table
 from .ros import CONTROL_QOS, stamp, status_to_msg
+from .ros_time import to_seconds
 
 NODE_NAME = "driver"
 NAMESPACE = "/coil"
@@ -166,7 +167,7 @@ class CoilDriverNode(LifecycleNode):
         return time.monotonic() - self._t_origin
 
     def _on_clock(self, msg: ClockMsg) -> None:
-        t = msg.clock.sec + msg.clock.nanosec * 1e-9
+        t = to_seconds(msg.clock)
         if self._clock_t is None or t > self._clock_t:
             self._clock_t = t
             self.update()

@@ -22,13 +22,13 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .contract import CoilDriver, DriverStatus, Transition
+from .ros_time import to_seconds, to_time
 
 CONTROL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 
 
 def stamp(t: float) -> Time:
-    ns = int(round(t * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    return to_time(t)
 
 
 def status_to_msg(s: DriverStatus, t: float) -> CoilDriverStatus:
@@ -78,7 +78,7 @@ class CoilEndpoint:
     def _on_command(self, msg: ExcitationCommand) -> None:
         with self._lock:
             self._commands.append((msg.amplitude, msg.frequency, msg.ramp_time, msg.start_phase, msg.burst_time))
-            t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            t = to_seconds(msg.header.stamp)
             if t > self.client_time:
                 self.client_time, self.client_wall = t, time.monotonic()
         self.on_request()

@@ -32,6 +32,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from capsule_coil.ros_time import to_seconds, to_time
+
 from .crossing_map import CrossingMap, staleness
 from .logic import ControllerConfig, DriverInfo, FoldCrossingController, Phase
 from .params import NODE_NAME, PARAMETERS, ParamError, check, load_file, repo_root, resolve, validate
@@ -45,8 +47,8 @@ def log(msg: str) -> None:
 
 
 def to_stamp(t: float) -> Time:
-    ns = int(round(max(t, 0.0) * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    """Model time -> stamp; a negative time (none yet) stamps 0."""
+    return to_time(max(t, 0.0))
 
 
 def descriptor(name: str) -> ParameterDescriptor:
@@ -134,7 +136,7 @@ class ControllerNode(Node):
         self.ctrl.on_driver_status(driver_info(m))
 
     def _on_state(self, m: CapsuleState) -> None:
-        t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        t = to_seconds(m.header.stamp)
         self._last_state_wall = time.monotonic()
         cmd = self.ctrl.on_state(t, m.x_c, m.v_c)
         c = self.ctrl.cfg

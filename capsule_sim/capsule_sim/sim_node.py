@@ -38,6 +38,7 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool
 
 from capsule_coil.contract import Piece, piece_from
+from capsule_coil.ros_time import set_stamp, to_seconds
 from capsule_coil.node import msg_pieces, pieces_msg
 from capsule_coil.ros import CoilEndpoint, stamp
 from capsule_coil.ros import CONTROL_QOS
@@ -100,8 +101,7 @@ class StateWriter:
 
     def fill(self, k: int, seq: int) -> CapsuleState:
         m, c = self.msg, self.cols
-        ns = int(round(c["t"][k] * 1e9))
-        m.header.stamp.sec, m.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        set_stamp(m.header.stamp, c["t"][k])
         m.seq = seq
         for f in STATE_FIELDS:
             setattr(m, f, c[f][k])
@@ -121,8 +121,7 @@ def events_msg(chunk: Chunk) -> HybridEventArray:
     for k in range(len(ev)):
         e = HybridEvent()
         t = cols["t"][k]
-        ns = int(round(t * 1e9))
-        e.header.stamp.sec, e.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        set_stamp(e.header.stamp, t)
         e.header.frame_id = FRAME_ID
         e.seq = chunk.first_event_seq + k
         e.kind = cols["kind"][k]
@@ -430,7 +429,7 @@ class SimNode(Node):
 
     # --- coil.driver external ------------------------------------------------------------------
     def _on_command_seen(self, msg: ExcitationCommand) -> None:
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        t = to_seconds(msg.header.stamp)
         with self._wake:
             if t > self.coil.client_time:
                 self.coil.client_time, self.coil.client_wall = t, time.monotonic()
@@ -447,9 +446,8 @@ class SimNode(Node):
         chunk is integrated with zero force, said once in the log and counted. Pieces for
         times already integrated are dropped; a gap before the driver's first piece is zero force."""
         t = self.runner.t
-        ns = int(round(t1 * 1e9))
         clk = Clock()
-        clk.clock.sec, clk.clock.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+        set_stamp(clk.clock, t1)
         self.clock_pub.publish(clk)
         self.counts["clock"] += 1
         horizon = self.config["coil.watchdog_timeout"] or 0.5
@@ -617,8 +615,7 @@ class SimNode(Node):
                 self._publish(self.state_pub, self.writer.fill(n, seqs[n] // se))
                 self.counts["state"] += 1
             if is_clock[n]:
-                ns = int(round(t * 1e9))
-                clk.clock.sec, clk.clock.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+                set_stamp(clk.clock, t)
                 self.clock_pub.publish(clk)
                 self.counts["clock"] += 1
             if midway is not None and n == mid:
