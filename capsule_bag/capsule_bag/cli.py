@@ -53,9 +53,10 @@ def _record_parser() -> argparse.ArgumentParser:
 
 def _play_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="capsule play", description=(
-        "Republish a bag with its recorded timing. Services on /capsule_player: pause, resume,"
-        " toggle_paused (std_srvs/Trigger), set_paused (std_srvs/SetBool), set_rate "
-        "(capsule_msgs/srv/SetRate)."))
+        "Republish a bag with its recorded timing, streaming (bounded read-ahead). Services on "
+        "/capsule_player: pause, resume, toggle_paused, is_paused, get_rate, play_next "
+        "(std_srvs/Trigger), set_paused (std_srvs/SetBool), set_rate (capsule_msgs/srv/SetRate), "
+        "seek (capsule_msgs/srv/Seek), burst (capsule_msgs/srv/Burst)."))
     p.add_argument("bag", help=".mcap file or bag directory")
     p.add_argument("-r", "--rate", type=float, default=1.0, help="playback rate factor")
     p.add_argument("-l", "--loop", action="store_true", help="play again from the start")
@@ -66,6 +67,22 @@ def _play_parser() -> argparse.ArgumentParser:
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
     p.add_argument("--remap", action="append", metavar="FROM:=TO", help="rename a topic")
     p.add_argument("--start-paused", action="store_true", help="wait for ~/resume")
+    p.add_argument("-e", "--regex", metavar="REGEX",
+                   help="also play the topics matching REGEX (with --topics: either)")
+    p.add_argument("-x", "--exclude", metavar="REGEX", help="do not play topics matching REGEX")
+    p.add_argument("--read-ahead-queue-size", type=int, default=1000, metavar="N",
+                   help="messages read ahead of playback (memory bound; default 1000)")
+    p.add_argument("-d", "--delay", type=float, default=0.0, metavar="S",
+                   help="wait S s (wall) before playing")
+    p.add_argument("--playback-duration", type=float, default=0.0, metavar="S",
+                   help="play only S s of the bag from the start (offset); 0: all")
+    p.add_argument("--playback-until", type=float, default=None, metavar="T",
+                   help="stop at log time T [s since the epoch, as recorded], like "
+                        "`ros2 bag play --playback-until-sec`")
+    p.add_argument("--wait-for-recorder", nargs="?", const="capsule_recorder", default=None,
+                   metavar="NODE", help="publish nothing until the recorder node (default "
+                   "capsule_recorder) is matched on every played topic")
+    p.add_argument("--recorder-timeout", type=float, default=30.0, metavar="S")
     p.add_argument("--wait-for-subscribers", type=float, default=2.0, metavar="S",
                    help="before playing, wait up to S s for every topic to have a subscriber "
                         "(0: do not wait; default 2)")
@@ -117,11 +134,14 @@ def bag_main(argv: list[str]) -> int:
     r.add_argument("-o", "--output", help="default: NAME.recovered.mcap / DIR.recovered")
     a = p.parse_args(argv)
     from .reader import BagError
-    from .recover import recover
+    from .recover import OutputError, recover
     try:
         out, reports = recover(a.bag, a.output)
     except BagError as e:
         return _bag_error("bag recover", e)
+    except OutputError as e:          # e.g. the disk is full: the run failed, nothing left
+        print(f"bag recover: {e}", file=sys.stderr)
+        return 1
     for r in reports:
         state = "was complete" if r["source_complete"] and not r["problems"] else \
             "was damaged: " + "; ".join(r["problems"])

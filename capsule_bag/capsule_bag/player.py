@@ -5,13 +5,25 @@ change, so none of them makes the timeline jump. The player thread sleeps until 
 due time. On an idle machine that is accurate to a fraction of a millisecond; on a loaded one
 (other processes using every core) wake-ups come late by milliseconds, which `--realtime`
 (SCHED_FIFO for the player and its middleware threads, if permitted) brings back to tens of
-microseconds. Services (node `capsule_player`):
-`~/pause`, `~/resume`, `~/toggle_paused` (std_srvs/Trigger), `~/set_paused` (std_srvs/SetBool),
-`~/set_rate` (capsule_msgs/srv/SetRate).
+microseconds.
+
+Streaming, as `ros2 bag play`: a reader thread keeps at most `--read-ahead-queue-size`
+messages ahead of the play loop, so memory does not grow with the bag.
+
+Services (node `capsule_player`), by rosbag2's names: `~/pause`, `~/resume`, `~/toggle_paused`
+(std_srvs/Trigger), `~/set_paused` (std_srvs/SetBool), `~/set_rate` (capsule_msgs/srv/SetRate),
+`~/is_paused` (std_srvs/Trigger: success = paused), `~/get_rate` (std_srvs/Trigger: message =
+the rate), `~/play_next` (std_srvs/Trigger; while paused), `~/seek` (capsule_msgs/srv/Seek, the
+fields of rosbag2_interfaces/srv/Seek: builtin_interfaces/Time time -> bool success),
+`~/burst` (capsule_msgs/srv/Burst, as rosbag2's: uint64 num_messages -> uint64 actually_burst;
+while paused). rosbag2_interfaces is not among the wheels; IsPaused/GetRate/PlayNext carry one
+value each, which Trigger holds.
 """
 from __future__ import annotations
 
 import gc
+import queue
+import re
 import signal
 import sys
 import threading
@@ -88,32 +100,110 @@ class Clock:
         return False
 
 
+
+
+END = object()          # end of one pass through the bag (read-ahead queue sentinel)
+
+
+class _Request:
+    """A service's request to the play loop (seek, play_next, burst), answered by it."""
+
+    def __init__(self, kind: str, arg=None) -> None:
+        self.kind, self.arg = kind, arg
+        self.done = threading.Event()
+        self.result = None
+
+
+def bag_summary(path) -> tuple[dict, int | None, int | None] | None:
+    """(topics {name: {type, metadata}}, first and last log time) from the files' summaries,
+    without reading a message; None if a file has no summary (damaged: scan it instead)."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    from .reader import bag_files
+    topics: dict = {}
+    start = end = None
+    for f in bag_files(path):
+        try:
+            with open(f, "rb") as fh:
+                s = make_reader(fh).get_summary()
+        except (McapError, OSError, ValueError, EOFError):
+            return None
+        if s is None or s.statistics is None:
+            return None
+        for ch in s.channels.values():
+            sch = s.schemas.get(ch.schema_id)
+            topics.setdefault(ch.topic, {"type": sch.name if sch else "",
+                                         "encoding": ch.message_encoding,
+                                         "metadata": dict(ch.metadata)})
+        if s.statistics.message_count:
+            a, b = s.statistics.message_start_time, s.statistics.message_end_time
+            start = a if start is None else min(start, a)
+            end = b if end is None else max(end, b)
+    return topics, start, end
+
+
 class Player:
+    """Streams a bag onto its topics with the recorded timing.
+
+    A reader thread fills a queue of at most `read_ahead` messages (rosbag2's
+    `--read-ahead-queue-size`); the play loop takes from it, so memory is bounded by the
+    queue and one decompressed chunk whatever the bag's size. Healthy files are read through
+    their chunk indexes (a seek reads from the chunk holding the target); a damaged file is
+    read record by record up to the damage.
+    """
+
     def __init__(self, node, path, *, rate: float = 1.0, loop: bool = False,
                  clock_hz: float | None = None, start_offset: float = 0.0,
                  topics: list[str] | None = None, remap: dict[str, str] | None = None,
-                 start_paused: bool = False) -> None:
+                 start_paused: bool = False, read_ahead: int = 1000,
+                 regex: str | None = None, exclude: str | None = None,
+                 playback_duration: float = 0.0, playback_until: float | None = None) -> None:
         if rate <= 0:
             raise ValueError(f"--rate must be > 0, got {rate}")
+        if read_ahead < 1:
+            raise ValueError(f"--read-ahead-queue-size must be >= 1, got {read_ahead}")
+        if playback_duration < 0:
+            raise ValueError(f"--playback-duration must be >= 0, got {playback_duration}")
         self.node = node
         self.path = path
         self.reader = BagReader(path)
-        self.contents = self.reader.read_all()
+        summary = bag_summary(path)
+        self.indexed = summary is not None
+        if summary is not None:
+            self.contents = self.reader.contents
+            self.contents.topics, self.contents.start, self.contents.end = summary
+        else:
+            self.contents = self.reader.read_all()
         if not self.contents.topics:
             raise BagError(f"{path}: no topic readable" +
                            (": " + "; ".join(self.contents.problems)
                             if self.contents.problems else ""))
+        try:
+            inc = re.compile(regex) if regex else None
+            exc = re.compile(exclude) if exclude else None
+        except re.error as e:
+            raise ValueError(f"topic regex {e.pattern!r}: {e}") from None
         self.loop = loop
         self.clock_hz = clock_hz
         self.start_offset_ns = int(start_offset * 1e9)
-        self.topics = set(topics) if topics else None
+        self.first = (self.contents.start or 0) + self.start_offset_ns
+        self.until_ns = None
+        if playback_duration > 0:
+            self.until_ns = self.first + int(playback_duration * 1e9)
+        if playback_until is not None:
+            u = int(playback_until * 1e9)
+            self.until_ns = u if self.until_ns is None else min(self.until_ns, u)
         self.remap = dict(remap or {})
+        self.read_ahead = int(read_ahead)
         self.clock = Clock(rate, start_paused)
         self.stop = threading.Event()
         self.published = 0
         self.pubs = {}
         for name, info in self.contents.topics.items():
-            if self.topics is not None and name not in self.topics:
+            chosen = (topics is None and inc is None) or (topics is not None and name in topics) \
+                or (inc is not None and inc.search(name) is not None)
+            if not chosen or (exc is not None and exc.search(name)):
                 continue
             try:
                 cls = message_class(info["type"])
@@ -128,14 +218,31 @@ class Player:
             from rosgraph_msgs.msg import Clock as ClockMsg
             self._clock_msg = ClockMsg
             self.clock_pub = node.create_publisher(ClockMsg, "/clock", 10)
+        self._requests: list[_Request] = []
+        self._queue: queue.Queue | None = None
+        self._gen = 0                       # reader generation: a seek starts a new one
+        self._reader_thread: threading.Thread | None = None
+        self.max_queued = 0                 # the most messages ever waiting in the queue
         self._services()
+
+    # -- services ---------------------------------------------------------------------------
+    def _ask(self, kind: str, arg=None, timeout: float = 5.0):
+        r = _Request(kind, arg)
+        with self.clock.cond:
+            self._requests.append(r)
+            self.clock.cond.notify_all()
+        return r.result if r.done.wait(timeout) else None
 
     def _services(self) -> None:
         from std_srvs.srv import SetBool, Trigger
         try:
             from capsule_msgs.srv import SetRate
-        except ImportError:          # interfaces not built/sourced: no set_rate service
+        except ImportError:          # interfaces not built/sourced: no set_rate/seek/burst
             SetRate = None
+        try:
+            from capsule_msgs.srv import Burst, Seek
+        except ImportError:
+            Burst = Seek = None
         n = self.node
 
         def trig(fn, msg):
@@ -158,6 +265,27 @@ class Player:
             return resp
         n.create_service(SetBool, "~/set_paused", set_paused)
 
+        # rosbag2's IsPaused (bool paused) and GetRate (float64 rate) as std_srvs/Trigger:
+        # success = paused; message = the rate
+        def is_paused(_req, resp):
+            resp.success, resp.message = bool(self.clock.paused), state()
+            return resp
+        n.create_service(Trigger, "~/is_paused", is_paused)
+
+        def get_rate(_req, resp):
+            resp.success, resp.message = True, repr(float(self.clock.rate))
+            return resp
+        n.create_service(Trigger, "~/get_rate", get_rate)
+
+        # rosbag2's PlayNext (bool success): only while paused
+        def play_next(_req, resp):
+            got = self._ask("next")
+            resp.success = bool(got)
+            resp.message = got if isinstance(got, str) else (
+                "published the next message" if got else "not paused, or no message left")
+            return resp
+        n.create_service(Trigger, "~/play_next", play_next)
+
         def set_rate(req, resp):
             if not req.rate > 0:
                 resp.success, resp.message = False, f"rate must be > 0, got {req.rate}"
@@ -165,71 +293,223 @@ class Player:
                 self.clock.set(rate=float(req.rate))
                 resp.success, resp.message = True, state()
             return resp
-        if SetRate is not None:
-            n.create_service(SetRate, "~/set_rate", set_rate)
-        else:
-            print("play: capsule_msgs not importable: no ~/set_rate service", file=sys.stderr)
+        if SetRate is None:
+            print("play: capsule_msgs not importable: no ~/set_rate, ~/seek, ~/burst",
+                  file=sys.stderr)
+            return
+        n.create_service(SetRate, "~/set_rate", set_rate)
+        if Seek is None:
+            print("play: capsule_msgs has no Seek/Burst (run `make setup`): no ~/seek, ~/burst",
+                  file=sys.stderr)
+            return
+
+        def seek(req, resp):        # rosbag2's Seek: builtin_interfaces/Time -> bool success
+            ns = req.time.sec * 1_000_000_000 + req.time.nanosec
+            resp.success = bool(self._ask("seek", ns))
+            return resp
+        n.create_service(Seek, "~/seek", seek)
+
+        def burst(req, resp):       # rosbag2's Burst: uint64 num_messages -> actually_burst
+            got = self._ask("burst", int(req.num_messages), timeout=60.0)
+            resp.actually_burst = int(got or 0)
+            return resp
+        n.create_service(Burst, "~/burst", burst)
 
     def wait_for_subscribers(self, timeout: float, count: int = 1) -> list[str]:
-        """Wait (bounded) until each publisher has `count` subscriptions; the unmatched."""
-        end = time.monotonic() + timeout
-        while True:
-            missing = [t for t, p in self.pubs.items() if p.get_subscription_count() < count]
-            if not missing or time.monotonic() >= end:
-                return missing
-            time.sleep(0.01)
+        """Wait (bounded) until each publisher has `count` subscriptions; the unmatched.
+        (capsule_bag.bringup's helper: it also lets the subscribers' side of discovery
+        finish, or the first messages reach them late, by a reliable resend.)"""
+        from .bringup import wait_for_subscribers
+        return wait_for_subscribers(self.pubs.values(), count, timeout, stop=self.stop)
 
-    def _publish_clock(self, first_log: int) -> None:
-        ns = first_log + int(self.clock.now())
+    def _publish_clock(self) -> None:
+        ns = self.first + int(self.clock.now())
         msg = self._clock_msg()
         msg.clock.sec, msg.clock.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
         self.clock_pub.publish(msg)
 
+    # -- reading ahead ----------------------------------------------------------------------
+    def _messages(self, from_ns: int):
+        """(log_time, topic, data) from `from_ns` on, in log-time order, up to until_ns."""
+        want = set(self.pubs)
+        if self.indexed:
+            from mcap.reader import make_reader
+
+            from .reader import bag_files
+            for f in bag_files(self.path):
+                with open(f, "rb") as fh:
+                    for _s, ch, m in make_reader(fh).iter_messages(
+                            topics=list(want), start_time=from_ns,
+                            end_time=None if self.until_ns is None else self.until_ns + 1,
+                            log_time_order=True):
+                        yield m.log_time, ch.topic, m.data
+        else:
+            for m in BagReader(self.path).messages_by_time(want):
+                if m.log_time < from_ns:
+                    continue
+                if self.until_ns is not None and m.log_time > self.until_ns:
+                    break
+                yield m.log_time, m.topic, m.data
+
+    def _start_reader(self, from_ns: int) -> queue.Queue:
+        """A new reader generation filling a new bounded queue from `from_ns`."""
+        self._gen += 1
+        gen = self._gen
+        q: queue.Queue = queue.Queue(maxsize=self.read_ahead)
+
+        def read() -> None:
+            try:
+                for item in self._messages(from_ns):
+                    while True:
+                        if self.stop.is_set() or self._gen != gen:
+                            return
+                        try:
+                            q.put(item, timeout=0.1)
+                            break
+                        except queue.Full:
+                            continue
+            except Exception as e:      # a damaged file mid-read: play what was read
+                print(f"play: WARNING: reading {self.path}: {e}", file=sys.stderr)
+            while not (self.stop.is_set() or self._gen != gen):
+                try:
+                    q.put(END, timeout=0.1)
+                    return
+                except queue.Full:
+                    continue
+
+        self._reader_thread = threading.Thread(target=read, name="read-ahead", daemon=True)
+        self._reader_thread.start()
+        self._queue = q
+        # as rosbag2 does: the queue filled before the clock starts, or the first messages
+        # would be late by the time it takes to open the file and decompress a chunk
+        end = time.monotonic() + 5.0
+        while not q.full() and self._reader_thread.is_alive() and time.monotonic() < end \
+                and not self.stop.is_set():
+            time.sleep(0.001)
+        return q
+
+    def _take(self, q: queue.Queue):
+        while not self.stop.is_set():
+            try:
+                item = q.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            self.max_queued = max(self.max_queued, q.qsize() + 1)
+            return item
+        return END
+
+    # -- playing ----------------------------------------------------------------------------
     def run(self) -> None:
         """Play (in the calling thread) until the end of the bag (or forever with loop)."""
-        want = set(self.pubs)
-        # Read (decompress, parse) everything first: doing it between messages would stall
-        # playback for tens of milliseconds at each chunk.
-        first = (self.contents.start or 0) + self.start_offset_ns
-        queue = [(m.log_time - first, self.pubs[m.topic], m.data)
-                 for m in BagReader(self.path).messages_by_time(want) if m.log_time >= first]
-        # A full collection can take milliseconds: none while playing (little is allocated).
+        # A full collection can take milliseconds: the objects of the setup are frozen out
+        # of it (the loop itself allocates only the messages it passes on).
         gc.collect()
         gc.freeze()
-        gc.disable()
         try:
-            self._play(queue)
+            self._play()
         finally:
-            gc.enable()
             gc.unfreeze()
+            self._gen += 1          # the reader thread ends
         for p in self.pubs.values():
             p.wait_for_all_acked(Duration(seconds=5))
 
-    def _play(self, queue: list) -> None:
-        first = (self.contents.start or 0) + self.start_offset_ns
-        while not self.stop.is_set():
-            self.clock.reset(0)
-            period = 1.0 / self.clock_hz if self.clock_hz else None
-            next_tick = time.perf_counter()
-            for due, pub, data in queue:
-                while period is not None and not self.stop.is_set():
-                    if not self.clock.wait_until(due, self.stop, wall_deadline=next_tick):
+    def _wait(self, due: int, next_tick: list) -> str:
+        """Until playback reaches `due` [ns since first]: 'due', 'request' or 'stop'.
+        Publishes /clock on its period meanwhile."""
+        c = self.clock
+        period = 1.0 / self.clock_hz if self.clock_pub is not None else None
+        while True:
+            tick = False
+            with c.cond:
+                if self.stop.is_set():
+                    return "stop"
+                if self._requests:
+                    return "request"
+                now = time.perf_counter()
+                if period is not None and now >= next_tick[0]:
+                    tick = True
+                elif not c.paused and c.now() >= due:
+                    return "due"
+                else:
+                    left = 0.1 if c.paused else (due - c.now()) / (1e9 * c.rate)
+                    if period is not None:
+                        left = min(left, next_tick[0] - now)
+                    c.cond.wait(max(0.0, min(left, 0.1)))
+            if tick:
+                self._publish_clock()
+                next_tick[0] += period
+                if next_tick[0] < time.perf_counter():
+                    next_tick[0] = time.perf_counter() + period
+
+    def _handle(self, item, q: queue.Queue):
+        """Answer the pending requests; returns (item to play next or None to take a new
+        one, queue), after a seek a new queue."""
+        with self.clock.cond:
+            reqs, self._requests = self._requests, []
+        for r in reqs:
+            if r.kind == "seek":
+                target = max(int(r.arg), self.contents.start or 0)
+                q = self._start_reader(target)
+                self.clock.reset(target - self.first)
+                item = None
+                r.result = True
+            elif r.kind in ("next", "burst"):
+                n = 1 if r.kind == "next" else max(0, int(r.arg))
+                if not self.clock.paused:
+                    r.result = False if r.kind == "next" else 0
+                    r.done.set()
+                    continue
+                done = 0
+                while done < n:
+                    if item is None:
+                        item = self._take(q)
+                    if item is END:
                         break
-                    if time.perf_counter() >= next_tick:
-                        self._publish_clock(first)
-                        next_tick += period
-                        if next_tick < time.perf_counter():
-                            next_tick = time.perf_counter() + period
+                    lt, topic, data = item
+                    self.pubs[topic].publish(data)
+                    self.published += 1
+                    done += 1
+                    self.clock.reset(lt - self.first)
+                    self.clock.set(paused=True)
+                    item = None
+                r.result = bool(done) if r.kind == "next" else done
+            r.done.set()
+        return item, q
+
+    def _play(self) -> None:
+        next_tick = [time.perf_counter()]
+        while not self.stop.is_set():
+            q = self._start_reader(self.first)
+            self.clock.reset(0)
+            item = None
+            while not self.stop.is_set():
+                if item is None:
+                    item = self._take(q)
+                if item is END:
+                    if self._requests:              # a seek back from the end, say
+                        item, q = self._handle(None, q)
                         continue
                     break
-                if self.stop.is_set() or (
-                        (self.clock.paused or self.clock.now() < due)
-                        and not self.clock.wait_until(due, self.stop)):
-                    break
-                pub.publish(data)
+                lt, topic, data = item
+                why = self._wait(lt - self.first, next_tick)
+                if why == "stop":
+                    return
+                if why == "request":
+                    item, q = self._handle(item, q)
+                    continue
+                self.pubs[topic].publish(data)
                 self.published += 1
-            if not self.loop or not queue:
+                item = None
+            if not self.loop:
                 break
+        self._fail_requests()
+
+    def _fail_requests(self) -> None:
+        with self.clock.cond:
+            reqs, self._requests = self._requests, []
+        for r in reqs:
+            r.result = False if r.kind != "burst" else 0
+            r.done.set()
 
 
 def play_main(args) -> int:
@@ -241,12 +521,18 @@ def play_main(args) -> int:
             print(f"play: --remap {r!r}: expected FROM:=TO", file=sys.stderr)
             return 2
         remap[src] = dst
+    if args.delay < 0:
+        print(f"play: --delay must be >= 0, got {args.delay}", file=sys.stderr)
+        return 2
     if args.realtime:
         # before rclpy.init: the middleware's threads inherit the policy
         why = realtime_scheduling(args.rt_priority)
         if why:
             print(f"play: --realtime not applied ({why}); timing may suffer under load",
                   file=sys.stderr)
+    # the reader thread must not hold the interpreter for the default 5 ms while a message
+    # is due
+    sys.setswitchinterval(0.0005)
     # args: none of ours are ROS arguments (a --remap A:=B must not become a global remap)
     rclpy.init(args=[sys.argv[0]], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node("capsule_player")
@@ -254,33 +540,47 @@ def play_main(args) -> int:
         try:
             player = Player(node, args.bag, rate=args.rate, loop=args.loop,
                             clock_hz=args.clock, start_offset=args.start_offset,
-                            topics=args.topics, remap=remap, start_paused=args.start_paused)
+                            topics=args.topics, remap=remap, start_paused=args.start_paused,
+                            read_ahead=args.read_ahead_queue_size, regex=args.regex,
+                            exclude=args.exclude, playback_duration=args.playback_duration,
+                            playback_until=args.playback_until)
         except (BagError, ValueError) as e:
             print(f"play: {e}", file=sys.stderr)
             return 2
         for p in player.contents.problems:
             print(f"play: WARNING: {p}; playing what is readable", file=sys.stderr)
+        for sig in (signal.SIGINT, signal.SIGTERM):   # stop cleanly: finish, ack, exit 0
+            signal.signal(sig, lambda *_: player.stop.set())
+        if args.wait_for_recorder:
+            from .bringup import wait_for_recorder
+            short = wait_for_recorder(node, list(player.pubs.values()), args.wait_for_recorder,
+                                      timeout=args.recorder_timeout, stop=player.stop)
+            if short and not player.stop.is_set():
+                print(f"play: the recorder {args.wait_for_recorder} was not matched within "
+                      f"{args.recorder_timeout:g} s on {', '.join(short)}", file=sys.stderr)
+                return 1
         if args.wait_for_subscribers > 0:
             missing = player.wait_for_subscribers(args.wait_for_subscribers,
                                                   args.min_subscribers)
             if missing:
                 print(f"play: no subscriber matched within {args.wait_for_subscribers} s on "
                       f"{', '.join(missing)}; playing anyway", file=sys.stderr)
-        for sig in (signal.SIGINT, signal.SIGTERM):   # stop cleanly: finish, ack, exit 0
-            signal.signal(sig, lambda *_: player.stop.set())
         ex = SingleThreadedExecutor()
         ex.add_node(node)
         spinner = threading.Thread(target=ex.spin, daemon=True)
         spinner.start()
+        if args.delay > 0:
+            player.stop.wait(args.delay)
         print(f"PLAYING {args.bag} ({len(player.pubs)} topics)", flush=True)
         player.run()
         ex.shutdown(timeout_sec=1)
         spinner.join(timeout=2)
-        print(f"play: published {player.published} messages from {args.bag}",
-              file=sys.stderr)
-        if player.contents.problems:
-            print(f"play: {args.bag} is damaged: " + "; ".join(player.contents.problems),
-                  file=sys.stderr)
+        print(f"play: published {player.published} messages from {args.bag} "
+              f"(read-ahead queue {args.read_ahead_queue_size}, at most {player.max_queued} "
+              f"waiting)", file=sys.stderr)
+        problems = player.contents.problems or player.reader.contents.problems
+        if problems:
+            print(f"play: {args.bag} is damaged: " + "; ".join(problems), file=sys.stderr)
             return 1
         return 0
     finally:
