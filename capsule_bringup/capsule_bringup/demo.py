@@ -42,10 +42,6 @@ def fold_extents(fold: str, train: str | None, sim_params: dict) -> list[tuple[f
     return sorted((f.g_b, f.far_end) for f in cfg.folds)
 
 
-def fold_far_ends(fold: str, train: str | None, sim_params: dict) -> list[float]:
-    return [fe for _, fe in fold_extents(fold, train, sim_params)]
-
-
 def outcome(bag: Path, far_ends: list[float], fold_starts: list[float] | None = None) -> dict:
     import numpy as np
     from capsule_bag.loader import load
