@@ -98,3 +98,20 @@ def test_crossed_has_one_definition():
     hits = [str(p.relative_to(REPO_ROOT)) for p in REPO_ROOT.glob("capsule_*/capsule_*/**/*.py")
             if re.search(r"^\s*def crossed\b", p.read_text(), re.M)]
     assert hits == ["capsule_model/capsule_model/analysis.py"]
+
+
+@pytest.mark.parametrize("env", [None, "/tmp/capsule-root-elsewhere"])
+def test_the_three_repo_roots_follow_one_rule(env):
+    """capsule_model, capsule_control and capsule_bag cannot import each other, so each has a
+    repo_root(); one rule: $CAPSULE_ROOT, else the tree the file is in."""
+    import os
+    import subprocess
+    import sys
+    code = ("from capsule_model.presets import repo_root as a; from capsule_control.params import repo_root as b; "
+            "from capsule_bag.msgdefs import repo_root as c, REPO_ROOT; print(a(), b(), c(), REPO_ROOT)")
+    e = {k: v for k, v in os.environ.items() if k != "CAPSULE_ROOT"}
+    if env:
+        e["CAPSULE_ROOT"] = env
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=e, cwd="/", timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == [env or str(REPO_ROOT)] * 4

@@ -19,6 +19,7 @@ Default limits, chosen from the paper's regimes (Sections 3-4) and the simulated
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -193,12 +194,18 @@ def load_file(path: str | Path) -> dict[str, Any]:
 
 
 def repo_root() -> Path:
+    """The suite's tree: $CAPSULE_ROOT (tools/env.sh exports it for ./capsule and make test),
+    else the tree this file is in (a symlink install resolves to the source). The same rule as
+    capsule_model.presets.repo_root and capsule_bag.msgdefs.repo_root (packages that may not import each other; tests/test_one_definition.py
+    holds the three equal)."""
+    env = os.environ.get("CAPSULE_ROOT")
+    if env:
+        return Path(env)
     here = Path(__file__).resolve()
     for p in here.parents:
-        if (p / "config").is_dir() and (p / ".git").exists():
+        if (p / "tools" / "capsule_cli.py").is_file():
             return p
-    import os
-    return Path(os.environ.get("CAPSULE_ROOT", here.parents[2]))
+    return here.parents[2]
 
 
 def resolve(path: str) -> Path:
