@@ -17,6 +17,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "continue": ("capsule_analysis.cli", "path-following of periodic orbits in A: folds, period doubling, V_avg = 0"),
     "sim": ("capsule_sim.sim_cli", "run the simulator node: --params FILE --fold caseN --rtf R | --fast"),
     "coil": ("capsule_coil.node_cli", "run a coil driver as its own lifecycle node: --driver NAME [--params FILE] [-p NAME:=VALUE] [--use-sim-time] [--activate]"),
+    "coil-check": ("capsule_coil.conformance", "conformance suite of a coil driver: --driver NAME|FILE.py:Class [--set KEY=VALUE] [--json]; one row per check, exit 1 if any fails"),
+    "amplifier-sim": ("capsule_coil.amplifier_sim", "a simulated serial amplifier on a pseudo-terminal for serial_coil (prints PORT /dev/pts/N)"),
     "control": ("capsule_control.cli", "run the fold-crossing controller node: --params FILE, -p NAME:=VALUE, --check"),
     "replay-controller": ("capsule_control.replay", "a recorded run's inputs through the controller logic, commands compared with the recorded ones (exit 1 at the first divergence)"),
     "demo": ("capsule_bringup.demo", "whole suite: recorder, simulator, controller crossing a fold [--fold caseN|--fold-train FILE] [--fast] [--json]"),

@@ -6,7 +6,9 @@ own setup.py and nothing of ours changes::
 
 A driver class subclasses `capsule_coil.CoilDriverBase` (or implements the `CoilDriver`
 protocol), has a unique `name` equal to its entry-point name, and a `PARAMETERS` table of its
-own settings: name -> (default, lo, hi, unit, meaning), declared on a node as `coil.<name>`.
+own settings: name -> (default, lo, hi, unit, meaning), declared on a node as `coil.<name>`;
+settings that are text (a serial port, a calibration file) go in a second table,
+`STRING_PARAMETERS`: name -> (default, meaning) (`string_driver_parameters()`).
 """
 from __future__ import annotations
 
@@ -60,6 +62,11 @@ def driver_settings(name: str, settings: Mapping[str, Any] | None = None) -> dic
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi:
             raise ParameterRangeError(f"coil.{key}", v, f"[{lo:g}, {hi:g}] {unit}")
         kw[key] = float(v)
+    for key, (default, meaning) in getattr(cls, "STRING_PARAMETERS", {}).items():
+        v = settings.pop(key, default)
+        if not isinstance(v, str):
+            raise ParameterRangeError(f"coil.{key}", v, f"a string: {meaning}")
+        kw[key] = v  # type: ignore[assignment]
     if settings:
         key = sorted(settings)[0]
         raise ParameterRangeError(f"coil.{key}", settings[key], f"not a setting of the {name} driver")
@@ -80,6 +87,15 @@ def all_driver_parameters() -> dict[str, tuple[float, float, float, str, str]]:
     return out
 
 
+def string_driver_parameters() -> dict[str, tuple[str, str]]:
+    """Every text setting of every installed driver: name -> (default, meaning)."""
+    out: dict[str, tuple[str, str]] = {}
+    for cls in drivers().values():
+        for key, (default, meaning) in getattr(cls, "STRING_PARAMETERS", {}).items():
+            out[key] = (default, f"[{cls.name} driver] {meaning}")
+    return out
+
+
 def parameter_table() -> dict[str, tuple[float, float, float, str, str]]:
     """`coil.<name>` -> (default, lo, hi, unit, meaning): the limits and every installed driver's
     own settings, as the simulator (in-process driver) and the driver node both declare them."""
@@ -93,9 +109,9 @@ def limits_and_settings(name: str, values: Mapping[str, Any]) -> tuple[CoilLimit
     from .contract import LIMIT_PARAMETERS
     driver_class(name)
     limits = CoilLimits(**{k: values[f"coil.{k}"] for k in LIMIT_PARAMETERS if f"coil.{k}" in values})
-    own = getattr(drivers()[name], "PARAMETERS", {})
+    own = [*getattr(drivers()[name], "PARAMETERS", {}), *getattr(drivers()[name], "STRING_PARAMETERS", {})]
     settings = driver_settings(name, {k: values[f"coil.{k}"] for k in own if f"coil.{k}" in values})
     return limits, settings
 
 
-__all__ = ["GROUP", "all_driver_parameters", "limits_and_settings", "parameter_table", "driver_class", "driver_settings", "drivers", "make_driver"]
+__all__ = ["GROUP", "all_driver_parameters", "string_driver_parameters", "limits_and_settings", "parameter_table", "driver_class", "driver_settings", "drivers", "make_driver"]

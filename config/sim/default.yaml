@@ -35,7 +35,7 @@ capsule_sim:
     fold: "none"                              # fold preset: none, case1, case2, case3, case4, case5, paper-fig2, preset@x_b (moved), or a YAML file
     fold_stiffness_scale: 1.0                 # multiplies the tissue (fold) stiffness of every fold; != 1 refits the Table-2 presets from the fold geometry (~5-10 s per fold); (0, 100]
     folds: [""]                               # more folds of a train: entries like 'case3@0.05' or 'x_b=0.05,h=1.6e-3,w=1.665e-3,E=25e3'
-    coil.driver: "sim"                        # coil driver implementation: sim, rl_coil
+    coil.driver: "sim"                        # coil driver implementation: rl_coil, serial_coil, sim, or external (integrate /coil/applied of a driver node in another process)
     coil.auto_activate: true                  # configure and activate the coil driver at start
     # --- capsule (paper Table 1, SI)
     capsule.R: 0.0055                         # capsule radius; (0.0001, 0.05] m
@@ -66,3 +66,10 @@ capsule_sim:
     coil.max_ramp_time: 60.0                  # longest ramp_time a command may ask for; [0, 3600] s
     coil.inductance: 0.02                     # [rl_coil driver] coil inductance L; [1e-06, 10] H
     coil.resistance: 1.0                      # [rl_coil driver] coil resistance R (tau = L / R); [0.001, 1000] ohm
+    coil.baud: 115200.0                       # [serial_coil driver] serial line speed; [50, 4e+06] baud
+    coil.newton_per_amp: 0.1                  # [serial_coil driver] force amplitude per ampere of coil current (when coil.calibration is empty); [1e-06, 1000] N/A
+    coil.reply_timeout: 0.1                   # [serial_coil driver] wall time to wait for one reply; [0.001, 10] s
+    coil.retries: 5.0                         # [serial_coil driver] missing or garbled replies in a row before the device counts as lost; [1, 100]
+    coil.response_time: 0.02                  # [serial_coil driver] how far the measured current may lag the setpoint; [0, 10] s
+    coil.current_tolerance: 0.0025            # [serial_coil driver] a measurement this close to the setpoint counts as on it; [0, 10] A
+    coil.poll_period: 0.02                    # [serial_coil driver] poll the amplifier at least this often (driver clock); [0.001, 10] s

@@ -1,0 +1,172 @@
+"""The coil driver conformance suite (`./capsule coil-check`, capsule_coil/conformance.py), and the
+serial_coil driver against a simulated amplifier process on a pseudo-terminal
+(capsule_coil/amplifier_sim.py): every registered driver passes every check, two broken fixture
+drivers (tests/fixtures/broken_coils.py) fail naming the check they break, and a lost amplifier
+is a fault, never a hang."""
+from __future__ import annotations
+
+import json
+import math
+import signal
+from pathlib import Path
+
+import pytest
+
+from capsule_coil import conformance
+from capsule_coil.amplifier_sim import Amplifier
+from capsule_coil.contract import CoilLimits, DriverState, Transition
+from capsule_coil.drivers.serial import SerialCoil
+from capsule_coil.registry import driver_class
+from rosproc import _stat, wait_until
+
+CHECKS = {"lifecycle", "activation_from_zero", "continuous_limit", "peak_budget", "band", "slew", "status",
+          "refusal", "watchdog", "phase_continuity", "burst_phase", "burst_length", "response_lag"}
+FIXTURES = Path(__file__).parent / "fixtures" / "broken_coils.py"
+
+
+@pytest.mark.parametrize("name", ["sim", "rl_coil"])
+def test_registered_driver_passes_every_check_in_process(name):
+    rows = conformance.run_checks(driver_class(name))
+    assert {r.check for r in rows} == CHECKS
+    assert [(r.check, r.measured, r.detail) for r in rows if not r.passed] == []
+
+
+def test_serial_coil_passes_every_check_against_the_simulated_amplifier(ros_procs):
+    """`coil-check` starts the pty amplifier itself (lag, noise, 0.5 % garbled and 0.5 %
+    missing replies, seeded) and stops it: the tracker proves it is gone."""
+    p = ros_procs.start(["./capsule", "coil-check", "--driver", "serial_coil", "--set", "reply_timeout=0.05",
+                         "--json"])
+    assert p.wait(timeout=240) == 0, p.output()
+    out = json.loads(p.output())
+    assert out["driver"] == "serial_coil" and out["passed"] is True
+    assert "simulated amplifier on /dev/pts/" in out["note"]
+    assert {r["check"] for r in out["checks"]} == CHECKS
+    assert all(r["passed"] for r in out["checks"])
+
+
+@pytest.mark.parametrize("cls, broken", [("NoWatchdogCoil", "watchdog"), ("PhaseRestartCoil", "phase_continuity")])
+def test_broken_driver_fails_the_check_it_breaks_and_only_that(ros_procs, cls, broken):
+    p = ros_procs.start(["./capsule", "coil-check", "--driver", f"{FIXTURES}:{cls}"])
+    assert p.wait(timeout=60) == 1, p.output()
+    assert p.lines[-1] == f"coil-check: {len(CHECKS) - 1}/{len(CHECKS)} passed; FAILED: {broken}"
+    row = next(line for line in p.lines if line.startswith(broken + " "))
+    assert "FAIL" in row
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--driver", "no_such_driver"], "coil.driver = 'no_such_driver'"),
+    (["--driver", "sim", "--set", "inductance=1"], "coil.inductance"),
+    (["--driver", "rl_coil", "--set", "inductance=-1"], "coil.inductance = -1.0: allowed [1e-06, 10] H"),
+    (["--driver", "tests/fixtures/missing.py:X"], "no file tests/fixtures/missing.py"),
+    ([], "give --driver"),
+])
+def test_coil_check_bad_usage_exits_2_with_one_line(ros_procs, argv, says):
+    p = ros_procs.start(["./capsule", "coil-check", *argv])
+    assert p.wait(timeout=30) == 2
+    assert len(p.lines) == 1 and says in p.lines[0], p.output()
+
+
+# --- the simulated amplifier alone -------------------------------------------------------
+
+def test_amplifier_current_follows_a_step_with_its_time_constant():
+    """tau y' = s - y: a step of 2 A is at 2 (1 - 1/e) = 1.264241 A after one tau."""
+    amp = Amplifier(tau=0.002, noise=0.0, rng=__import__("random").Random(0))
+    assert amp.answer("EN 1") == "OK EN 1"
+    assert amp.answer("SET 0 2 30 0").split()[2] == "0.000000000"
+    words = amp.answer("MEAS? 0.002").split()
+    assert float(words[2]) == pytest.approx(2 * (1 - math.exp(-1)), abs=1e-9)
+    assert amp.answer("SET 0.002 nan 30 0").startswith("ERR")
+    assert amp.answer("HELLO").startswith("ERR unknown request")
+
+
+# --- serial_coil against the amplifier process -------------------------------------------
+
+@pytest.fixture
+def amplifier(ros_procs):
+    def start(*args: str):
+        p = ros_procs.start_python(["-m", "capsule_coil.amplifier_sim", *args])
+        return p, p.wait_for_line(r"^PORT (\S+)", timeout=30).group(1)
+    return start
+
+
+def _active(port: str, **kw) -> SerialCoil:
+    d = SerialCoil(CoilLimits(), port=port, **kw)
+    for tr in (Transition.CONFIGURE, Transition.ACTIVATE):
+        res = d.transition(tr)
+        assert res.success, res.message
+    return d
+
+
+def test_serial_coil_reports_the_measured_current_through_the_calibration(amplifier, tmp_path):
+    """0.2 N/A from the YAML: 0.1 N is sent as 0.5 A. The first 1 ms tick of the 5 N/s ramp asks
+    s = 0.025 A rising at k = 25 A/s; the amplifier's lag (tau = 2 ms) gives
+    y = s - k tau + k tau e^(-dt/tau) = 0.025 - 0.05 + 0.05 e^(-0.5) = 0.0053265 A, reported as
+    0.2 N/A x y = 1.0653 mN."""
+    _, port = amplifier("--noise", "0", "--garble", "0", "--drop", "0", "--tau", "0.002")
+    cal = tmp_path / "amp.yaml"
+    cal.write_text("newton_per_amp: 0.2\nmax_current: 2.0\n")
+    d = _active(port, calibration=str(cal))
+    sent: list[bytes] = []
+    write = d._ser.write
+    d._ser.write = lambda b: (sent.append(b), write(b))[1]
+    assert d.command(0.1, 30.0, 0.0).accepted
+    pieces = [p for t in range(1, 31) for p in d.update(t * 0.01)]
+    y = 0.025 - 0.05 + 0.05 * math.exp(-0.5)
+    assert pieces[0].t1 == pytest.approx(0.001) and pieces[0].amplitude1 == pytest.approx(0.2 * y, abs=1e-9)
+    sets = [line.split() for line in b"".join(sent).decode().splitlines() if line.startswith("SET")]
+    assert float(sets[-1][2]) == pytest.approx(0.5, abs=1e-9)          # 0.1 N / 0.2 N/A
+    assert pieces[-1].amplitude1 == 0.1 and d.status().applied_amplitude == 0.1   # settled on it
+    # a calibration whose amplifier cannot carry the peak limit (0.25 N / 0.2 N/A = 1.25 A > 1 A)
+    cal.write_text("newton_per_amp: 0.2\nmax_current: 1.0\n")
+    res = SerialCoil(CoilLimits(), port=port, calibration=str(cal)).transition(Transition.CONFIGURE)
+    assert not res.success and "needs 1.25 A, above the amplifier's max_current 1 A" in res.message
+
+
+def test_serial_coil_configure_fails_cleanly_without_a_device():
+    res = SerialCoil(CoilLimits()).transition(Transition.CONFIGURE)
+    assert not res.success and "coil.port is empty" in res.message and res.state == DriverState.UNCONFIGURED
+    res = SerialCoil(CoilLimits(), port="/dev/no-such-tty").transition(Transition.CONFIGURE)
+    assert not res.success and "/dev/no-such-tty" in res.message and res.state == DriverState.UNCONFIGURED
+
+
+def test_serial_coil_retries_garbled_and_missing_replies(amplifier):
+    _, port = amplifier("--seed", "5", "--garble", "0.1", "--drop", "0.1")
+    d = _active(port, reply_timeout=0.02)
+    assert d.command(0.15, 30.0, 0.0).accepted
+    for t in range(1, 21):
+        d.update(t * 0.01)
+        d.command(0.15, 30.0, 0.0)
+    assert d.garbled > 0 and d.missing > 0, (d.garbled, d.missing)
+    assert d.state == DriverState.ACTIVE and d.status().applied_amplitude == 0.15
+
+
+@pytest.mark.parametrize("how", ["stopped", "killed"])
+def test_serial_coil_faults_when_the_amplifier_is_lost(amplifier, how):
+    """SIGSTOP: no reply, `retries` requests, then fault; SIGKILL: the port fails, fault at once.
+    Either way update() returns (the test's own timeout guards a hang) and the amplitude goes
+    to zero within fault_ramp_time."""
+    proc, port = amplifier("--garble", "0", "--drop", "0")
+    d = _active(port, reply_timeout=0.02, retries=4)
+    d.command(0.2, 30.0, 0.0)
+    d.update(0.1)
+    assert d.status().applied_amplitude == 0.2
+    proc.send_signal(signal.SIGSTOP if how == "stopped" else signal.SIGKILL)
+    if how == "stopped":
+        wait_until(lambda: (_stat(proc.pid) or ("?",))[0] == "T", timeout=10, what="amplifier stopped")
+    else:
+        proc.wait(timeout=10)
+    sent = d.requests
+    d.command(0.1, 30.0, 0.0)        # a change: the next tick talks to the amplifier
+    pieces = d.update(0.3)
+    if how == "stopped":
+        proc.send_signal(signal.SIGCONT)
+        assert d.requests - sent == 4
+        assert d.fault_reason == f"serial: no valid reply from {port} to SET after 4 tries of 0.02 s"
+    else:
+        assert d.requests - sent <= 1   # the port fails at the flush or the write: no retries
+        assert d.fault_reason.startswith(f"serial: {port}: ")
+    assert d.state == DriverState.FAULT
+    t_fault = next(p.t0 for p in pieces if p.amplitude1 < p.amplitude0)
+    t_zero = next(p.t1 for p in pieces if p.amplitude1 == 0.0)
+    assert t_zero - t_fault <= CoilLimits().fault_ramp_time + CoilLimits().tick + 1e-9
+    assert not d.command(0.1, 30.0, 0.0).accepted
