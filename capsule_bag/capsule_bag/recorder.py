@@ -30,7 +30,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from . import rosbag2_format as fmt
 from .msgdefs import REPO_ROOT
-from .writer import BagWriter
+from .writer import BagWriter, WriteFailed
 
 
 # The suite's topics (docs/ros-graph.md): requested by name, they are subscribed at once,
@@ -358,6 +358,9 @@ def record_main(args) -> int:
                            max_size=int(args.max_size or 0), chunk_size=args.chunk_size,
                            flush_interval=args.flush_interval, run_metadata=meta,
                            reorder=args.reorder_window > 0)
+    except WriteFailed as e:            # e.g. no room even for the file's header
+        print(f"record: {e}", file=sys.stderr)
+        return 1
     except (FileExistsError, OSError) as e:
         print(f"record: {e}", file=sys.stderr)
         return 2
@@ -380,6 +383,7 @@ def record_main(args) -> int:
     faulthandler.register(signal.SIGUSR1)     # `kill -USR1 PID` prints where it is
     pnode = rclpy.create_node(args.node_name + "_params") if args.node_params else None
     rec.param_base = params
+    failed: WriteFailed | None = None
     try:
         if pnode is not None:
             rec.watch_parameters(args.node_params, pnode)
@@ -390,12 +394,21 @@ def record_main(args) -> int:
             rec.parameters.update({k: v for k, v in got.items()
                                    if not v.startswith("#") or k not in rec.parameters})
             writer.add_metadata(fmt.PARAMS_RECORD, {**params, **rec.parameters})
+    except WriteFailed as e:       # the writer has closed what it could (see BagWriter._fail)
+        failed = e
+        rec.stop = True
     finally:
         if pnode is not None:
             pnode.destroy_node()
-        writer.close()
+        try:
+            writer.close()
+        except WriteFailed as e:
+            failed = e
         node.destroy_node()
         rclpy.try_shutdown()
+    if failed is not None:
+        print(f"record: {failed}", file=sys.stderr)
+        return 1
     seq = writer.seq.summary()
     gaps = {t: s["gaps"] for t, s in seq.items() if s["gaps"]}
     counts = ", ".join(f"{t} {x.info.count}" for t, x in writer.topics.items())

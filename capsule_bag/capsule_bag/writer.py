@@ -11,6 +11,7 @@ in progress; everything before it is recovered by `capsule_bag.recover`.
 """
 from __future__ import annotations
 
+import functools
 import heapq
 import os
 import time
@@ -24,6 +25,22 @@ from . import rosbag2_format as fmt
 from .seqcheck import SeqChecker
 
 LIBRARY = "capsule_bag (rosbag2 mcap layout)"
+
+
+class WriteFailed(Exception):
+    """Writing the bag failed (disk full, I/O error). The message is one line naming the file
+    and what was kept; the writer has closed what it could and accepts nothing more."""
+
+
+def _disk_errors(method):
+    """Any OSError from the file system while `method` writes ends the bag (BagWriter._fail)."""
+    @functools.wraps(method)
+    def guarded(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except OSError as e:
+            self._fail(e)
+    return guarded
 
 
 class _DirectFile:
@@ -87,7 +104,9 @@ class BagWriter:
         self.path = Path(path)
         if self.path.exists() and any(self.path.iterdir()):
             raise FileExistsError(f"{self.path}: output bag directory exists and is not empty")
+        self._made_dir = not self.path.exists()
         self.path.mkdir(parents=True, exist_ok=True)
+        self.error: str | None = None  # why writing stopped (WriteFailed's message)
         self.max_duration_ns = int(max_duration_ns)
         self.max_size = int(max_size)
         self.chunk_size = int(chunk_size)
@@ -110,7 +129,10 @@ class BagWriter:
         self._held_n = 0
         self.last_log_time = -1        # of the last message written
         self.out_of_order = 0          # written with a log time before the previous one
-        self._open_file()     # the file exists (header, run metadata) before any message
+        try:
+            self._open_file()     # the file exists (header, run metadata) before any message
+        except OSError as e:
+            self._fail(e)
 
     # -- files ------------------------------------------------------------------------------
     @property
@@ -120,12 +142,12 @@ class BagWriter:
     def _open_file(self) -> None:
         name = f"{self.path.name}_{len(self.files)}.mcap"
         self._out = _DirectFile(self.path / name)
+        self.files.append(fmt.FileInfo(name, 0, 0, 0))    # before writing: _fail finds it
         self._writer = Writer(self._out, chunk_size=self.chunk_size,
                               compression=CompressionType.ZSTD)
         self._writer.start(profile=fmt.PROFILE, library=LIBRARY)
         for rec, data in self.run_metadata.items():
             self._writer.add_metadata(rec, data)
-        self.files.append(fmt.FileInfo(name, 0, 0, 0))
         self._file_count = 0
         self._chunk_bytes = 0
         self._schema_ids = {}
@@ -162,13 +184,87 @@ class BagWriter:
         self._out.close()
         self._writer = None
         self._out = None
-        (self.path / "metadata.yaml").write_text(fmt.metadata_yaml(meta))
+        self._write_metadata_yaml(meta)
+
+    def _write_metadata_yaml(self, meta: dict) -> None:
+        """metadata.yaml whole or not at all (a full disk must not leave half of it)."""
+        tmp = self.path / ".metadata.yaml.tmp"
+        try:
+            tmp.write_text(fmt.metadata_yaml(meta))
+            os.replace(tmp, self.path / "metadata.yaml")
+        except OSError:
+            tmp.unlink(missing_ok=True)
+            raise
+
+    def _fail(self, e: OSError) -> None:
+        """Writing failed: cut the current file after its last complete record, finish it in
+        place (recover.seal), write metadata.yaml if it fits, remove a file that holds no
+        message, then raise WriteFailed with one line saying what is left."""
+        from .reader import BagError
+        from .recover import seal
+        failed_file = self.path / self.files[-1].path if self.files else self.path
+        if self._out is not None:
+            try:
+                os.ftruncate(self._out._fd, self._out.tell())   # drop a partly written record
+            except OSError:
+                pass
+            self._out.close()
+        elif not self.files:           # the first file could not even be created
+            failed_file = self.path / f"{self.path.name}_0.mcap"
+            failed_file.unlink(missing_ok=True)
+        self._writer = None
+        self._out = None
+        self.closed = True
+        self._held.clear()
+        what = ""
+        kept = sum(f.count for f in self.files[:-1])
+        if self.files and failed_file.is_file():
+            try:
+                r = seal(failed_file)
+            except (BagError, OSError):
+                r = None                               # not even an MCAP header in it
+            if r is None or r["messages"] == 0:
+                failed_file.unlink(missing_ok=True)    # a file that holds nothing
+                self.files.pop()
+                what = "; the file held no message and was removed"
+            else:
+                f = self.files[-1]
+                got = {t["topic_metadata"]["name"]: t["message_count"]
+                       for t in r["meta"]["topics_with_message_count"]}
+                for name, t in self.topics.items():
+                    t.info.count = t.info.count - t.file_count + got.get(name, 0)
+                    t.file_count = got.get(name, 0)
+                meta_f = r["meta"]["files"][0]
+                f.count = meta_f["message_count"]
+                f.start_ns = meta_f["starting_time"]["nanoseconds_since_epoch"]
+                f.duration_ns = meta_f["duration"]["nanoseconds"]
+                kept += f.count
+                what = "; the file was finished in place" if r["sealed"] else \
+                    "; the file could not be finished (`capsule bag recover` reads it)"
+        if self.files:
+            try:
+                self._write_metadata_yaml(self.bag_metadata())
+                what += ", metadata.yaml written"
+            except OSError:
+                what += ", no room for metadata.yaml"
+        else:
+            (self.path / "metadata.yaml").unlink(missing_ok=True)
+            if self._made_dir:
+                try:
+                    self.path.rmdir()
+                    what += "; nothing was recorded, the bag directory was removed"
+                except OSError:
+                    pass
+        self.error = (f"{failed_file}: {e.strerror or e}: recording stopped; {kept} messages "
+                      f"kept up to the last complete chunk{what}")
+        raise WriteFailed(self.error) from None
 
     def bag_metadata(self) -> dict:
         topics = [t.info for t in self.topics.values()]
         return fmt.bag_metadata(topics, self.files)
 
     # -- topics and messages ----------------------------------------------------------------
+    @_disk_errors
     def add_topic(self, name: str, type_name: str, qos: list[dict] | None = None,
                   type_hash: str = "", schema_text: str | None = None) -> str:
         """Declare a topic (`pkg/msg/Type`); the schema comes from the installed .msg files
@@ -183,6 +279,7 @@ class BagWriter:
             self._register(t)
         return name
 
+    @_disk_errors
     def write(self, topic: str, log_time: int, data: bytes, publish_time: int | None = None,
               sequence: int = 0) -> None:
         """Append one message (CDR bytes). Splits before it if a limit is reached. With
@@ -195,6 +292,7 @@ class BagWriter:
             return
         self._write_now(topic, log_time, data, publish_time, sequence)
 
+    @_disk_errors
     def release(self, upto_ns: int | None = None) -> int:
         """With `reorder`: write, in log-time order, every held message with a log time up to
         `upto_ns` (None: all). The caller promises that nothing older is still to come."""
@@ -239,12 +337,14 @@ class BagWriter:
         if self._chunk_bytes > self.chunk_size:
             self._chunk_bytes = 0     # mcap.Writer closed the chunk itself
 
+    @_disk_errors
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """A metadata record in the current file and in every later split."""
         self.run_metadata[name] = dict(data)
         if self._writer is not None:
             self._writer.add_metadata(name, dict(data))
 
+    @_disk_errors
     def tick(self, now: float | None = None) -> None:
         """Close the open chunk if it is older than flush_interval (call from the loop)."""
         now = time.monotonic() if now is None else now
@@ -254,6 +354,7 @@ class BagWriter:
                 self._chunk_bytes = 0
             self._last_flush = now
 
+    @_disk_errors
     def close(self) -> None:
         """Finish the current file (summary, metadata) and write metadata.yaml."""
         if self.closed:
