@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from rosproc import REPO_ROOT
+from rosproc import REPO_ROOT, ros_client  # noqa: F401  (fixture)
 
 CLI = [sys.executable, str(REPO_ROOT / "tools" / "capsule_cli.py")]
 SUITE_SEQ_TOPICS = {"/capsule/state": "seq", "/capsule/state_batch": "batch_seq",
@@ -144,3 +144,96 @@ def test_a_recorder_that_joins_late_is_named_never_lossless(ros_procs, tmp_path)
     # 2 s of idle statuses at 2 Hz were published before the recorder existed
     assert status and status[0].seq >= 3, [s.seq for s in status]
     assert rc == 1 and "LATE START" in out and "/controller/status" in out, out
+
+
+def recorded(bag, topic: str) -> list[tuple[int, bytes]]:
+    """(log_time, CDR bytes) of one topic, read with the mcap library."""
+    out = []
+    for f in sorted(bag.glob("*.mcap")):
+        with open(f, "rb") as fh:
+            out += [(m.log_time, bytes(m.data)) for _s, _c, m in make_reader(fh).iter_messages(topics=[topic])]
+    return out
+
+
+def bag_start(bag) -> int:
+    return min(file_order_log_times(bag))
+
+
+def listen(node, topics: dict[str, type]) -> dict[str, list[bytes]]:
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
+    got: dict[str, list[bytes]] = {t: [] for t in topics}
+    for t, cls in topics.items():
+        node.create_subscription(cls, t, lambda data, t=t: got[t].append(bytes(data)), qos, raw=True)
+    return got
+
+
+@pytest.mark.timeout(180)
+def test_play_filters_duration_and_until_deliver_exactly_the_selected_messages(demo_bag, ros_procs, ros_client):
+    from capsule_msgs.msg import CoilDriverStatus, ControllerStatus, ExcitationCommand
+    from rosproc import wait_until
+
+    bag, _ = demo_bag
+    start = bag_start(bag)
+    got = listen(ros_client, {"/coil/command": ExcitationCommand, "/coil/status": CoilDriverStatus,
+                              "/controller/status": ControllerStatus})
+    # /coil/* by regex, status excluded, the bag's first D s: up to 0.5 s past the first command
+    cmds = recorded(bag, "/coil/command")
+    duration = (cmds[0][0] - start) / 1e9 + 0.5
+    play = ros_procs.start(["./capsule", "play", str(bag), "--regex", "^/coil/", "--exclude", "status",
+                            "--playback-duration", repr(duration), "--delay", "0.2",
+                            "--read-ahead-queue-size", "5"], name="player")
+    assert play.wait(timeout=120) == 0, play.output()
+    want = [d for t, d in cmds if t <= start + int(duration * 1e9)]
+    assert 10 < len(want) < len(cmds)      # 20 ms command period: about 25
+    wait_until(lambda: len(got["/coil/command"]) >= len(want), timeout=10, what="commands")
+    assert got["/coil/command"] == want
+    assert got["/coil/status"] == [] and got["/controller/status"] == []
+    # --playback-until: up to and including the 11th controller status
+    st = recorded(bag, "/controller/status")
+    until = (st[10][0] + 500) / 1e9
+    play = ros_procs.start(["./capsule", "play", str(bag), "--topics", "/controller/status",
+                            "--playback-until", repr(until)], name="player2")
+    assert play.wait(timeout=120) == 0, play.output()
+    wait_until(lambda: len(got["/controller/status"]) >= 11, timeout=10, what="statuses")
+    assert got["/controller/status"] == [d for _, d in st[:11]]
+
+
+@pytest.mark.timeout(180)
+def test_player_services_is_paused_get_rate_play_next_burst_seek(demo_bag, ros_procs, ros_client):
+    from capsule_msgs.msg import ControllerStatus
+    from capsule_msgs.srv import Burst, Seek
+    from std_srvs.srv import Trigger
+    from rosproc import call, wait_until
+
+    bag, _ = demo_bag
+    st = recorded(bag, "/controller/status")
+    orig = [d for _, d in st]
+    got = listen(ros_client, {"/controller/status": ControllerStatus})["/controller/status"]
+    play = ros_procs.start(["./capsule", "play", str(bag), "--topics", "/controller/status", "--start-paused"],
+                           name="player")
+    play.wait_for_line("PLAYING", timeout=60)
+    p = call(ros_client, Trigger, "/capsule_player/is_paused", Trigger.Request())
+    assert p.success is True
+    assert call(ros_client, Trigger, "/capsule_player/get_rate", Trigger.Request()).message == "1.0"
+    assert call(ros_client, Trigger, "/capsule_player/play_next", Trigger.Request()).success
+    wait_until(lambda: len(got) >= 1, timeout=10, what="play_next")
+    assert got == orig[:1]
+    assert call(ros_client, Burst, "/capsule_player/burst", Burst.Request(num_messages=4)).actually_burst == 4
+    wait_until(lambda: len(got) >= 5, timeout=10, what="burst")
+    assert got == orig[:5]
+    assert len(st) > 40
+    t100 = st[30][0]
+    req = Seek.Request()
+    req.time.sec, req.time.nanosec = t100 // 1_000_000_000, t100 % 1_000_000_000
+    assert call(ros_client, Seek, "/capsule_player/seek", req).success
+    assert call(ros_client, Burst, "/capsule_player/burst", Burst.Request(num_messages=1)).actually_burst == 1
+    wait_until(lambda: len(got) >= 6, timeout=10, what="burst after seek")
+    assert got[5] == orig[30]
+    # still paused; resumed, the rest plays from there on
+    assert call(ros_client, Trigger, "/capsule_player/is_paused", Trigger.Request()).success is True
+    assert call(ros_client, Trigger, "/capsule_player/resume", Trigger.Request()).success
+    assert call(ros_client, Trigger, "/capsule_player/is_paused", Trigger.Request()).success is False
+    assert play.wait(timeout=120) == 0, play.output()
+    wait_until(lambda: len(got) >= 5 + len(orig) - 30, timeout=10, what="the rest")
+    assert got == orig[:5] + orig[30:]
