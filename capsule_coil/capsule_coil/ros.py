@@ -25,6 +25,10 @@ from .contract import CoilDriver, DriverStatus, Transition
 from .ros_time import to_seconds, to_time
 
 CONTROL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+# Publishers of recorded topics: a KEEP_LAST writer overwrites samples a slow (recording)
+# reader has not acknowledged yet, which lost /coil/status messages in fast mode; KEEP_ALL
+# keeps them until every reliable reader has them. Subscribers may stay CONTROL_QOS.
+LOSSLESS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
 
 
 def stamp(t: float) -> Time:
@@ -70,7 +74,7 @@ class CoilEndpoint:
         # commanding client has got, for a simulator that must not run away from it
         self.client_time = -math.inf
         self.client_wall = -math.inf
-        self.status_pub = node.create_publisher(CoilDriverStatus, f"{namespace}/status", CONTROL_QOS)
+        self.status_pub = node.create_publisher(CoilDriverStatus, f"{namespace}/status", LOSSLESS_QOS)
         self.status_seq = 0
         self.sub = node.create_subscription(ExcitationCommand, f"{namespace}/command", self._on_command, CONTROL_QOS)
         self.srv = node.create_service(DriverTransition, f"{namespace}/transition", self._on_transition)

@@ -92,8 +92,8 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._on_set)
         self.ctrl = build_controller(self.values)
         c = self.ctrl.cfg
-        self.pub_cmd = self.create_publisher(ExcitationCommand, "coil/command", CONTROL_QOS)
-        self.pub_status = self.create_publisher(ControllerStatus, "controller/status", CONTROL_QOS)
+        self.pub_cmd = self.create_publisher(ExcitationCommand, "coil/command", LOSSLESS_QOS)
+        self.pub_status = self.create_publisher(ControllerStatus, "controller/status", LOSSLESS_QOS)
         self.create_subscription(CapsuleState, "capsule/state", self._on_state, LOSSLESS_QOS)
         self.create_subscription(CoilDriverStatus, "coil/status", self._on_driver, CONTROL_QOS)
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
