@@ -47,11 +47,22 @@ def run_pair(ros_procs, tmp_path, params: dict, until: float, schedule=(), once=
     return d
 
 
+def first_sent(d: dict, cmd: tuple[float, float, float]) -> float:
+    """Model time at which the probe first sent `cmd` (A, f, ramp_time)."""
+    sent = d["sent"]
+    hit = np.nonzero((sent[:, 1] == cmd[0]) & (sent[:, 2] == cmd[1]) & (sent[:, 3] == cmd[2]))[0]
+    assert len(hit), f"the probe never sent {cmd}"
+    return float(sent[hit[0], 0])
+
+
 def replay(params: dict, d: dict, commands: list[tuple[float, float, float]], until: float):
     """Rebuild the run with the node's own classes and the model's `advance`: chunk by chunk,
-    the driver sees either the command it had or the next distinct one (the probe re-sends its
-    current command like a controller; with ramp_time 0 a repeat changes nothing but the
-    watchdog). The choice is the one whose excitation matches what was published bit for bit."""
+    the driver sees either the command it had or the next distinct one, never a later one (so a
+    lost command fails), and a command never acts in a chunk that starts before the probe sent
+    it (the probe re-sends its current command like a controller; with ramp_time 0 a repeat
+    changes nothing but the watchdog). The choice is the one whose excitation matches what was
+    published bit for bit. Which boundary a command reaches is the race of DDS against the
+    simulator's next chunk, so one or more chunks late is not refused here."""
     cfg = build_config(params)
     runner = SimRunner(cfg)
     ends = np.cumsum(d["batches_len"]) - 1
@@ -63,7 +74,7 @@ def replay(params: dict, d: dict, commands: list[tuple[float, float, float]], un
     for k, t1 in enumerate(t_ends):
         hi = ends[k] + 1
         want_A, want_f = d["batch_amplitude"][lo:hi], d["batch_frequency"][lo:hi]
-        options = [current] + pending[:2]
+        options = [current] + pending[:1]
         for n, cmd in enumerate(options):
             saved = (copy.deepcopy(runner.driver), runner.state, runner.batch_seq, runner.event_seq)
             if cmd is not None:
@@ -71,6 +82,8 @@ def replay(params: dict, d: dict, commands: list[tuple[float, float, float]], un
             chunk = runner.step(runner.next_boundary(until))
             if np.array_equal(chunk.seg.amplitude, want_A) and np.array_equal(chunk.seg.frequency, want_f):
                 if n > 0:
+                    t_sent = first_sent(d, cmd)
+                    assert chunk.t0 >= t_sent - 1e-9, f"command {cmd} acts from t = {chunk.t0}, sent at {t_sent}"
                     current = cmd
                     del pending[:n]
                 break
