@@ -42,9 +42,21 @@ def amplitude_at(pieces: list[Piece], t: float) -> float:
     raise ValueError(t)
 
 
-@pytest.mark.parametrize("cls", list(drivers().values()))
-def test_every_registered_driver_implements_the_protocol(cls):
-    assert isinstance(cls(), CoilDriver)
+@pytest.mark.parametrize("name", sorted(drivers()))
+def test_every_registered_driver_starts_unconfigured_at_zero_and_refuses_commands(name):
+    """The protocol's face before any hardware is touched (the full behaviour of each driver is
+    tests/test_coil_conformance.py): unconfigured, named by its registry name, a command refused
+    with a reason, and time tiled at A = 0 (... and do what they say)."""
+    d = drivers()[name]()
+    assert isinstance(d, CoilDriver)                 # the methods exist (runtime_checkable) ...
+    assert d.state == DriverState.UNCONFIGURED and d.status().state == DriverState.UNCONFIGURED
+    assert d.status().driver == name
+    r = d.command(0.1, 45.0, 0.0, -1.0, 0.0)
+    assert not r.accepted and "unconfigured" in r.reason
+    pieces = d.update(0.05)
+    assert pieces[0].t0 == 0.0 and pieces[-1].t1 == 0.05
+    assert all(a.t1 == b.t0 for a, b in zip(pieces, pieces[1:]))
+    assert all(p.amplitude0 == p.amplitude1 == 0.0 for p in pieces)
 
 
 def test_lifecycle_follows_unconfigured_inactive_active():
