@@ -70,3 +70,16 @@ def test_control_check_reports_a_stale_map(tmp_path):
                          env=project_env(), capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "crossing map is stale: made from inputs 000000000000" in res.stdout
+
+
+def test_mapgen_on_the_sweeps_executor_reproduces_the_maps_cruise_scan_row():
+    """mapgen's jobs run on capsule_analysis.executor (the sweeps' pool); phase 0 of the cruise
+    scan, recomputed there over the friction factors, gives the row the map file holds."""
+    from capsule_analysis import mapgen
+    from capsule_analysis.executor import open_executor
+    scan = yaml.safe_load(MAP.read_text())["meta"]["cruise"]
+    A, f = scan["amplitude"], scan["frequency"]
+    with open_executor(None, 2) as ex:
+        res = list(ex.map(mapgen._cruise_start, [(A, f, 0.0, k) for k in mapgen.MU_FACTORS]))
+    row = [0.0, round(min(r[2] for r in res), 6), round(min(r[3] for r in res), 6)]
+    assert row == scan["scan"][0]

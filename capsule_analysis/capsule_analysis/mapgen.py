@@ -1,7 +1,8 @@
 """`./capsule crossing-map`: compute the controller's crossing map offline from the model.
 
 Two parts, both from the model (capsule_model) and the simulator's own driver and loop
-(capsule_sim.sim_runner), on a local process pool:
+(capsule_sim.sim_runner), on the sweeps' executor (capsule_analysis.executor: a local process
+pool, or a Dask cluster with --scheduler):
 1. flat: V_avg on the flat substrate over an (A, f) grid, from three initial states and with
    the friction coefficient at 0.8, 1.0 and 1.2 times Table 1's; each point keeps the lowest
    and highest V_avg (the cruise is chosen robustly from these);
@@ -27,12 +28,14 @@ import dataclasses
 import math
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
 from capsule_control.crossing_map import MAP_INPUTS, CrossingEntry, CrossingMap, FlatPoint, inputs_hash
 from capsule_control.params import repo_root
+
+from .executor import open_executor
+from .sweeps import SweepInputError
 
 CASES = ("case2", "case3", "case4", "case5", "train")
 TRAIN_FILE = "config/fold_train_mixed.yaml"   # "train": three mixed folds 32 mm apart, end to end
@@ -118,7 +121,7 @@ def _cruise_start(job):
     return psi, mu_factor, worst, float(x[-1])
 
 
-def cruise_phase(cmap: CrossingMap, workers: int = 2) -> dict:
+def cruise_phase(cmap: CrossingMap, ex) -> dict:
     """The drive phase to start the cruise at: from rest, at some phases the cruise first runs
     backwards for a while (more than the controller's reverse guard allows, at mu x1.2), at
     others it goes forward at once. Score of a phase: its worst 0.4 s progress over the
@@ -128,8 +131,7 @@ def cruise_phase(cmap: CrossingMap, workers: int = 2) -> dict:
     P = {k: v.default for k, v in PARAMETERS.items()}
     pt = cmap.cruise(P["amplitude_limit"], P["cruise_frequency_min"], P["cruise_frequency_max"])
     jobs = [(pt.amplitude, pt.frequency, psi, k) for psi in CRUISE_PHASES for k in MU_FACTORS]
-    with ProcessPoolExecutor(workers) as ex:
-        res = list(ex.map(_cruise_start, jobs))
+    res = list(ex.map(_cruise_start, jobs))
     score = {psi: min(r[2] for r in res if r[0] == psi) for psi in CRUISE_PHASES}
     n = len(CRUISE_PHASES)
     robust = {CRUISE_PHASES[i]: min(score[CRUISE_PHASES[(i + d) % n]] for d in (-1, 0, 1)) for i in range(n)}
@@ -160,19 +162,20 @@ def _best_phase(first: dict[float, float]) -> float:
     return best_mid
 
 
-def compute(workers: int = 2, progress=print, sim: dict | None = None) -> CrossingMap:
+def compute(workers: int = 2, progress=print, sim: dict | None = None, scheduler: str | None = None) -> CrossingMap:
+    """The map, on the sweeps' executor: a local pool of `workers` processes, or the Dask
+    cluster at `scheduler`."""
     t0 = time.monotonic()
     jobs = [(A, f) for A in FLAT_AMPLITUDES for f in FLAT_FREQUENCIES]
-    with ProcessPoolExecutor(workers) as ex:
+    with open_executor(scheduler, workers) as ex:
         flat = list(ex.map(_flat_point, jobs, chunksize=4))
-    progress(f"flat: {len(flat)} points in {time.monotonic() - t0:.0f} s")
-    base = CrossingMap(flat, [], {})
-    base.meta["cruise"] = cruise_phase(base, workers)
-    progress(f"cruise start phase: {base.meta['cruise']['start_phase']:.2f} rad, {time.monotonic() - t0:.0f} s")
-    jobs2 = [(base.to_dict(), A, f, psi, c, off, sim or {}) for A in KICK_AMPLITUDES for f in KICK_FREQUENCIES
-             for psi in KICK_PHASES for c in CASES for off in START_OFFSETS]
-    res = []
-    with ProcessPoolExecutor(workers) as ex:
+        progress(f"flat: {len(flat)} points in {time.monotonic() - t0:.0f} s")
+        base = CrossingMap(flat, [], {})
+        base.meta["cruise"] = cruise_phase(base, ex)
+        progress(f"cruise start phase: {base.meta['cruise']['start_phase']:.2f} rad, {time.monotonic() - t0:.0f} s")
+        jobs2 = [(base.to_dict(), A, f, psi, c, off, sim or {}) for A in KICK_AMPLITUDES for f in KICK_FREQUENCIES
+                 for psi in KICK_PHASES for c in CASES for off in START_OFFSETS]
+        res = []
         for k, r in enumerate(ex.map(_kick_run, jobs2, chunksize=2), 1):
             res.append(r)
             if k % 128 == 0:
@@ -206,9 +209,15 @@ def compute(workers: int = 2, progress=print, sim: dict | None = None) -> Crossi
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="./capsule crossing-map", description=__doc__.split("\n\n")[0])
     ap.add_argument("-o", "--output", default=str(repo_root() / "config" / "crossing_map.yaml"))
-    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run on the Dask cluster at ADDRESS (e.g. tcp://host:8786), as the sweeps do")
     args = ap.parse_args(argv[1:])
-    cmap = compute(args.workers, progress=lambda s: print(s, file=sys.stderr))
+    try:
+        cmap = compute(args.workers, progress=lambda s: print(s, file=sys.stderr), scheduler=args.scheduler)
+    except SweepInputError as exc:
+        print(f"crossing-map: {exc}", file=sys.stderr)
+        return 2
     from capsule_model import CapsuleParams
 
     cmap.meta = {
