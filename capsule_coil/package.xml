@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>capsule_msgs</exec_depend>
+  <exec_depend>capsule_bag</exec_depend>  <!-- bringup.wait_for_recorder, only for a recorded run -->
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>

@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>capsule_msgs</exec_depend>
+  <exec_depend>capsule_model</exec_depend>  <!-- fold shapes and presets -->
   <exec_depend>capsule_bag</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
 
