@@ -133,7 +133,8 @@ def cdr_messages(duration: float, batch: int = 100, decimate: int = 10,
                     v_avg=1e-3, fold_position=0.5e-3, folds_crossed=0,
                     commanded_amplitude=float(s["amplitude"][k]),
                     commanded_frequency=float(s["frequency"][k]), time_in_phase=0.0,
-                    boost_time_used=0.0, message=""))
+                    boost_time_used=0.0, crossing_probability=float("nan"),
+                    crossing_probability_lower=float("nan"), message=""))
             if "/coil/command" in topics:
                 yield out("/coil/command", tk, T[TYPES["/coil/command"]](
                     header=header(tk, ""), seq=n_slow, amplitude=float(s["amplitude"][k]),

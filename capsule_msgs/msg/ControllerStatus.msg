@@ -19,4 +19,6 @@ float64 commanded_amplitude   # [N]
 float64 commanded_frequency   # [Hz]
 float64 time_in_phase         # [s]
 float64 boost_time_used       # time commanded above the driver's continuous limit [s]
+float64 crossing_probability  # the current kick's crossing probability from a probability map; NaN: none
+float64 crossing_probability_lower  # lower end of its Wilson 95 % interval; NaN: none
 string message                # human-readable reason for the current phase
