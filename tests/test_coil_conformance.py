@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import signal
 from pathlib import Path
 
@@ -170,3 +171,32 @@ def test_serial_coil_faults_when_the_amplifier_is_lost(amplifier, how):
     t_zero = next(p.t1 for p in pieces if p.amplitude1 == 0.0)
     assert t_zero - t_fault <= CoilLimits().fault_ramp_time + CoilLimits().tick + 1e-9
     assert not d.command(0.1, 30.0, 0.0).accepted
+
+
+# --- --node: the same checks against a driver node over ROS ------------------------------
+
+@pytest.mark.timeout(240)
+def test_coil_check_node_mode_passes_against_a_serial_coil_node(ros_procs, amplifier):
+    """`./capsule coil --driver serial_coil` (its own process, the pty amplifier behind it) on
+    its monotonic clock; the boost window shortened by parameters (0.8 s in 4 s) so the run is
+    short, and the suite judges against what the node reports as its limits."""
+    _, port = amplifier()
+    node = ros_procs.start(["./capsule", "coil", "--driver", "serial_coil", "-p", f"coil.port:={port}",
+                            "-p", "coil.boost_window:=4.0", "-p", "coil.boost_time:=0.8"])
+    node.wait_for_line(r"ready: driver serial_coil, namespace /coil", timeout=60)
+    chk = ros_procs.start(["./capsule", "coil-check", "--node", "--json"])
+    assert chk.wait(timeout=180) == 0, chk.output() + "\n--- node:\n" + node.output(tail=30)
+    out = json.loads(chk.output())
+    assert out["driver"] == "serial_coil" and out["mode"] == "node /coil" and f"port={port}" in out["note"]
+    rows = {r["check"]: r for r in out["checks"]}
+    assert set(rows) == CHECKS and all(r["passed"] for r in rows.values())
+    boost = float(re.search(r"first boost ([\d.]+) s", rows["peak_budget"]["measured"]).group(1))
+    assert 0.4 < boost <= 0.801   # the node's own 0.8 s budget (less the reserve), not the default 2 s
+    assert node.stop() == 0
+
+
+def test_coil_check_node_mode_without_a_node_exits_1_naming_it(ros_procs):
+    p = ros_procs.start(["./capsule", "coil-check", "--node", "/nobody_here", "--timeout", "2"])
+    assert p.wait(timeout=60) == 1
+    assert p.lines == ["capsule coil-check: no coil driver node at /nobody_here (status, transition and "
+                       "driver/get_parameters not all there after 2 s)"]

@@ -3,6 +3,7 @@ driving it and reading only what it applied (its `Piece`s) and what it reports (
 
     ./capsule coil-check --driver NAME [--set KEY=VALUE ...] [--json]
     ./capsule coil-check --driver my_pkg.module:MyCoil        # a class not (yet) registered
+    ./capsule coil-check --node [NAMESPACE]                    # a running driver node (conformance_node.py)
 
 Each check runs a scenario on a fresh driver instance on a synthetic clock (update() every
 `STEP` = 10 ms, as a driver node at 100 Hz; commands re-sent every 0.1 s, well inside the
@@ -122,6 +123,15 @@ class Harness:
                 self.status_error = max(self.status_error, abs(s.applied_amplitude - new[-1].amplitude1),
                                         abs(s.applied_frequency - new[-1].frequency1))
 
+    def t_command(self) -> float:
+        """When the driver last accepted a command, on its clock."""
+        t = getattr(self.d, "t_command", None)
+        return self._last_send if t is None else float(t)
+
+    def status_row(self) -> Row:
+        return Row("status", f"max |status - applied| {self.status_error:.3g}", "0 (reports the last piece)",
+                   self.status_error <= 1e-12)
+
     def wait_zero(self, limit: float = 5.0) -> bool:
         end = self.t + limit
         while self.t < end:
@@ -141,6 +151,12 @@ class Harness:
             self.d.transition(Transition.RESET_FAULT)
         if self.d.state == DriverState.INACTIVE:
             self.d.transition(Transition.CLEANUP)
+
+
+def harness(driver: Any, limits: CoilLimits) -> Harness:
+    """The harness for a driver object, or for a proxy of a driver node (conformance_node)."""
+    make = getattr(driver, "harness", None)
+    return make(limits) if make is not None else Harness(driver, limits)
 
 
 # --- reading pieces ----------------------------------------------------------------------
@@ -181,10 +197,14 @@ def grid(pieces: list[Piece], t0: float, t1: float, dt: float, which: str = "amp
 
 
 def max_slope(pieces: list[Piece], which: str, window: float) -> float:
+    """Steepest change of amplitude or frequency over any `window`; for the frequency only
+    windows with force throughout (the contract lets f jump while A = 0)."""
     if not pieces:
         return 0.0
     g = grid(pieces, pieces[0].t0, pieces[-1].t1, window / 10, which)
-    return max((abs(g[i + 10][1] - g[i][1]) / window for i in range(len(g) - 10)), default=0.0)
+    a = grid(pieces, pieces[0].t0, pieces[-1].t1, window / 10) if which == "frequency" else None
+    return max((abs(g[i + 10][1] - g[i][1]) / window for i in range(len(g) - 10)
+                if a is None or min(v for _, v in a[i:i + 11]) > 0.0), default=0.0)
 
 
 def time_above(pieces: list[Piece], level: float) -> list[tuple[float, float, float]]:
@@ -249,7 +269,7 @@ def _tol(d: CoilDriverBase) -> float:
 
 
 def check_lifecycle(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
-    h = Harness(make(), limits)
+    h = harness(make(), limits)
     d, steps, bad = h.d, [], []
 
     def expect(what: str, ok: bool) -> None:
@@ -281,7 +301,7 @@ def check_lifecycle(make: Factory, limits: CoilLimits, out: list[Piece]) -> list
 
 
 def check_activation(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
-    h = Harness(make(), limits)
+    h = harness(make(), limits)
     err = h.start()
     if err:
         return [Row("activation_from_zero", "-", "A = 0", False, err)]
@@ -307,7 +327,7 @@ def check_activation(make: Factory, limits: CoilLimits, out: list[Piece]) -> lis
 
 
 def check_peak(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
-    h = Harness(make(), limits)
+    h = harness(make(), limits)
     lim, tol = h.lim, _tol(h.d)
     err = h.start()
     if err:
@@ -350,7 +370,7 @@ def check_peak(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]
 
 
 def check_band(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
-    h = Harness(make(), limits)
+    h = harness(make(), limits)
     lim = h.lim
     err = h.start()
     if err:
@@ -372,7 +392,7 @@ def check_band(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]
 
 
 def check_slew(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
-    h = Harness(make(), limits)
+    h = harness(make(), limits)
     lim, tol = h.lim, _tol(h.d)
     err = h.start()
     if err:
@@ -392,12 +412,11 @@ def check_slew(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]
     ok = bool(h.pieces) and sa <= lim.amplitude_slew * (1 + 1e-6) + 2 * tol / w and sf <= lim.frequency_slew * (1 + 1e-6)
     return [Row("slew", f"max dA/dt {sa:.4g} N/s, df/dt {sf:.4g} Hz/s (10 ms windows)",
                 f"{lim.amplitude_slew:g} N/s, {lim.frequency_slew:g} Hz/s", ok),
-            Row("status", f"max |status - applied| {h.status_error:.3g}", "0 (reports the last piece)",
-                h.status_error <= 1e-12)]
+            h.status_row()]
 
 
 def check_refusal(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
-    h = Harness(make(), limits)
+    h = harness(make(), limits)
     lim = h.lim
     err = h.start()
     if err:
@@ -425,7 +444,7 @@ def check_refusal(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[R
 
 
 def check_watchdog(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
-    h = Harness(make(), limits)
+    h = harness(make(), limits)
     lim, tol = h.lim, _tol(h.d)
     err = h.start()
     if err:
@@ -434,7 +453,7 @@ def check_watchdog(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[
     h.send(a, 30.0, 0.0)
     h.advance(0.5)
     h.cmd = None
-    t_c = h.d.t_command if getattr(h.d, "t_command", None) is not None else h._last_send
+    t_c = h.t_command()
     n0 = len(h.pieces)
     h.advance(lim.watchdog_timeout + lim.fault_ramp_time + 1.0)
     ps = h.pieces[n0:]
@@ -458,7 +477,7 @@ def check_watchdog(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[
 
 
 def check_phase(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
-    h = Harness(make(), limits)
+    h = harness(make(), limits)
     lim = h.lim
     err = h.start()
     if err:
@@ -489,7 +508,7 @@ def check_phase(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row
 
 
 def check_burst(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
-    h = Harness(make(), limits)
+    h = harness(make(), limits)
     lim, tol = h.lim, _tol(h.d)
     err = h.start()
     if err:
@@ -528,7 +547,7 @@ def check_burst(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row
 
 
 def check_lag(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
-    h = Harness(make(), limits)
+    h = harness(make(), limits)
     lim, tol = h.lim, _tol(h.d)
     err = h.start()
     if err:
@@ -537,8 +556,8 @@ def check_lag(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
     a = 0.5 * lim.continuous_amplitude
     h.send(0.0, 30.0, 0.0)
     h.advance(0.1)
-    t_c = h.t
     h.send(a, 30.0, 0.0)
+    t_c = h.t_command()
     h.advance(max(1.0, 3 * response + a / lim.amplitude_slew))
     out.extend(h.pieces)
     ps = [p for p in h.pieces if p.t0 >= t_c - 1e-12]
@@ -568,6 +587,11 @@ def run_checks(cls: type, settings: dict[str, Any] | None = None, limits: CoilLi
     def make() -> CoilDriverBase:
         return cls(limits, **settings)
 
+    return run_with(make, limits)
+
+
+def run_with(make: Callable[[], Any], limits: CoilLimits) -> list[Row]:
+    """Every check; `make()` gives a fresh driver (in process) or the proxy of a driver node."""
     rows: list[Row] = []
     seen: list[Piece] = []
     for check in CHECKS:
@@ -655,6 +679,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="capsule coil-check",
                                 description="Run the coil driver contract's conformance checks; one row per check.")
     p.add_argument("--driver", help="registry name (./capsule coil-check --list) or module:Class")
+    p.add_argument("--node", nargs="?", const="/coil", default=None, metavar="NAMESPACE",
+                   help="check a running driver node over ROS instead (./capsule coil --driver NAME); "
+                        "default namespace /coil")
+    p.add_argument("--timeout", type=float, default=10.0, help="--node: seconds to wait for the node and "
+                   "for each answer")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a driver setting (e.g. port=/dev/ttyUSB0, newton_per_amp=0.12)")
     p.add_argument("--amplifier-args", default="", help="serial drivers without a port: options for the "
@@ -669,8 +698,14 @@ def main(argv: list[str] | None = None) -> int:
         from .registry import drivers
         print("\n".join(drivers()))
         return 0
+    if args.node is not None:
+        if args.driver or args.set:
+            print("capsule coil-check: --node checks the node's own driver and settings: no --driver/--set",
+                  file=sys.stderr)
+            return 2
+        return _main_node(args)
     if not args.driver:
-        print("capsule coil-check: give --driver NAME (or module:Class)", file=sys.stderr)
+        print("capsule coil-check: give --driver NAME (or module:Class), or --node [NAMESPACE]", file=sys.stderr)
         return 2
     try:
         given = {}
@@ -706,18 +741,34 @@ def main(argv: list[str] | None = None) -> int:
             except subprocess.TimeoutExpired:
                 amp.kill()
                 amp.wait()
+    return report(rows, getattr(cls, "name", args.driver), "in process", note, args.json)
+
+
+def report(rows: list[Row], name: str, mode: str, note: str, as_json: bool) -> int:
     ok = all(r.passed for r in rows)
-    name = getattr(cls, "name", args.driver)
-    if args.json:
-        print(json.dumps({"driver": name, "mode": "in-process", "note": note, "passed": ok,
+    if as_json:
+        print(json.dumps({"driver": name, "mode": mode, "note": note, "passed": ok,
                           "checks": [asdict(r) for r in rows]}, indent=1))
     else:
-        print(f"coil-check: driver {name} in process{' ' + note if note else ''}")
+        print(f"coil-check: driver {name} {mode}{' ' + note if note else ''}")
         print(table(rows))
         failed = [r.check for r in rows if not r.passed]
         print(f"coil-check: {len(rows) - len(failed)}/{len(rows)} passed" +
               (f"; FAILED: {', '.join(failed)}" if failed else ""))
     return 0 if ok else 1
+
+
+def _main_node(args: argparse.Namespace) -> int:
+    from .conformance_node import NodeError, run_node_checks   # ROS only here
+    try:
+        rows, name, settings = run_node_checks(args.node, args.timeout)
+    except NodeError as exc:
+        print(f"capsule coil-check: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    shown = ", ".join(f"{k}={v}" for k, v in settings.items())
+    return report(rows, name, f"node {'/' + args.node.strip('/')}", f"({shown})" if shown else "", args.json)
 
 
 if __name__ == "__main__":

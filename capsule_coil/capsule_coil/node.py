@@ -200,6 +200,7 @@ class CoilDriverNode(LifecycleNode):
         trigger = {Transition.CONFIGURE: self.trigger_configure, Transition.ACTIVATE: self.trigger_activate,
                    Transition.DEACTIVATE: self.trigger_deactivate, Transition.CLEANUP: self.trigger_cleanup}
         before = self.lifecycle_state()
+        was_fault = self.driver.state == DriverState.FAULT
         self._message = ""
         tr = req.transition
         if tr == Transition.RESET_FAULT:
@@ -218,7 +219,7 @@ class CoilDriverNode(LifecycleNode):
                 trigger[Transition(tr)]()
         else:
             self._message = f"unknown transition {tr}"
-        resp.success = self.lifecycle_state() != before or (tr == Transition.RESET_FAULT and
+        resp.success = self.lifecycle_state() != before or (tr == Transition.RESET_FAULT and was_fault and
                                                             self.driver.state == DriverState.INACTIVE)
         resp.message = self._message or f"now {self.driver.state.label}"
         resp.state = int(self.driver.state)

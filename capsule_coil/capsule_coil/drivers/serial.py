@@ -27,8 +27,10 @@ amplifier's rating: configure fails if the peak limit would need more), else fro
 
 What is reported: the measured current through the calibration, for every tick that went
 through the output stage; a measurement within `coil.current_tolerance` of the setpoint counts
-as the setpoint (so a settled output is one constant piece, polled by `MEAS?` every
-`coil.poll_period` of driver time instead of once per tick). The conformance suite allows
+as the setpoint. While the setpoint stays where the current has settled, ticks send nothing
+(the amplifier holds its setpoint) and `MEAS?` polls every `coil.poll_period` of driver time;
+a poll that finds the current off the setpoint makes the next tick set and measure again. So
+the line carries a request per tick only while A or f moves (a 40 ms ramp: 40 requests). The conformance suite allows
 that tolerance (`amplitude_tolerance`) on its amplitude checks.
 
 A lost device is a fault, never a hang: each reply is awaited at most `coil.reply_timeout`
@@ -87,6 +89,7 @@ class SerialCoil(CoilDriverBase):
         self.max_current = math.inf
         self._ser: Any = None
         self._last_io = -math.inf
+        self._settled_on: tuple[float, float] | None = None   # (I, f) last set and measured on it
         # line statistics: requests sent (incl. retries), garbled/stale replies, missing replies
         self.requests = self.garbled = self.missing = 0
         super().__init__(limits)
@@ -135,6 +138,7 @@ class SerialCoil(CoilDriverBase):
         return ""
 
     def _on_activate(self) -> str:
+        self._settled_on = None
         try:
             self._exchange("EN 1", lambda w: w == ["OK", "EN", "1"])
         except DeviceLost as exc:
@@ -167,12 +171,17 @@ class SerialCoil(CoilDriverBase):
             self.fault(f"serial: {self.port or 'no port'} not open")
             return held
         amps = sp.amplitude1 / self.newton_per_amp
+        if sp.amplitude0 == sp.amplitude1 == self.A and sp.frequency0 == sp.frequency1 and \
+                self._settled_on == (amps, sp.frequency1):
+            return held   # nothing changes and the current is on it: the amplifier holds (update() polls)
         try:
             i = self._set(sp.t1, amps, sp.frequency1, phase1)
         except DeviceLost as exc:
             self._lost(str(exc))
             return held
-        a1 = sp.amplitude1 if abs(i - amps) <= self.current_tolerance else i * self.newton_per_amp
+        settled = abs(i - amps) <= self.current_tolerance
+        self._settled_on = (amps, sp.frequency1) if settled else None
+        a1 = sp.amplitude1 if settled else i * self.newton_per_amp
         return Piece(sp.t0, sp.t1, self.A, sp.frequency0, a1, sp.frequency1)
 
     def update(self, t: float) -> list[Piece]:
@@ -180,8 +189,10 @@ class SerialCoil(CoilDriverBase):
         if self._ser is not None and self.state != DriverState.UNCONFIGURED and \
                 self.t - self._last_io >= self.poll_period:
             try:
-                self._exchange(f"MEAS? {self.t:.9f}", self._reply_at(self.t))
+                w = self._exchange(f"MEAS? {self.t:.9f}", self._reply_at(self.t))
                 self._last_io = self.t
+                if self._settled_on is not None and abs(float(w[2]) - self._settled_on[0]) > self.current_tolerance:
+                    self._settled_on = None   # drifted off: the next tick sets and measures again
             except DeviceLost as exc:
                 self._lost(str(exc))
         return pieces
@@ -190,6 +201,7 @@ class SerialCoil(CoilDriverBase):
         """Contract fault; the amplifier is disabled at once (its current decays with its own
         lag) while the reported amplitude follows the contract's ramp to zero."""
         was = self.state
+        self._settled_on = None
         super().fault(reason)
         if self._ser is not None and was != self.state:
             try:
