@@ -105,7 +105,9 @@ def run(cmap: CrossingMap, duration: float, fold: str | None = "case3", folds: l
         # no command this chunk: the driver's watchdog decides
         if not msgs or msgs[-1][1] != ctrl.message:
             msgs.append((runner.t, ctrl.message))
-        if until_past is not None and far_ends and runner.state.x_c > far_ends[-1] + until_past:
+        # the stop reads the same 1 kHz samples the result holds (the chunk's end state can be
+        # past the line while its last 1 kHz sample is not)
+        if until_past is not None and far_ends and xs and xs[-1] > far_ends[-1] + until_past:
             break
     return RunResult(np.array(ts), np.array(xs), np.array(ph, dtype=np.int8), np.array(amp),
                      ctrl.events, far_ends, ctrl.boost_time_used, msgs)
