@@ -147,18 +147,19 @@ class CoilLimits:
     """Hard limits of a coil driver (SI). Defaults: the paper's crossing amplitudes (0.18-0.22 N)
     fit under the peak, the flat-substrate ones under the continuous limit."""
 
-    continuous_amplitude: float = 0.2
-    peak_amplitude: float = 0.25
-    boost_time: float = 2.0
-    boost_window: float = 10.0
-    frequency_min: float = 10.0
-    frequency_max: float = 80.0
-    amplitude_slew: float = 5.0
-    frequency_slew: float = 200.0
-    watchdog_timeout: float = 0.5
-    fault_ramp_time: float = 0.1
-    tick: float = 1e-3
-    max_ramp_time: float = 60.0
+    # defaults, ranges and units: LIMIT_PARAMETERS above (written once)
+    continuous_amplitude: float = LIMIT_PARAMETERS["continuous_amplitude"][0]
+    peak_amplitude: float = LIMIT_PARAMETERS["peak_amplitude"][0]
+    boost_time: float = LIMIT_PARAMETERS["boost_time"][0]
+    boost_window: float = LIMIT_PARAMETERS["boost_window"][0]
+    frequency_min: float = LIMIT_PARAMETERS["frequency_min"][0]
+    frequency_max: float = LIMIT_PARAMETERS["frequency_max"][0]
+    amplitude_slew: float = LIMIT_PARAMETERS["amplitude_slew"][0]
+    frequency_slew: float = LIMIT_PARAMETERS["frequency_slew"][0]
+    watchdog_timeout: float = LIMIT_PARAMETERS["watchdog_timeout"][0]
+    fault_ramp_time: float = LIMIT_PARAMETERS["fault_ramp_time"][0]
+    tick: float = LIMIT_PARAMETERS["tick"][0]
+    max_ramp_time: float = LIMIT_PARAMETERS["max_ramp_time"][0]
 
     def __post_init__(self) -> None:
         for f in fields(self):
