@@ -272,20 +272,9 @@ def live_run(tmp_path_factory):
     procs = ProcessTracker()
     http = None
     try:
-        import subprocess
-        demo_help = subprocess.run([CAPSULE, "demo", "--help"], capture_output=True, text=True,
-                                   timeout=120).stdout
         argv = [CAPSULE, "demo", "--fold", "case3", "--duration", "4", "--json", "-o", str(bag)]
-        view = None
-        if "--view" in demo_help:
-            demo = procs.start(argv + ["--view", "--view-port", str(port)], name="demo")
-            url = demo.wait_for_line(r"view: READY (ws://127\.0\.0\.1:\d+)", timeout=120).group(1)
-        else:   # a demo without the --view hook: the view beside it, on the demo's domain
-            view = procs.start([CAPSULE, "view", "--live", "--port", "0", "--fold", "case3"], name="view")
-            url = view.wait_for_line(r"view: READY (ws://127\.0\.0\.1:\d+)", timeout=120).group(1)
-            if "--domain-id" in demo_help:
-                argv += ["--domain-id", os.environ["ROS_DOMAIN_ID"]]
-            demo = procs.start(argv, name="demo")
+        demo = procs.start(argv + ["--view", "--view-port", str(port)], name="demo")
+        url = demo.wait_for_line(r"view: READY (ws://127\.0\.0\.1:\d+)", timeout=120).group(1)
         browser = None
         if CHROMIUM:
             _Reports.reports = []
@@ -298,8 +287,6 @@ def live_run(tmp_path_factory):
         got = collect(url, topics=["/view/scene", "/view/state", "/view/intestine", "/controller/status"],
                       until=lambda o: not demo.alive, timeout=90)   # until the demo has ended
         rc = demo.wait(timeout=120)
-        if view is not None:
-            assert view.stop() == 0
         if browser is not None:
             deadline = time.monotonic() + 20
             while not _Reports.reports and time.monotonic() < deadline and browser.alive:
@@ -417,3 +404,19 @@ def test_view_bad_input(ros_procs, tmp_path):
     assert "in use" in p.output() and "Traceback" not in p.output(), p.output()
     p = ros_procs.start([CAPSULE, "view"])
     assert p.wait(timeout=60) == 2 and "Traceback" not in p.output()
+
+
+def test_sim_view_serves_the_scene_of_the_running_simulator_and_stops_with_it(ros_procs):
+    """`./capsule sim --view`: the view starts beside the node, serves its scene, and is gone
+    when the simulator has run its duration."""
+    port = free_port()
+    sim = ros_procs.start([CAPSULE, "sim", "--fold", "case3", "--duration", "3", "--rtf", "1",
+                           "--view", "--view-port", str(port)], name="sim")
+    url = sim.wait_for_line(r"view: READY (ws://127\.0\.0\.1:\d+)", timeout=120).group(1)
+    assert url == f"ws://127.0.0.1:{port}"
+    got = collect(url, topics=["/view/scene"], until=lambda o: len(o.scenes) >= 20, timeout=60)
+    assert got.error is None, got.error
+    assert len(got.scenes) >= 20 and "/view/intestine" in got.channels
+    assert sim.wait(timeout=60) == 0, sim.output(tail=30)
+    assert "view: stopped" in sim.output()
+    assert not sim.survivors()

@@ -91,6 +91,9 @@ def demo_main(argv: list[str]) -> int:
                     help="controller parameter (repeatable), e.g. fixed_cruise:=true")
     ap.add_argument("--controller-params", metavar="FILE", help="controller parameter file")
     ap.add_argument("--verbose", action="store_true", help="echo the children's output on stderr")
+    ap.add_argument("--view", action="store_true", help="also start the live Foxglove view "
+                    "(./capsule view --live) and print the address to open")
+    ap.add_argument("--view-port", type=int, default=8765, metavar="N", help="port of --view (default 8765)")
     ap.add_argument("--domain-id", type=int, metavar="N",
                     help="ROS_DOMAIN_ID of the run (default: a free one, held by a lock file, whatever "
                          "ROS_DOMAIN_ID says, so two runs never mix)")
@@ -240,6 +243,16 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
             return None
         return died(rec) if rec.t_exit is not None else "recorder did not print READY in 60 s"
     say(f"demo: recorder ready -> {bag}")
+    if a.view:   # an observer: BEST_EFFORT, subscribes only to topics that have a publisher
+        view = sup.start("view", [py, CLI, "view", "--live", "--port", str(a.view_port),
+                                  *(["--fold-train", a.fold_train] if a.fold_train else ["--fold", a.fold])])
+        line = view.wait_for("READY", 60)
+        if line is None:
+            if sup.interrupted is not None:
+                return None
+            return died(view) if view.t_exit is not None else "view did not print READY in 60 s"
+        say(f"demo: view: READY {line.split('READY', 1)[1].strip()} (open it in Foxglove, layout "
+            "config/foxglove/capsule.json: README 'Watching a run in Foxglove')")
     sim_argv = [py, CLI, "sim", "--fold", a.fold_train or a.fold, "--duration", f"{duration:g}",
                 # the recorder (wait_for_recorder, every topic) and the controller on the state it follows
                 "--required-subscribers", "2", "-p", "required_topics:=[capsule/state]",

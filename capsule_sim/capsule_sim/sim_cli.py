@@ -6,6 +6,8 @@ here can also be done with `python -m capsule_sim.sim_node --ros-args ...`.
 from __future__ import annotations
 
 import argparse
+import subprocess
+import threading
 import sys
 from pathlib import Path
 
@@ -64,6 +66,9 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--paused", action="store_true", help="start paused")
     ap.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                     help="any parameter, ROS syntax (repeatable)")
+    ap.add_argument("--view", action="store_true", help="also start the live Foxglove view "
+                    "(./capsule view --live) and print the address to open")
+    ap.add_argument("--view-port", type=int, default=8765, metavar="N", help="port of --view (default 8765)")
     a = ap.parse_args(argv[1:])
     ros = ["--ros-args"]
     for f in a.params:
@@ -81,4 +86,45 @@ def main(argv: list[str]) -> int:
             raise SystemExit(f"sim: -p {p}: expected NAME:=VALUE")
         ros += ["-p", p]
     from .sim_node import main as node_main  # ROS imports only when running
-    return node_main(["capsule_sim", *ros])
+    if not a.view:
+        return node_main(["capsule_sim", *ros])
+    view = start_view(a.view_port, a.fold)
+    try:
+        return node_main(["capsule_sim", *ros])
+    finally:
+        view.terminate()
+        try:
+            view.wait(5)
+        except subprocess.TimeoutExpired:
+            view.kill()
+            view.wait()
+
+
+def start_view(port: int, fold: str | None) -> "subprocess.Popen[str]":
+    """`./capsule view --live` beside this node (an observer: it never slows the simulator);
+    prints its address once it serves. It dies with this process (parent-death signal)."""
+    import ctypes
+    import signal
+    import sys
+
+    def child_preexec() -> None:   # PR_SET_PDEATHSIG (1): SIGTERM when this process dies
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)
+
+    argv = [sys.executable, str(repo_root() / "tools" / "capsule_cli.py"), "view", "--live", "--port", str(port),
+            *(["--fold", fold] if fold else [])]
+    view = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=child_preexec, bufsize=1)
+    assert view.stdout is not None
+    for line in view.stdout:
+        print(f"[view] {line.rstrip()}", flush=True)
+        if "READY" in line:
+            break
+    else:
+        raise SystemExit(f"sim: the live view exited with {view.wait()} before serving (see above)")
+
+    def drain() -> None:
+        for line in view.stdout:  # type: ignore[union-attr]
+            print(f"[view] {line.rstrip()}", flush=True)
+
+    threading.Thread(target=drain, daemon=True).start()
+    return view
