@@ -1,4 +1,4 @@
-"""`./capsule sweep bifurcation | crossing-map` and `./capsule continue`: the paper's analyses.
+"""`./capsule sweep bifurcation | crossing-map | crossing-probability` and `./capsule continue`: the paper's analyses.
 
 Every input is checked (ranges, fold, excitation limits, output directory, scheduler) before
 any work starts; a bad one exits with status 2 and one line naming it. Amplitudes are in N,
@@ -108,7 +108,11 @@ def _sweep(args: list[str]) -> int:
     c.add_argument("--overlay", help="CSV with amplitude_N,frequency_Hz columns drawn on the map "
                                      "(e.g. the v_avg_zero_curve.csv of `capsule continue --two-parameter`)")
     _common_sweep_args(c)
+    from . import probability
+    probability.add_parser(sub)
     a = p.parse_args(args)
+    if a.kind == "crossing-probability":
+        return probability.sweep_cli(a, args)
 
     # --- every check before any work ---
     amps = parse_range(a.amplitude, "amplitude", "N")

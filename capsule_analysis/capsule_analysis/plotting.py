@@ -123,3 +123,54 @@ def two_parameter_png(points, path, title: str = "", crossing: dict | None = Non
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def probability_png(table: list[dict], path, title: str = "") -> None:
+    """Crossing probability with its Wilson 95 % interval (probability.aggregate rows). One
+    excitation axis varying: p against it with the interval as error bars; two: heatmaps of p
+    and of the interval's lower bound, each cell labelled 'low-high'."""
+    A = np.array([r["amplitude_N"] for r in table]) * 1e3
+    F = np.array([r["frequency_Hz"] for r in table])
+    P = np.array([r["phase_rad"] for r in table])
+    p = np.array([r["p"] for r in table], dtype=float)
+    lo = np.array([r["p_low"] for r in table])
+    hi = np.array([r["p_high"] for r in table])
+    axes = [(name, v) for name, v in (("A [mN]", A), ("f [Hz]", F), ("kick / start phase [rad]", P))
+            if len(np.unique(v[~np.isnan(v)])) > 1]
+    if len(axes) <= 1:
+        name, x = axes[0] if axes else ("A [mN]", A)
+        fig, ax = plt.subplots(figsize=(8, 4), dpi=110)
+        ax.errorbar(x, p, yerr=[np.nan_to_num(p - lo), np.nan_to_num(hi - p)], fmt="o", ms=4, capsize=3,
+                    color="#1f4fd6", ecolor="#7f9fe6", label="p (Wilson 95 % interval)")
+        ax.set_xlabel(name)
+        ax.set_ylabel("crossing probability")
+        ax.set_ylim(-0.03, 1.03)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left")
+    else:
+        (xn, x), (yn, y) = axes[0], axes[1]
+        xs, ys = np.unique(x), np.unique(y)
+        grids = []
+        for v in (p, lo):
+            g = np.full((len(ys), len(xs)), np.nan)
+            for xi, yi, vi in zip(x, y, v):
+                g[np.searchsorted(ys, yi), np.searchsorted(xs, xi)] = vi
+            grids.append(g)
+        fig, axs = plt.subplots(1, 2, figsize=(12, 4.8), dpi=110)
+        for ax, g, lab in zip(axs, grids, ("crossing probability p", "lower bound of the 95 % interval")):
+            im = ax.imshow(g, origin="lower", aspect="auto", vmin=0, vmax=1, cmap="viridis",
+                           extent=(-0.5, len(xs) - 0.5, -0.5, len(ys) - 0.5))
+            ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], fontsize=7, rotation=90 if len(xs) > 12 else 0)
+            ax.set_yticks(range(len(ys)), [f"{v:.3g}" for v in ys], fontsize=7)
+            ax.set_xlabel(xn)
+            ax.set_ylabel(yn)
+            ax.set_title(lab, fontsize=9)
+            fig.colorbar(im, ax=ax)
+        if len(xs) * len(ys) <= 80:
+            for xi, yi, l_, h_ in zip(x, y, lo, hi):
+                axs[0].text(np.searchsorted(xs, xi), np.searchsorted(ys, yi), f"{l_:.2f}-{h_:.2f}", ha="center",
+                            va="center", fontsize=6, color="w")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
