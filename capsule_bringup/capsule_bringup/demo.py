@@ -28,7 +28,7 @@ from .supervisor import Child, Supervisor, describe_exit
 CLI = str(repo_root() / "tools" / "capsule_cli.py")
 # every topic the suite publishes (capsule_bag.recorder.SUITE_TOPICS, `record --suite`), and the
 # controller's parameters (the configuration `./capsule replay-controller` replays with)
-RECORD_ARGS = ["--suite", "--node-params", "capsule_controller"]
+RECORD_ARGS = ["--suite", "--node-params", "capsule_controller", "--node-params", "capsule_sim"]
 # the topics a demo's bag must hold, each complete from its first message
 REQUIRED_TOPICS = ["/capsule/state", "/capsule/state_batch", "/capsule/events", "/coil/command",
                    "/coil/status", "/controller/status"]
