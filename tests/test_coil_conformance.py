@@ -60,11 +60,19 @@ def test_broken_driver_fails_the_check_it_breaks_and_only_that(ros_procs, cls, b
     (["--driver", "rl_coil", "--set", "inductance=-1"], "coil.inductance = -1.0: allowed [1e-06, 10] H"),
     (["--driver", "tests/fixtures/missing.py:X"], "no file tests/fixtures/missing.py"),
     ([], "give --driver"),
+    (["--timeout", "x"], "argument --timeout: invalid float value: 'x'"),
+    (["--node", "--driver", "sim"], "--node checks the node's own driver and settings"),
 ])
 def test_coil_check_bad_usage_exits_2_with_one_line(ros_procs, argv, says):
     p = ros_procs.start(["./capsule", "coil-check", *argv])
     assert p.wait(timeout=30) == 2
     assert len(p.lines) == 1 and says in p.lines[0], p.output()
+
+
+def test_amplifier_sim_bad_option_exits_2_with_one_line(ros_procs):
+    p = ros_procs.start(["./capsule", "amplifier-sim", "--drop", "2"])
+    assert p.wait(timeout=30) == 2
+    assert p.lines == ["capsule amplifier-sim: --drop = 2.0: allowed [0, 1]"]
 
 
 # --- the simulated amplifier alone -------------------------------------------------------

@@ -30,6 +30,8 @@ import sys
 import time
 import tty
 
+from .conformance import OneLineParser
+
 MODEL = "capsule-amp-sim 1"
 
 
@@ -108,7 +110,7 @@ def _garble(reply: str, rng: random.Random) -> str:
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="capsule amplifier-sim", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="capsule amplifier-sim", description=__doc__.split("\n\n")[0])
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--tau", type=float, default=0.002, help="current lag time constant [s] (host clock)")
     p.add_argument("--noise", type=float, default=0.0005, help="measurement noise, std [A]")

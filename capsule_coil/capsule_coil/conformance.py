@@ -672,11 +672,19 @@ def table(rows: list[Row]) -> str:
     return "\n".join(lines)
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """Bad usage is one line naming what was wrong, exit 2 (argparse would print its usage block)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        print(f"{self.prog}: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "coil-check":
         argv = argv[1:]
-    p = argparse.ArgumentParser(prog="capsule coil-check",
+    p = OneLineParser(prog="capsule coil-check",
                                 description="Run the coil driver contract's conformance checks; one row per check.")
     p.add_argument("--driver", help="registry name (./capsule coil-check --list) or module:Class")
     p.add_argument("--node", nargs="?", const="/coil", default=None, metavar="NAMESPACE",
