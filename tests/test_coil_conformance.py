@@ -9,6 +9,7 @@ import json
 import math
 import re
 import signal
+import time
 from pathlib import Path
 
 import pytest
@@ -147,6 +148,25 @@ def test_serial_coil_retries_garbled_and_missing_replies(amplifier):
         d.command(0.15, 30.0, 0.0)
     assert d.garbled > 0 and d.missing > 0, (d.garbled, d.missing)
     assert d.state == DriverState.ACTIVE and d.status().applied_amplitude == 0.15
+
+
+def test_serial_coil_sets_the_current_again_when_a_poll_finds_it_off(amplifier):
+    """The amplifier's own watchdog (0.2 s of silence) drops its setpoint while the driver holds
+    0.15 N; the next poll finds the current off and sets it again: 1.5 A (0.15 N / 0.1 N/A)."""
+    _, port = amplifier("--garble", "0", "--drop", "0", "--noise", "0", "--watchdog", "0.2")
+    d = _active(port)
+    t = 0.0
+    for _ in range(30):
+        t += 0.01
+        d.command(0.15, 30.0, 0.0)
+        d.update(t)
+    time.sleep(0.4)   # silence: the amplifier cuts (no assertion on time)
+    for _ in range(5):
+        t += 0.01
+        d.command(0.15, 30.0, 0.0)
+        d.update(t)
+    w = d._exchange(f"MEAS? {t + 0.05:.9f}", d._reply_at(t + 0.05))
+    assert float(w[2]) == pytest.approx(1.5, abs=1e-6) and d.state == DriverState.ACTIVE
 
 
 @pytest.mark.parametrize("how", ["stopped", "killed"])

@@ -30,7 +30,9 @@ through the output stage; a measurement within `coil.current_tolerance` of the s
 as the setpoint. While the setpoint stays where the current has settled, ticks send nothing
 (the amplifier holds its setpoint) and `MEAS?` polls every `coil.poll_period` of driver time;
 a poll that finds the current off the setpoint makes the next tick set and measure again. So
-the line carries a request per tick only while A or f moves (a 40 ms ramp: 40 requests). The conformance suite allows
+the line carries a request per tick only while A or f moves (a 40 ms ramp: 40 requests).
+(A poll that finds the current off sends the setpoint again at once; what was reported for the
+ticks before it is not revised.) The conformance suite allows
 that tolerance (`amplitude_tolerance`) on its amplitude checks.
 
 A lost device is a fault, never a hang: each reply is awaited at most `coil.reply_timeout`
@@ -192,7 +194,10 @@ class SerialCoil(CoilDriverBase):
                 w = self._exchange(f"MEAS? {self.t:.9f}", self._reply_at(self.t))
                 self._last_io = self.t
                 if self._settled_on is not None and abs(float(w[2]) - self._settled_on[0]) > self.current_tolerance:
-                    self._settled_on = None   # drifted off: the next tick sets and measures again
+                    # off its setpoint (e.g. the amplifier's own watchdog cut it after a stall of
+                    # this process): set it again now, and measure again at the next tick
+                    self._settled_on = None
+                    self._set(self.t, self.A_sp / self.newton_per_amp, self.f, self.phase)
             except DeviceLost as exc:
                 self._lost(str(exc))
         return pieces
