@@ -5,6 +5,7 @@
 capsule_controller:
   ros__parameters:
     crossing_map: config/crossing_map.yaml   # regenerate: ./capsule crossing-map
+    probability_map: none         # or out/.../crossing_probability.csv (./capsule sweep crossing-probability --closed-loop): kicks by the highest lower bound
     # Limits the controller allows itself; the driver's own (from /coil/status) narrow them.
     amplitude_limit: 0.20         # continuous A [N]: forward motion below ~0.18 N at 35 Hz is stopped by every fold
     peak_amplitude_limit: 0.25    # boost A [N], only while the driver's boost budget lasts

@@ -10,10 +10,17 @@ A map file (YAML, written by `./capsule crossing-map`, see mapgen.py) holds
   success rate, attempts and crossing time per case, at the drive phase (`start_phase`) at
   which the kick starts best: the map scans the phase, since a stalled capsule's response to a
   big kick stroke goes forward or back with it. The controller tries them best first.
+
+A probability map (`crossing_probability.csv` of `./capsule sweep crossing-probability
+--closed-loop`, controller parameter `probability_map`) replaces the crossing entries: each
+excitation (A, f, kick phase) with its crossing probability under a prior and the Wilson 95 %
+interval; the controller then takes the entry with the highest lower bound first.
 """
 from __future__ import annotations
 
+import csv
 import hashlib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -91,6 +98,11 @@ class CrossingEntry:
     start_phase: float = -1.0     # drive phase the kick starts at [rad]; < 0: the controller's kick_phase
     first_kick: float = 0.0       # fraction crossed at the first kick, at start_phase
     phase_scan: list[list[float]] = field(default_factory=list)  # [phase, first-kick fraction] rows
+    # from a probability map: crossing probability under its prior, Wilson 95 % interval, runs
+    probability: float = math.nan
+    probability_low: float = math.nan
+    probability_high: float = math.nan
+    samples: int = 0
 
     @property
     def key(self) -> tuple[float, float]:
@@ -128,7 +140,11 @@ class CrossingMap:
         lower amplitude)."""
         ok = [e for e in self.crossing if e.amplitude <= a_max + 1e-12 and f_min <= e.frequency <= f_max
               and e.success > 0]
-        return sorted(ok, key=lambda e: (-e.success, -e.first_kick, e.mean_time, e.amplitude))
+        return sorted(ok, key=lambda e: (-lower_bound(e), -e.success, -e.first_kick, e.mean_time, e.amplitude))
+
+    def with_probabilities(self, entries: list[CrossingEntry], source: str = "") -> "CrossingMap":
+        """This map (cruise, back-off) with `entries` (load_probability_map) as its crossing entries."""
+        return CrossingMap(self.flat, list(entries), {**self.meta, "probability_map": source})
 
     # --- files -----------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -176,3 +192,42 @@ class CrossingMap:
             return CrossingMap.from_dict(data)
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"crossing map {p}: malformed entry ({exc})") from None
+
+
+def lower_bound(e: CrossingEntry) -> float:
+    """The entry's lower bound of crossing probability; -1 for an entry of a deterministic map
+    (those then keep their order: success, first-kick rate, time)."""
+    return -1.0 if math.isnan(e.probability_low) else e.probability_low
+
+
+PROBABILITY_COLUMNS = ("amplitude_N", "frequency_Hz", "phase_rad", "n", "crossed", "p", "p_low", "p_high",
+                       "t_cross_median_s")
+
+
+def load_probability_map(path: str | Path) -> list[CrossingEntry]:
+    """Crossing entries from a crossing_probability.csv (./capsule sweep crossing-probability):
+    success = first_kick = p, mean_time = the median crossing time, start_phase = the kick phase
+    (empty: the controller's kick_phase). ValueError naming the file on a bad one."""
+    p = Path(path)
+    try:
+        with open(p, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError as exc:
+        raise ValueError(f"cannot read probability map {p}: {exc.strerror}") from None
+    if not rows or any(c not in rows[0] for c in PROBABILITY_COLUMNS):
+        raise ValueError(f"probability map {p}: expected a crossing_probability.csv with columns "
+                         f"{', '.join(PROBABILITY_COLUMNS)}")
+    out = []
+    for k, r in enumerate(rows, start=2):
+        try:
+            n = int(r["n"])
+            if n < 1:
+                continue          # no run finished there: no answer
+            prob = float(r["p"])
+            out.append(CrossingEntry(float(r["amplitude_N"]), float(r["frequency_Hz"]), prob,
+                                     float(r["t_cross_median_s"]) if r["t_cross_median_s"] else math.inf, {},
+                                     float(r["phase_rad"]) if r["phase_rad"] else -1.0, prob, [],
+                                     prob, float(r["p_low"]), float(r["p_high"]), n))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"probability map {p}, line {k}: {exc}") from None
+    return out

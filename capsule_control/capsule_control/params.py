@@ -61,6 +61,10 @@ class Spec:
 PARAMETERS: dict[str, Spec] = {
     "crossing_map": Spec("config/crossing_map.yaml", None, None, "",
                          "crossing map file (relative to the repo root or absolute)"),
+    "probability_map": Spec("none", None, None, "",
+                            "crossing_probability.csv of ./capsule sweep crossing-probability --closed-loop: its "
+                            "entries replace the map's kicks, tried by the highest lower bound of crossing "
+                            "probability first; none: no probability map"),
     "amplitude_limit": Spec(0.20, 0.0, 10.0, "N",
                             "continuous amplitude the controller allows itself (min with the driver's)"),
     "peak_amplitude_limit": Spec(0.25, 0.0, 10.0, "N",
