@@ -47,7 +47,7 @@ from typing import Any, Mapping
 
 from capsule_coil.contract import envelope, frequency_taken_at_once, is_active
 
-from .crossing_map import CrossingEntry, CrossingMap
+from .crossing_map import CrossingEntry, CrossingMap, lower_bound
 from .params import validate
 
 GOLDEN = 0.6180339887498949
@@ -119,6 +119,8 @@ class Status:
     boost_time_used: float
     message: str
     stamp: float = 0.0
+    crossing_probability: float = math.nan         # the current kick entry's, from a probability map
+    crossing_probability_lower: float = math.nan   # lower end of its Wilson 95 % interval
 
     @property
     def phase_label(self) -> str:
@@ -283,7 +285,15 @@ class FoldCrossingController:
             Phase.ENGAGED, Phase.CROSSING, Phase.CROSSED, Phase.ABORTED) else math.nan,
             self.folds_crossed, cmd.amplitude if cmd else 0.0, cmd.frequency if cmd else 0.0,
             (self.t - self.t_phase) if math.isfinite(self.t_phase) else 0.0,
-            self.boost_time_used, self.message, self.t)
+            self.boost_time_used, self.message, self.t,
+            *self._entry_probability())
+
+    def _entry_probability(self) -> tuple[float, float]:
+        """(p, lower bound) of the kick entry in use while crossing (NaN: none, or a deterministic map)."""
+        e = self._entry
+        if e is None or self.phase not in (Phase.CROSSING, Phase.CROSSED):
+            return math.nan, math.nan
+        return e.probability, e.probability_low
 
     def v_avg(self) -> float:
         return self._rate(self.cfg.v_avg_window)
@@ -433,11 +443,17 @@ class FoldCrossingController:
     def _candidates(self) -> tuple[list[CrossingEntry], list[CrossingEntry]]:
         """(entries within the peak limit, within the continuous limit), best first. Boost is a
         thermal budget: an entry above the continuous limit goes first only if it buys a
-        higher success or first-kick rate than the best one within the limit."""
+        higher lower bound of crossing probability (a probability map), success or first-kick
+        rate than the best one within the limit."""
         a, p, lo, hi = self.limits()
         boosted = sorted(self.map.candidates(p, lo, hi), key=lambda e: (
-            -e.success, -e.first_kick, e.amplitude > a + 1e-12, e.mean_time, e.amplitude))
+            -lower_bound(e), -e.success, -e.first_kick, e.amplitude > a + 1e-12, e.mean_time, e.amplitude))
         return boosted, self.map.candidates(a, lo, hi)
+
+    def kick_order(self) -> list[CrossingEntry]:
+        """The crossing entries in the order attempts take them (boost budget permitting)."""
+        boosted, plain = self._candidates()
+        return boosted or plain
 
     def _boost_ok(self, amplitude: float) -> bool:
         a, _, _, _ = self.limits()
@@ -474,7 +490,9 @@ class FoldCrossingController:
         self._kick_phase = (base + step) % (2 * math.pi) if self.cfg.kick_phase >= 0 else -1.0
         self._sub, self._t_sub = "prep", self.t
         self._enter(Phase.CROSSING, f"attempt {self._attempt}: kick A = {entry.amplitude:.3f} N at "
-                    f"f = {entry.frequency:.1f} Hz (map success {entry.success:.0%})")
+                    f"f = {entry.frequency:.1f} Hz " + (
+                        f"(P = {entry.probability:.2f}, 95 % {entry.probability_low:.2f}-{entry.probability_high:.2f}, "
+                        f"N = {entry.samples})" if entry.samples else f"(map success {entry.success:.0%})"))
         self._set(Command(0.0, entry.frequency, self.cfg.ramp_time))
 
     def _abort(self, why: str) -> None:

@@ -34,7 +34,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from capsule_coil.ros_time import to_seconds, to_time
 
-from .crossing_map import CrossingMap, staleness
+from .crossing_map import CrossingMap, load_probability_map, staleness
 from .logic import ControllerConfig, DriverInfo, FoldCrossingController, Phase
 from .params import NODE_NAME, PARAMETERS, ParamError, check, load_file, repo_root, resolve, validate
 
@@ -78,6 +78,9 @@ def command_due(cmd, last_sent, t: float, t_last: float, period: float) -> bool:
 def build_controller(values: dict[str, Any]) -> FoldCrossingController:
     """The logic with its map; raises ValueError if the map is missing or has no cruise."""
     cmap = CrossingMap.load(resolve(values["crossing_map"]))
+    if values.get("probability_map", "none") != "none":
+        path = resolve(values["probability_map"])
+        cmap = cmap.with_probabilities(load_probability_map(path), str(path))
     ctrl = FoldCrossingController(ControllerConfig(values), cmap)
     ctrl.cruise_command  # noqa: B018 (a property with a check)  choose now: refuse a map without a usable cruise before starting
     return ctrl
@@ -178,6 +181,7 @@ class ControllerNode(Node):
         m.folds_crossed = s.folds_crossed
         m.commanded_amplitude, m.commanded_frequency = s.commanded_amplitude, s.commanded_frequency
         m.time_in_phase, m.boost_time_used, m.message = s.time_in_phase, s.boost_time_used, s.message
+        m.crossing_probability, m.crossing_probability_lower = s.crossing_probability, s.crossing_probability_lower
         m.seq = self._seq_status
         self.pub_status.publish(m)
         self._seq_status += 1
@@ -185,6 +189,22 @@ class ControllerNode(Node):
             self._phase_seen = s.phase
             log(f"phase {s.phase_label} t={s.stamp:.3f} x_c={s.x_c * 1e3:.2f}mm "
                 f"folds_crossed={s.folds_crossed} boost={s.boost_time_used:.3f}s: {s.message}")
+
+
+def print_kicks(ctrl: FoldCrossingController, shown: int = 5) -> None:
+    """The kick entries the controller would try, in its order (within its own limits)."""
+    order = ctrl.kick_order()
+    src = ctrl.map.meta.get("probability_map")
+    print(f"{NODE_NAME}: kicks in the order tried ({len(order)} within the limits"
+          + (f"; probability map {src}" if src else "; deterministic map") + "):")
+    for k, e in enumerate(order[:shown], start=1):
+        ph = f"{e.start_phase:.2f} rad" if e.start_phase >= 0 else "kick_phase"
+        if e.samples:
+            what = (f"P = {e.probability:.2f}, Wilson 95 % [{e.probability_low:.2f}, {e.probability_high:.2f}], "
+                    f"N = {e.samples}")
+        else:
+            what = f"success {e.success:.0%}, first kick {e.first_kick:.0%} (no interval: deterministic map)"
+        print(f"  {k}. A = {e.amplitude:.3f} N, f = {e.frequency:.1f} Hz, phase {ph}: {what}")
 
 
 def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
@@ -236,6 +256,7 @@ def main(argv: list[str] | None = None) -> int:
               + (f", start phase {cr.start_phase:.2f} rad" if cr.start_phase >= 0 else ""))
         stale = staleness(ctrl.map, repo_root())
         print(f"{NODE_NAME}: {stale or 'crossing map is current (inputs hash matches)'}")
+        print_kicks(ctrl)
         return 0
     # SIGINT / SIGTERM only set a flag; the loop below then stops spinning and shuts down in
     # order. (rclpy's own handler shuts the context down under a running executor, which can
