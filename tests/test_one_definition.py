@@ -115,3 +115,21 @@ def test_the_three_repo_roots_follow_one_rule(env):
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=e, cwd="/", timeout=120)
     assert res.returncode == 0, res.stderr
     assert res.stdout.split() == [env or str(REPO_ROOT)] * 4
+
+
+def test_command_type_is_the_drivers_arguments_and_the_message_fields():
+    """One excitation command: capsule_coil.contract.Command, whose fields are the driver's
+    `command` arguments (in order: `send` passes them so) and ExcitationCommand.msg's fields."""
+    import dataclasses
+    import inspect
+
+    from capsule_coil.contract import CoilDriver, Command, send
+    from capsule_coil.drivers.sim import SimulatedCoil
+    from capsule_control.logic import Command as ControllerCommand
+    names = [f.name for f in dataclasses.fields(Command)]
+    assert ControllerCommand is Command
+    assert list(inspect.signature(CoilDriver.command).parameters)[1:] == names
+    msg = re.findall(r"^\s*float64\s+(\w+)", (MSG / "ExcitationCommand.msg").read_text(), re.M)
+    assert msg == names
+    d = SimulatedCoil()
+    assert "unconfigured" in send(d, Command(0.1, 45.0)).reason and d.refused == 1

@@ -14,6 +14,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from capsule_coil.contract import send
 from capsule_control.crossing_map import CrossingMap
 from capsule_control.logic import Command, ControllerConfig, CrossingEvent, DriverInfo, FoldCrossingController
 from capsule_model.analysis import crossed
@@ -82,7 +83,7 @@ def run(cmap: CrossingMap, duration: float, fold: str | None = "case3", folds: l
     while runner.t < t_end - 1e-12:
         ch = runner.step()
         if held is not None:   # it missed the boundary before this chunk
-            drv.command(held.amplitude, held.frequency, held.ramp_time, held.start_phase, held.burst_time)
+            send(drv, held)
             held = None
         seg = ch.seg
         ctrl.on_driver_status(DriverInfo.from_status(drv.status()))
@@ -100,7 +101,7 @@ def run(cmap: CrossingMap, duration: float, fold: str | None = "case3", folds: l
             if late > 0.0 and rng.random() < late:
                 held = cmd
             else:
-                drv.command(cmd.amplitude, cmd.frequency, cmd.ramp_time, cmd.start_phase, cmd.burst_time)
+                send(drv, cmd)
             last_cmd, t_last_cmd = cmd, runner.t
         # no command this chunk: the driver's watchdog decides
         if not msgs or msgs[-1][1] != ctrl.message:

@@ -31,6 +31,7 @@ import time
 
 import numpy as np
 
+from capsule_coil.contract import Command, send
 from capsule_control.crossing_map import MAP_INPUTS, CrossingEntry, CrossingMap, FlatPoint, inputs_hash
 from capsule_control.params import repo_root
 
@@ -113,7 +114,7 @@ def _cruise_start(job):
     runner = SimRunner(sim_config(None, None, {"capsule.mu": CapsuleParams().mu * mu_factor}))
     d, xs = runner.driver, []
     for j in range(110):   # 0.1 s at A = 0 and f (the phase runs), then 1 s of cruise
-        d.command(0.0 if j < 10 else A, f, 0.0, -1.0 if j < 10 else psi)
+        send(d, Command(0.0, f) if j < 10 else Command(A, f, 0.0, psi))
         runner.step()
         xs.append(runner.state.x_c)
     x = np.array(xs[9:]) - xs[9]

@@ -83,9 +83,26 @@ class Piece(NamedTuple):
     phase0: float = 0.0  # the driver's drive phase at t0 [rad, 0..2 pi): the model starts the piece from it
 
 
+@dataclass(frozen=True)
+class Command:
+    """One excitation command, the type the controller, the drivers, the closed-loop harness and
+    the map generation pass around (capsule_msgs/ExcitationCommand less its header and seq)."""
+
+    amplitude: float            # [N]
+    frequency: float            # [Hz]
+    ramp_time: float = 0.0      # [s] 0: at the slew limits
+    start_phase: float = -1.0   # [rad] the driver starts the ramp at this drive phase; < 0: at once
+    burst_time: float = 0.0     # [s] > 0: the driver goes back to A = 0 this long after the ramp began
+
+
 class CommandResult(NamedTuple):
     accepted: bool
     reason: str  # empty when accepted
+
+
+def send(driver: "CoilDriver", cmd: Command) -> CommandResult:
+    """Offer `cmd` to a driver (any CoilDriver: its `command` takes the fields in this order)."""
+    return driver.command(cmd.amplitude, cmd.frequency, cmd.ramp_time, cmd.start_phase, cmd.burst_time)
 
 
 class TransitionResult(NamedTuple):

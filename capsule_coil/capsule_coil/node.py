@@ -50,9 +50,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from .contract import LIMIT_PARAMETERS, DriverState, ParameterRangeError, Piece, Transition
+from .contract import LIMIT_PARAMETERS, DriverState, ParameterRangeError, Piece, Transition, send
 from .registry import drivers, limits_and_settings, make_driver, parameter_table
-from .ros import CONTROL_QOS, LOSSLESS_QOS, stamp, status_to_msg
+from .ros import CONTROL_QOS, LOSSLESS_QOS, command_from_msg, stamp, status_to_msg
 from .ros_time import to_seconds
 
 NODE_NAME = "driver"
@@ -193,7 +193,7 @@ class CoilDriverNode(LifecycleNode):
     # --- inputs ------------------------------------------------------------------------------
     def _on_command(self, msg: ExcitationCommand) -> None:
         self.update()   # the command takes effect at the driver's present, not at its last tick
-        self.driver.command(msg.amplitude, msg.frequency, msg.ramp_time, msg.start_phase, msg.burst_time)
+        send(self.driver, command_from_msg(msg))
 
     def _on_transition(self, req: DriverTransition.Request, resp: DriverTransition.Response):
         self.update()

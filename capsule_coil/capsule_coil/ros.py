@@ -21,7 +21,7 @@ from capsule_msgs.srv import DriverTransition
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .contract import CoilDriver, DriverStatus, Transition
+from .contract import CoilDriver, Command, DriverStatus, Transition, send
 from .ros_time import to_seconds, to_time
 
 CONTROL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
@@ -33,6 +33,20 @@ LOSSLESS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=Histor
 
 def stamp(t: float) -> Time:
     return to_time(t)
+
+
+def command_from_msg(msg: ExcitationCommand) -> Command:
+    return Command(msg.amplitude, msg.frequency, msg.ramp_time, msg.start_phase, msg.burst_time)
+
+
+def command_to_msg(cmd: Command, t: float, seq: int) -> ExcitationCommand:
+    """The message of `cmd`, stamped with model time t [s] (>= 0), with its sequence number."""
+    m = ExcitationCommand()
+    m.header.stamp = to_time(t)
+    m.amplitude, m.frequency, m.ramp_time = cmd.amplitude, cmd.frequency, cmd.ramp_time
+    m.start_phase, m.burst_time = cmd.start_phase, cmd.burst_time
+    m.seq = seq
+    return m
 
 
 def status_to_msg(s: DriverStatus, t: float) -> CoilDriverStatus:
@@ -65,7 +79,7 @@ class CoilEndpoint:
 
     def __init__(self, node: Node, namespace: str = "coil", service_timeout: float = 5.0) -> None:
         self.node = node
-        self._commands: deque[tuple[float, float, float, float, float]] = deque()
+        self._commands: deque[Command] = deque()
         self._transitions: deque[_Request] = deque()
         self._lock = threading.Lock()
         self.service_timeout = service_timeout
@@ -81,7 +95,7 @@ class CoilEndpoint:
 
     def _on_command(self, msg: ExcitationCommand) -> None:
         with self._lock:
-            self._commands.append((msg.amplitude, msg.frequency, msg.ramp_time, msg.start_phase, msg.burst_time))
+            self._commands.append(command_from_msg(msg))
             t = to_seconds(msg.header.stamp)
             if t > self.client_time:
                 self.client_time, self.client_wall = t, time.monotonic()
@@ -118,8 +132,8 @@ class CoilEndpoint:
                 res = driver.transition(tr)
                 r.result = (res.success, res.message, res.state)
             r.done.set()
-        for A, f, ramp, psi, burst in commands:
-            driver.command(A, f, ramp, psi, burst)
+        for cmd in commands:
+            send(driver, cmd)
         return bool(transitions)
 
     def cancel_pending(self, why: str, driver: CoilDriver) -> None:

@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any, Mapping
 
-from capsule_coil.contract import envelope, frequency_taken_at_once, is_active
+from capsule_coil.contract import Command, envelope, frequency_taken_at_once, is_active
 
 from .crossing_map import CrossingEntry, CrossingMap, lower_bound
 from .params import validate
@@ -93,15 +93,6 @@ class DriverInfo:
                    float(status.frequency_min), float(status.frequency_max),
                    float(status.applied_amplitude), float(status.applied_frequency),
                    str(label), str(getattr(status, "fault_reason", "")))
-
-
-@dataclass(frozen=True)
-class Command:
-    amplitude: float
-    frequency: float
-    ramp_time: float = 0.0
-    start_phase: float = -1.0   # [rad] the driver starts the ramp at this drive phase; < 0: at once
-    burst_time: float = 0.0     # [s] > 0: the driver goes back to A = 0 this long after the ramp began
 
 
 @dataclass

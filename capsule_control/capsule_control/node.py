@@ -33,6 +33,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from capsule_coil.ros_time import to_seconds, to_time
+from capsule_coil.ros import command_to_msg
 
 from .crossing_map import CrossingMap, load_probability_map, staleness
 from .logic import ControllerConfig, DriverInfo, FoldCrossingController, Phase
@@ -144,12 +145,7 @@ class ControllerNode(Node):
         cmd = self.ctrl.on_state(t, m.x_c, m.v_c)
         c = self.ctrl.cfg
         if command_due(cmd, self._last_sent, t, self._t_cmd, c.command_period):
-            out = ExcitationCommand()
-            out.header.stamp = to_stamp(t)
-            out.amplitude, out.frequency, out.ramp_time = cmd.amplitude, cmd.frequency, cmd.ramp_time
-            out.start_phase, out.burst_time = cmd.start_phase, cmd.burst_time
-            out.seq = self._seq_cmd
-            self.pub_cmd.publish(out)
+            self.pub_cmd.publish(command_to_msg(cmd, max(t, 0.0), self._seq_cmd))
             self._seq_cmd += 1
             self._last_sent, self._t_cmd = cmd, t
         if t - self._t_status >= c.status_period - 1e-9 or self.ctrl.phase != self._phase_seen:
