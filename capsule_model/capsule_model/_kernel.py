@@ -95,7 +95,7 @@ def segment_of(x_c, breaks):
     return np.searchsorted(breaks, x_c, side="right") - 1 if x_c < breaks[n - 1] else n - 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rhs(tau, y, A0, dA, ph0, f0, df, h1, h2, slide, seg, P, breaks, coef, out):
     """Eq. (19) in (x_c, v_c, x_r, v_r): m_m x_m'' = F_e - F_i, m_c x_c'' = F_i + F_x + F_f."""
     x_c, v_c, x_r, v_r = y[0], y[1], y[2], y[3]
@@ -138,7 +138,7 @@ def _event_value(k, y, h1, h2, slide, seg, P, breaks, coef):
     return breaks[seg] - y[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _event_rate(k, y, dy, h1, h2, slide, seg, P, breaks, coef):
     """Time derivative of switching function k along the flow (dy = f(t, y))."""
     if k == 0:
@@ -176,7 +176,7 @@ def _hermite_may_cross(g_a, g_b, r_a, r_b, d):
     return best > -0.05 * scale
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _lin_extremum(k, lo, hi, r_lo, r_hi, L, slide, h1, h2, seg, P, breaks, coef, tau0, A0, ph0, f0,
                   yev, dyev):
     """Time in [lo, hi] where the rate of switching function k changes sign (+ to -): a local maximum."""
@@ -203,7 +203,7 @@ def _lin_extremum(k, lo, hi, r_lo, r_hi, L, slide, h1, h2, seg, P, breaks, coef,
     return 0.5 * (lo + hi)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _dense_coeffs(K, Q):
     """Q[i, j]: coefficient of theta^(j+1) of component i in the 4th-order interpolant."""
     for i in range(4):
@@ -221,7 +221,7 @@ def _dense(y0, Q, h, theta, out):
         out[i] = y0[i] + h * theta * (Q[i, 0] + theta * (Q[i, 1] + theta * (Q[i, 2] + theta * Q[i, 3])))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _step(tau, y, h, A0, dA, ph0, f0, df, h1, h2, slide, seg, P, breaks, coef, K, ynew, tmp):
     """One Dormand-Prince step; K[0] must hold f(tau, y). Returns the error-norm numerator terms in ynew/K."""
     for s in range(1, 6):
@@ -271,11 +271,12 @@ def _tau_of_phase(target, ph0, f0, df, lo, hi):
 # m_m v_m + m_c v_c changes only by F_e and the Coulomb force. Its exact solution replaces the
 # Runge-Kutta steps there; events are located on it by scanning and Illinois root refinement.
 # L holds the coefficients: see _lin_setup.
-L_US, L_PP, L_QP, L_SIG, L_WD, L_C1, L_C2, L_OM, L_TH0, L_X0, L_P0, L_A, L_SMUG, L_MTOT, L_XC0 = range(15)
-N_LIN = 15
+L_US, L_PP, L_QP, L_SIG, L_WD, L_C1, L_C2, L_OM, L_TH0, L_X0, L_P0, L_A, L_SMUG, L_MTOT, L_XC0, L_ST0, L_CT0 = \
+    range(17)
+N_LIN = 17
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _lin_setup(h1, h2, slide, P, A, f, th0, y, L):
     """Coefficients of the exact solution from state y at tau = 0; False if not underdamped enough."""
     m_m, m_c = P[P_MM], P[P_MC]
@@ -314,6 +315,7 @@ def _lin_setup(h1, h2, slide, P, A, f, th0, y, L):
     L[L_P0] = mtot * y[1] + m_m * y[3]                 # m_m v_m + m_c v_c
     L[L_SMUG] = slide * P[P_MUG]
     L[L_XC0] = y[0]
+    L[L_ST0], L[L_CT0] = st, ct                        # sin, cos of th0, once per piece
     return True
 
 
@@ -335,7 +337,7 @@ def _lin_eval(tau, L, slide, m_m, out):
         out[1] = 0.0
     else:
         om, A = L[L_OM], L[L_A]
-        st0, ct0 = math.sin(L[L_TH0]), math.cos(L[L_TH0])
+        st0, ct0 = L[L_ST0], L[L_CT0]
         ptot = L[L_P0] + A / om * (ct0 - ct) - L[L_SMUG] * tau
         X = L[L_X0] + L[L_P0] * tau + A / om * (tau * ct0 - (st - st0) / om) - 0.5 * L[L_SMUG] * tau * tau
         out[0] = (X - m_m * u) / L[L_MTOT]
@@ -349,7 +351,7 @@ def _piece_is_zero(seg, coef):
     return coef[seg, 0] == 0.0 and coef[seg, 1] == 0.0 and coef[seg, 2] == 0.0 and coef[seg, 3] == 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _lin_refine(k, lo, hi, g_lo, g_hi, L, slide, h1, h2, seg, P, breaks, coef, yev):
     """Illinois regula falsi on [lo, hi] with g(lo) <= 0 < g(hi); returns a time with g > 0 just past the root."""
     side = 0
@@ -430,7 +432,7 @@ def apply_event(k_ev, y, d, P, breaks, coef, contact):
     return kind, m_before, mode_index(h1, h2, slide, contact_after)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _emit(exact, t0, tau, length, y, Q, L, slide, h1, h2, seg, m_m, ph0, f0, df,
           dt_out, k_next, n_out, out_t, out_y, out_disc, n_pc, pc_buf, yev):
     """Output samples (grid k dt_out) and Poincare points (phase = 2 pi n) inside the piece
@@ -480,7 +482,7 @@ def _state_at(exact, s, length, y, Q, L, slide, m_m, out):
             out[1] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _switch(k_ev, t, y, d, P, breaks, coef, contact, ev_buf, n_ev):
     """apply_event, and its record in row n_ev of ev_buf (t, kind, state, mode before, mode after)."""
     kind, m_before, m_after = apply_event(k_ev, y, d, P, breaks, coef, contact)
@@ -505,7 +507,9 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
     counts = [n_out, n_ev, n_pc, k_next, steps, rejected] on return.
     Returns (status, t_reached, h_suggested).
     """
-    h1, h2, slide, seg = disc[0], disc[1], disc[2], disc[3]
+    # Work arrays are allocated here, once per call; the loop runs in _integrate, compiled without
+    # numba's reference counting (_nrt=False): with it, the atomic increments and decrements of the
+    # arrays' reference counts at every helper call and view took most of the time.
     K = np.empty((7, 4))
     ynew = np.empty(4)
     tmp = np.empty(4)
@@ -518,6 +522,18 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
     dya = np.empty(4)
     dyb = np.empty(4)
     dyev = np.empty(4)
+    return _integrate(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, contact, rtol, atol, h_max,
+                      dt_out, k_next, out_t, out_y, out_disc, ev_buf, pc_buf, counts, h_init, closed,
+                      K, ynew, tmp, yev, Q, dd, ymid, L, ya, dya, dyb, dyev)
+
+
+@njit(cache=True, _nrt=False)
+def _integrate(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, contact, rtol, atol, h_max,
+               dt_out, k_next, out_t, out_y, out_disc, ev_buf, pc_buf, counts, h_init, closed,
+               K, ynew, tmp, yev, Q, dd, ymid, L, ya, dya, dyb, dyev):
+    """The loop of integrate_kernel (same arguments, then its work arrays); every helper it calls in
+    the loop is inlined, so that no array reference count is touched."""
+    h1, h2, slide, seg = disc[0], disc[1], disc[2], disc[3]
     need_k0 = False
     n_out, n_ev, n_pc = counts[0], counts[1], counts[2]
     steps, rejected = counts[4], counts[5]
@@ -707,7 +723,7 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
     return status, t0 + tau, h
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def sample_forces(y, disc, amp, phase, P, breaks, coef, contact, f_e, f_i, f_b, f_f, mode, fold_contact):
     """Per-sample forces and Table 3 modes from states and discrete states (same equations as _rhs)."""
     for n in range(y.shape[0]):
