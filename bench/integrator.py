@@ -1,23 +1,35 @@
-"""Benchmark: model-seconds per wall-second of the event-located kernel, and the same model solved
-by scipy.integrate.solve_ivp with events (the baseline), in the same run.
+"""Benchmark: model-seconds per wall-second of the event-located kernel against the kernel as it was
+before issue 14a (bench/baseline_kernel/, a frozen copy) and against scipy.integrate.solve_ivp with
+events, all in the same run.
+
+Kernel vs baseline kernel: simulate() of each at A = 0.2 N, f = 45 Hz from the zero state, without a
+fold and with fold case 3, at dt_out 1 ms (what classify uses) and 0.1 ms, run alternately
+--repeats times, best wall time of each; the ratio is baseline wall / today's wall. The two
+trajectories must be the same (samples, events, Poincare points): the line says whether they are.
 
 Both use the model's own right-hand side, switching functions and discrete transitions
 (capsule_model._kernel: _rhs, _event_value, apply_event): only the integration loop differs.
 Accuracy: both at the same rtol/atol, each compared with a tight reference (our kernel with
 Runge-Kutta everywhere at rtol 1e-13) on x_c at the end of the horizon. Prints a ratio against the baseline.
 
-    .venv/bin/python bench/integrator.py [--ivp-horizon S]
+    .venv/bin/python bench/integrator.py [--horizon S] [--repeats N] [--ivp-horizon S]
 """
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
 from capsule_model import Model, initial_state, load_fold, simulate
 from capsule_model import _kernel as K
+from capsule_model.dynamics import Segment
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import baseline_kernel  # noqa: E402  (bench/baseline_kernel: the kernel before issue 14a)
 
 
 def ivp_simulate(model: Model, A: float, f: float, T: float, rtol: float, method: str = "RK45"):
@@ -59,19 +71,33 @@ def ivp_simulate(model: Model, A: float, f: float, T: float, rtol: float, method
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--horizon", type=float, default=20.0, help="model time for our kernel [s]")
+    ap.add_argument("--repeats", type=int, default=3, help="alternate runs of each kernel; best wall time")
     ap.add_argument("--ivp-horizon", type=float, default=0.5, help="model time for solve_ivp [s]")
     args = ap.parse_args()
     A, f = 0.2, 45.0
     print(f"excitation A = {A} N, f = {f} Hz; rtol = 1e-10 for both")
+    summary = []
     for name in ("none", "case3"):
         model = Model.build(fold=load_fold(name), rtol=1e-10)
         simulate(model, A, f, 0.01)                                   # compile / load cache
+        baseline_kernel.simulate(model, A, f, 0.01)
         for dt_out in (1e-3, 1e-4):
-            t0 = time.perf_counter()
-            st, seg = simulate(model, A, f, args.horizon, dt_out=dt_out)
-            wall = time.perf_counter() - t0
-            print(f"[{name}] kernel, dt_out {dt_out:g} s: {args.horizon / wall:8.1f} model-s per wall-s "
-                  f"({seg.steps} steps, {len(seg.events)} events in {args.horizon:g} s)")
+            best = {"baseline": float("inf"), "today": float("inf")}
+            segs = {}
+            for _ in range(args.repeats):
+                for label, sim in (("baseline", baseline_kernel.simulate), ("today", simulate)):
+                    t0 = time.perf_counter()
+                    _, segs[label] = sim(model, A, f, args.horizon, dt_out=dt_out)
+                    best[label] = min(best[label], time.perf_counter() - t0)
+            a, b = segs["baseline"], segs["today"]
+            same = (all(np.array_equal(getattr(a, k), getattr(b, k)) for k in Segment.FIELDS)
+                    and np.array_equal(a.events, b.events) and np.array_equal(a.poincare, b.poincare))
+            rb, rt = args.horizon / best["baseline"], args.horizon / best["today"]
+            ratio = best["baseline"] / best["today"]
+            print(f"[{name}] dt_out {dt_out:g} s: today {rt:8.1f} model-s per wall-s, baseline kernel {rb:8.1f}, "
+                  f"ratio {ratio:5.2f}x; trajectories {'identical' if same else 'DIFFERENT'} "
+                  f"({b.steps} steps, {len(b.events)} events in {args.horizon:g} s)")
+            summary.append((name, dt_out, rt, rb, ratio, same))
         # accuracy and speed on the short horizon, same start, same tolerance
         Th = args.ivp_horizon
         # reference: Runge-Kutta everywhere (no closed form) at rtol 1e-13
@@ -87,6 +113,10 @@ def main() -> None:
               f"solve_ivp(RK45, events) {Th / wall_i:8.3f} model-s/wall-s, |x_c - ref| = {abs(y_ivp[0] - ref):.2e} m, "
               f"{n_ev} restarts")
         print(f"[{name}] speed ratio kernel / solve_ivp = {wall_i / wall_k:8.1f}x")
+    print("summary (model-s per wall-s; ratio against the baseline kernel in this run):")
+    for name, dt_out, rt, rb, ratio, same in summary:
+        print(f"  {'no fold' if name == 'none' else 'fold ' + name:12s} dt_out {dt_out * 1e3:g} ms: today {rt:8.1f}  "
+              f"baseline {rb:8.1f}  ratio {ratio:5.2f}x  {'identical' if same else 'DIFFERENT'}")
 
 
 if __name__ == "__main__":
