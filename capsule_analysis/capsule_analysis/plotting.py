@@ -140,7 +140,7 @@ def probability_png(table: list[dict], path, title: str = "") -> None:
     if len(axes) <= 1:
         name, x = axes[0] if axes else ("A [mN]", A)
         fig, ax = plt.subplots(figsize=(8, 4), dpi=110)
-        ax.errorbar(x, p, yerr=[np.nan_to_num(p - lo), np.nan_to_num(hi - p)], fmt="o", ms=4, capsize=3,
+        ax.errorbar(x, p, yerr=[np.clip(np.nan_to_num(p - lo), 0, None), np.clip(np.nan_to_num(hi - p), 0, None)], fmt="o", ms=4, capsize=3,
                     color="#1f4fd6", ecolor="#7f9fe6", label="p (Wilson 95 % interval)")
         ax.set_xlabel(name)
         ax.set_ylabel("crossing probability")

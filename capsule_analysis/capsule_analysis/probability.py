@@ -48,7 +48,8 @@ def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
     d = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / d
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # at k = 0 (k = n) the interval ends at 0 (1) exactly; rounding would leave 1e-17
+    return (0.0 if k == 0 else max(0.0, centre - half)), (1.0 if k == n else min(1.0, centre + half))
 
 
 @dataclass(frozen=True)
@@ -200,7 +201,8 @@ def _key(A: float, f: float, psi: float, i: int) -> tuple[float, float, float, i
 # --- files -----------------------------------------------------------------------------------
 
 class RunWriter:
-    """runs.csv appended (and flushed) per finished task; a rerun with the same meta resumes."""
+    """runs.csv appended (and flushed) per finished task; a rerun with the same meta resumes.
+    Times and excursions are written in full (repr): a resumed map equals an uninterrupted one."""
 
     def __init__(self, out: Path, meta: dict[str, Any], fresh: bool = False):
         self.out = Path(out)
@@ -231,7 +233,7 @@ class RunWriter:
             self.rows.append(r)
             A, f, psi, i, c, tc, back, err = r
             self._fh.write(f"{A:.9g},{f:.9g},{'' if math.isnan(psi) else f'{psi:.9g}'},{i},{c},"
-                           f"{'' if tc is None else f'{tc:.9g}'},{back:.9g},{err.replace(',', ';')}\n")
+                           f"{'' if tc is None else repr(float(tc))},{float(back)!r},{err.replace(',', ';')}\n")
         self._fh.flush()
 
     def close(self) -> None:
