@@ -30,6 +30,11 @@ def demo(ros_procs, tmp_path, *args: str, timeout: float = 150) -> dict:
     res = json.loads(p.lines[-1])
     assert os.path.exists(res["bag"])
     print(p.output(tail=30))
+    # every demo's bag replays through the controller's logic to the same commands, one by one
+    rp = ros_procs.start(["./capsule", "replay-controller", res["bag"], "--json"], name="replay")
+    assert rp.wait(timeout=120) == 0, rp.output(tail=5)
+    rep = json.loads(rp.lines[-1])
+    assert rep["divergence"] is None and rep["replayed_commands"] == rep["recorded_commands"] > 0, rep
     return res
 
 

@@ -182,7 +182,7 @@ def test_play_filters_duration_and_until_deliver_exactly_the_selected_messages(d
     duration = (cmds[0][0] - start) / 1e9 + 0.5
     play = ros_procs.start(["./capsule", "play", str(bag), "--regex", "^/coil/", "--exclude", "status",
                             "--playback-duration", repr(duration), "--delay", "0.2",
-                            "--read-ahead-queue-size", "5"], name="player")
+                            "--read-ahead-queue-size", "5", "--wait-for-subscribers", "30"], name="player")
     assert play.wait(timeout=120) == 0, play.output()
     want = [d for t, d in cmds if t <= start + int(duration * 1e9)]
     assert 10 < len(want) < len(cmds)      # 20 ms command period: about 25
@@ -193,7 +193,7 @@ def test_play_filters_duration_and_until_deliver_exactly_the_selected_messages(d
     st = recorded(bag, "/controller/status")
     until = (st[10][0] + 500) / 1e9
     play = ros_procs.start(["./capsule", "play", str(bag), "--topics", "/controller/status",
-                            "--playback-until", repr(until)], name="player2")
+                            "--playback-until", repr(until), "--wait-for-subscribers", "30"], name="player2")
     assert play.wait(timeout=120) == 0, play.output()
     wait_until(lambda: len(got["/controller/status"]) >= 11, timeout=10, what="statuses")
     assert got["/controller/status"] == [d for _, d in st[:11]]
@@ -210,7 +210,8 @@ def test_player_services_is_paused_get_rate_play_next_burst_seek(demo_bag, ros_p
     st = recorded(bag, "/controller/status")
     orig = [d for _, d in st]
     got = listen(ros_client, {"/controller/status": ControllerStatus})["/controller/status"]
-    play = ros_procs.start(["./capsule", "play", str(bag), "--topics", "/controller/status", "--start-paused"],
+    play = ros_procs.start(["./capsule", "play", str(bag), "--topics", "/controller/status", "--start-paused",
+                            "--wait-for-subscribers", "30"],
                            name="player")
     play.wait_for_line("PLAYING", timeout=60)
     p = call(ros_client, Trigger, "/capsule_player/is_paused", Trigger.Request())

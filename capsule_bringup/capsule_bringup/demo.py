@@ -254,8 +254,9 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
         say(f"demo: view: READY {line.split('READY', 1)[1].strip()} (open it in Foxglove, layout "
             "config/foxglove/capsule.json: README 'Watching a run in Foxglove')")
     sim_argv = [py, CLI, "sim", "--fold", a.fold_train or a.fold, "--duration", f"{duration:g}",
-                # the recorder (wait_for_recorder, every topic) and the controller on the state it follows
-                "--required-subscribers", "2", "-p", "required_topics:=[capsule/state]",
+                # the recorder (wait_for_recorder, every topic) and the controller on the state and
+                # driver status it follows (every status it misses is one the bag's replay would feed it)
+                "--required-subscribers", "2", "-p", "required_topics:=[capsule/state, coil/status]",
                 "-p", "wait_for_recorder:=capsule_recorder"]
     if a.fast:
         sim_argv += ["--fast", "-p", "fast_max_lead:=0.01"]

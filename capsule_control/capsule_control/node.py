@@ -19,6 +19,7 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 from typing import Any
 
 import rclpy
@@ -64,16 +65,44 @@ def descriptor(name: str) -> ParameterDescriptor:
 
 def driver_info(m: CoilDriverStatus) -> DriverInfo:
     """What the logic takes from a /coil/status message (also used by capsule_control.replay)."""
-    return DriverInfo(
-        m.state == CoilDriverStatus.STATE_ACTIVE, m.continuous_amplitude_limit, m.peak_amplitude_limit,
-        m.boost_budget, m.frequency_min, m.frequency_max, m.applied_amplitude, m.applied_frequency,
-        m.state_label, m.fault_reason)
+    return DriverInfo.from_status(m)
 
 
 def command_due(cmd, last_sent, t: float, t_last: float, period: float) -> bool:
     """The node's send rule: a command goes out when it changes and every `period` of model
     time (also used by capsule_control.replay)."""
     return cmd is not None and (cmd != last_sent or t - t_last >= period - 1e-9)
+
+
+class DriverStatusGate:
+    """When a /coil/status reaches the logic: before the first state stamped after it.
+
+    The node receives state and driver status on two topics, delivered independently; taking
+    them as they happen to arrive would make the commands depend on scheduling (a status
+    applied one state earlier or later changes when a frequency change leaves zero amplitude),
+    and a recording could not be replayed to the same commands. Ordered by stamps, the
+    logic's input is what the bag holds (capsule_control.replay applies the same gate). A
+    status whose stamp is not yet passed waits; after a reset (time going back) or when the
+    state stream is lost, whatever waits is applied at once."""
+
+    def __init__(self, apply) -> None:
+        self.apply = apply
+        self.pending: deque = deque()      # (stamp [s], DriverInfo), in arrival order
+        self.t_state = -math.inf
+
+    def offer(self, stamp: float, info: DriverInfo) -> None:
+        self.pending.append((stamp, info))
+
+    def before_state(self, t: float) -> None:
+        if t < self.t_state:
+            self.flush()
+        while self.pending and self.pending[0][0] < t:
+            self.apply(self.pending.popleft()[1])
+        self.t_state = t
+
+    def flush(self) -> None:
+        while self.pending:
+            self.apply(self.pending.popleft()[1])
 
 
 def build_controller(values: dict[str, Any]) -> FoldCrossingController:
@@ -99,7 +128,8 @@ class ControllerNode(Node):
         self.pub_cmd = self.create_publisher(ExcitationCommand, "coil/command", LOSSLESS_QOS)
         self.pub_status = self.create_publisher(ControllerStatus, "controller/status", LOSSLESS_QOS)
         self.create_subscription(CapsuleState, "capsule/state", self._on_state, LOSSLESS_QOS)
-        self.create_subscription(CoilDriverStatus, "coil/status", self._on_driver, CONTROL_QOS)
+        self.sub_status = self.create_subscription(CoilDriverStatus, "coil/status", self._on_driver, CONTROL_QOS)
+        self._gate = DriverStatusGate(lambda info: self.ctrl.on_driver_status(info))
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.05, self._on_wall_timer, clock=self._wall)
         self._last_state_wall: float | None = None
@@ -137,11 +167,23 @@ class ControllerNode(Node):
 
     # --- callbacks -----------------------------------------------------------------------
     def _on_driver(self, m: CoilDriverStatus) -> None:
-        self.ctrl.on_driver_status(driver_info(m))
+        self._gate.offer(to_seconds(m.header.stamp), driver_info(m))
+        if self.ctrl.phase == Phase.STALE:
+            self._gate.flush()
 
     def _on_state(self, m: CapsuleState) -> None:
         t = to_seconds(m.header.stamp)
         self._last_state_wall = time.monotonic()
+        # statuses already delivered but not yet taken by the executor (it serves the state
+        # subscription first while states queue up): taken now, so the gate sees them
+        h = self.sub_status.handle
+        while True:
+            with h:
+                r = h.take_message(CoilDriverStatus, False)
+            if r is None:
+                break
+            self._gate.offer(to_seconds(r[0].header.stamp), driver_info(r[0]))
+        self._gate.before_state(t)
         cmd = self.ctrl.on_state(t, m.x_c, m.v_c)
         c = self.ctrl.cfg
         if command_due(cmd, self._last_sent, t, self._t_cmd, c.command_period):
@@ -157,6 +199,7 @@ class ControllerNode(Node):
         c = self.ctrl.cfg
         if self._last_state_wall is not None and now - self._last_state_wall > c.stale_timeout:
             if self.ctrl.phase != Phase.STALE:
+                self._gate.flush()
                 self.ctrl.on_stale(f"no /capsule/state for {c.stale_timeout:g} s (wall): stopped commanding; "
                                    "the driver's watchdog takes the coil to zero")
                 self._last_sent = None

@@ -5,10 +5,9 @@ What is fed is what the node consumed, in the order the recorder wrote it (log t
 /capsule/state (`on_state` with the stamp, x_c, v_c) and every /coil/status
 (`on_driver_status`). The node's one input that is not on the bag is its wall-clock staleness
 check; the recorded /controller/status says when it fired (phase stale), and the replay applies
-it there. One more thing is not on the bag: whether the node took the run's first states
-before or after the driver's first status (two topics, delivered independently); the replay
-starts as the recorded run did: driver statuses are held back (the newest kept) until the
-state of the first recorded command. The configuration is the controller's parameters recorded in the bag (the
+it there. The node gives a driver status to the logic before the first state stamped after
+it (node.DriverStatusGate), not when it happens to arrive; the replay uses the same gate, so
+the logic's input is the same sequence. The configuration is the controller's parameters recorded in the bag (the
 `capsule_parameters` record, `record --node-params capsule_controller`, which the demo does),
 unless overridden with -p NAME:=VALUE; a bag without them is replayed with
 config/controller.yaml and says so.
@@ -64,8 +63,10 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
     from capsule_msgs.msg import CapsuleState, ControllerStatus, CoilDriverStatus, ExcitationCommand
     from rclpy.serialization import deserialize_message
 
+    from capsule_coil.ros_time import to_seconds
+
     from .logic import Phase
-    from .node import build_controller, command_due, driver_info, to_stamp
+    from .node import DriverStatusGate, build_controller, command_due, driver_info, to_stamp
     from .params import ParamError, resolve, load_file, validate
 
     try:
@@ -89,12 +90,7 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
     last_sent, t_cmd = None, -float("inf")
     stale_applied = 0
     reader = BagReader(bag)
-    first_cmd = None
-    for raw in BagReader(bag).messages(topics={"/coil/command"}):
-        first_cmd = _stamp_ns(deserialize_message(raw.data, ExcitationCommand)) * 1e-9
-        break
-    t_state = -float("inf")
-    held = None          # driver status held back until the recorded run's first command
+    gate = DriverStatusGate(ctrl.on_driver_status)
     # the recorder writes in log-time order; older bags (arrival order) are reordered
     for raw in reader.messages_by_time(set(types)):
         m = deserialize_message(raw.data, types[raw.topic])
@@ -103,21 +99,18 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
             continue
         n_in[raw.topic] += 1
         if raw.topic == "/coil/status":
-            if first_cmd is not None and not replayed and t_state < first_cmd - 1e-9 \
-                    and not (ctrl.driver is not None and ctrl.driver.active):
-                held = m
-            else:
-                ctrl.on_driver_status(driver_info(m))
+            gate.offer(to_seconds(m.header.stamp), driver_info(m))
+            if ctrl.phase == Phase.STALE:
+                gate.flush()
         elif raw.topic == "/controller/status":
             if m.phase == Phase.STALE and ctrl.phase != Phase.STALE:
+                gate.flush()
                 ctrl.on_stale(m.message)       # the node's wall-clock input, as it fired
                 last_sent = None
                 stale_applied += 1
         else:
-            t = t_state = _stamp_ns(m) * 1e-9
-            if held is not None and t >= first_cmd - 1e-9:
-                ctrl.on_driver_status(driver_info(held))
-                held = None
+            t = to_seconds(m.header.stamp)      # as the node reads it
+            gate.before_state(t)
             cmd = ctrl.on_state(t, m.x_c, m.v_c)
             if command_due(cmd, last_sent, t, t_cmd, period):
                 st = to_stamp(t)
