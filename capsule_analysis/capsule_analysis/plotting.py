@@ -167,9 +167,9 @@ def probability_png(table: list[dict], path, title: str = "") -> None:
             ax.set_title(lab, fontsize=9)
             fig.colorbar(im, ax=ax)
         if len(xs) * len(ys) <= 80:
-            for xi, yi, l_, h_ in zip(x, y, lo, hi):
+            for xi, yi, pi, l_, h_ in zip(x, y, p, lo, hi):
                 axs[0].text(np.searchsorted(xs, xi), np.searchsorted(ys, yi), f"{l_:.2f}-{h_:.2f}", ha="center",
-                            va="center", fontsize=6, color="w")
+                            va="center", fontsize=6, color="k" if pi > 0.6 else "w")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
