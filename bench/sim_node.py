@@ -4,14 +4,16 @@
    /capsule/state (1 kHz of model time) as received by a subscriber (tests/sim_probe.py);
    goal RTF 1.00 +- 0.01, p99 jitter < 1 ms.
 2. Fast mode: model time per wall time with a RELIABLE KEEP_ALL subscriber that receives
-   every /capsule/state_batch; goal >= 20x with zero loss. Baseline in the same run: the
+   every /capsule/state_batch; goal >= 50x with zero loss. Baselines in the same run: the
    simulation loop alone (SimRunner: driver + advance(), no ROS), so the ratio says what the
-   ROS side costs.
+   ROS side costs; and (--kernel both, the default) the same node with the integrator as it was
+   before issue 14a (bench/baseline_kernel), so the ratio says what the integrator gained.
 Loss is counted from sequence numbers (state seq, batch_seq/first_seq).
 
     python bench/sim_node.py            # 30 s real time + 30 s model time fast
     python bench/sim_node.py --short    # 5 s + 10 s
-Options: --rt-seconds S, --fast-seconds S, --fold caseN, --chunk S, --domain N.
+Options: --rt-seconds S, --fast-seconds S, --fold caseN, --chunk S, --domain N,
+--kernel today|baseline|both.
 """
 from __future__ import annotations
 
@@ -29,6 +31,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 PROBE = ROOT / "tests" / "sim_probe.py"
+NODE = {"today": ["-m", "capsule_sim.sim_node"],
+        "baseline": [str(ROOT / "bench" / "baseline_kernel" / "run_sim_node.py")]}
 CMD = [[0.0, 0.2, 45.0, 0.0]]  # re-sent every 50 ms of model time, like a 20 Hz controller
 
 
@@ -64,7 +68,8 @@ def stop(p: subprocess.Popen) -> None:
             pass
 
 
-def run(params: dict, probe_args: list[str], until: float, env: dict, tmp: Path) -> tuple[dict, str]:
+def run(params: dict, probe_args: list[str], until: float, env: dict, tmp: Path,
+        kernel: str = "today") -> tuple[dict, str]:
     out = tmp / "probe.npz"
     probe = start([sys.executable, str(PROBE), "--out", str(out), "--until", str(until),
                    "--schedule", json.dumps(CMD), "--period", "0.05", *probe_args], env)
@@ -74,7 +79,7 @@ def run(params: dict, probe_args: list[str], until: float, env: dict, tmp: Path)
         ros = []
         for k, v in {**params, "required_subscribers": 1, "duration": until}.items():
             ros += ["-p", f"{k}:={v}"]
-        sim = start([sys.executable, "-m", "capsule_sim.sim_node", "--ros-args", *ros], env)
+        sim = start([sys.executable, *NODE[kernel], "--ros-args", *ros], env)
         wait_line(sim, "running", 300)
         probe.wait(timeout=until * 10 + 120)
         sim_out, _ = sim.communicate(timeout=60)
@@ -103,21 +108,31 @@ def realtime(args, env, tmp) -> None:
     print("  sender side: " + [l for l in sim_out.splitlines() if "lateness" in l][-1].split(": ", 1)[1])
 
 
-def baseline(args) -> float:
+def baseline(args, kernel: str = "today") -> float:
+    from capsule_sim import sim_runner
     from capsule_sim.sim_config import build_config
     from capsule_sim.sim_runner import SimRunner
-    r = SimRunner(build_config({"fold": args.fold, "fast": True, "fast_chunk": args.fast_chunk}))
-    r.warm_up()
-    t0 = time.perf_counter()
-    while r.t < min(args.fast_seconds, 5.0):
-        r.driver.command(0.2, 45.0, 0.0)
-        r.step()
-    return r.t / (time.perf_counter() - t0)
+    today = sim_runner.advance
+    if kernel == "baseline":
+        sys.path.insert(0, str(ROOT / "bench"))
+        import baseline_kernel
+        sim_runner.advance = baseline_kernel.advance
+    try:
+        r = SimRunner(build_config({"fold": args.fold, "fast": True, "fast_chunk": args.fast_chunk}))
+        r.warm_up()
+        t0 = time.perf_counter()
+        while r.t < min(args.fast_seconds, 5.0):
+            r.driver.command(0.2, 45.0, 0.0)
+            r.step()
+        return r.t / (time.perf_counter() - t0)
+    finally:
+        sim_runner.advance = today
 
 
-def fast(args, env, tmp) -> None:
+def fast(args, env, tmp, kernel: str = "today") -> float:
     d, sim_out = run({"fold": args.fold, "fast": "true", "required_topics": '["capsule/state_batch"]',
-                      "fast_chunk": args.fast_chunk}, ["--topics", "batch"], args.fast_seconds, env, tmp)
+                      "fast_chunk": args.fast_chunk}, ["--topics", "batch"], args.fast_seconds, env, tmp,
+                     kernel)
     bseq, first, n = d["batches_batch_seq"], d["batches_first_seq"], d["batches_len"]
     lost_batches = int(bseq[-1] + 1 - len(bseq))
     expected = np.concatenate([[0], np.cumsum(n)[:-1]])
@@ -125,14 +140,15 @@ def fast(args, env, tmp) -> None:
     gaps = int(np.count_nonzero(first != expected))
     wall, tb = d["batches_wall"], d["batch_t"][np.cumsum(n) - 1]
     ratio = (tb[-1] - tb[0]) / (wall[-1] - wall[0])
-    base = baseline(args)
-    print(f"fast mode, {args.fast_seconds:g} s of model time (fold {args.fold}, chunk {args.fast_chunk * 1e3:g} ms), "
-          f"RELIABLE KEEP_ALL batch subscriber:")
-    print(f"  model time / wall time  {ratio:.1f}x   (goal >= 20x)")
+    base = baseline(args, kernel)
+    print(f"fast mode, {kernel}'s kernel, {args.fast_seconds:g} s of model time (fold {args.fold}, "
+          f"chunk {args.fast_chunk * 1e3:g} ms), RELIABLE KEEP_ALL batch subscriber:")
+    print(f"  model time / wall time  {ratio:.1f}x   (goal >= 50x)")
     print(f"  loop alone (no ROS)     {base:.1f}x   -> ROS side costs {100 * (1 - ratio / base):.0f}% of it")
     print("  " + [l for l in sim_out.splitlines() if "since start-up" in l][-1])
     print(f"  received {len(bseq)} batches, {int(n.sum())} samples; lost batches {lost_batches}, "
           f"lost samples {lost_samples}, seq gaps {gaps}")
+    return ratio
 
 
 def main() -> int:
@@ -146,6 +162,8 @@ def main() -> int:
     ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "61")))
     ap.add_argument("--skip-rt", action="store_true")
     ap.add_argument("--skip-fast", action="store_true")
+    ap.add_argument("--kernel", choices=("today", "baseline", "both"), default="both",
+                    help="fast mode with today's integrator, the one before issue 14a, or both (ratio)")
     args = ap.parse_args()
     if args.short:
         args.rt_seconds, args.fast_seconds = 5.0, 10.0
@@ -157,7 +175,11 @@ def main() -> int:
         if not args.skip_rt:
             realtime(args, env, Path(tmp))
         if not args.skip_fast:
-            fast(args, env, Path(tmp))
+            kernels = ("baseline", "today") if args.kernel == "both" else (args.kernel,)
+            rtf = {k: fast(args, env, Path(tmp), k) for k in kernels}
+            if len(rtf) == 2:
+                print(f"fast mode RTF: today {rtf['today']:.1f}x, baseline kernel {rtf['baseline']:.1f}x, "
+                      f"ratio {rtf['today'] / rtf['baseline']:.2f}x")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     return 0
 

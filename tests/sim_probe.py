@@ -27,6 +27,7 @@ import numpy as np
 import rclpy
 from capsule_msgs.msg import (CapsuleState, CapsuleStateBatch, CoilDriverStatus, ExcitationCommand,
                               HybridEventArray)
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -201,20 +202,25 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     print("READY", flush=True)
+    # one executor for the whole run: rclpy.spin_once(node) adds and removes the node at every
+    # call (a wait-set rebuild per message received), work a fast-mode run waits for
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
     try:
         while not node.done and not stop:
-            rclpy.spin_once(node, timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
         # what has already reached this process belongs to the run: take it too, until the
         # topics have been quiet for a moment
         while True:
             before = node.received
-            rclpy.spin_once(node, timeout_sec=0.3)
+            executor.spin_once(timeout_sec=0.3)
             if node.received == before:
                 break
         node.save(a.out)
         print(f"DONE state={len(node.state)} batches={len(node.batches)} events={len(node.events)} "
               f"clock={len(node.clock)} status={len(node.status)} sent={len(node.sent)}", flush=True)
     finally:
+        executor.shutdown()
         node.destroy_node()
         rclpy.shutdown()
     return 0

@@ -433,6 +433,7 @@ class SimNode(Node):
         with self._wake:
             if t > self.coil.client_time:
                 self.coil.client_time, self.coil.client_wall = t, time.monotonic()
+                self._wake.notify_all()   # _wait_for_clients resumes now, not at its next 10 ms poll
 
     def _on_applied(self, msg: CoilApplied) -> None:
         with self._wake:
