@@ -111,9 +111,10 @@ def test_replay_controller_refuses_a_missing_bag_with_exit_2(tmp_path):
     assert "nope" in p.stderr
 
 
-def _record_controller(ros_procs, tmp_path, wait: bool) -> tuple[int, str, list]:
-    """The controller starts (no simulator: it publishes its idle status every 0.5 s), the
-    recorder only 2 s later: a deliberately late recorder match."""
+def _record_controller(ros_procs, tmp_path, wait: bool, sim: bool = False) -> tuple[int, str, dict]:
+    """The controller starts (alone it publishes its idle status every 0.5 s), the recorder
+    only 2 s later: a deliberately late recorder match; with `sim`, a simulator then runs 1 s
+    of case 3 (waiting for the recorder, and for the controller on state and driver status)."""
     argv = ["./capsule", "control"] + (["--wait-for-recorder"] if wait else [])
     ctl = ros_procs.start(argv, name="control")
     ctl.wait_for_line("controller ready", timeout=60)
@@ -123,24 +124,33 @@ def _record_controller(ros_procs, tmp_path, wait: bool) -> tuple[int, str, list]
     rec.wait_for_line("READY", timeout=60)
     if wait:
         ctl.wait_for_line("recorder capsule_recorder matched", timeout=30)
+    if sim:
+        s = ros_procs.start(["./capsule", "sim", "--fold", "case3", "--duration", "1", "--fast",
+                             "-p", "wait_for_recorder:=capsule_recorder", "--required-subscribers", "2",
+                             "-p", "required_topics:=[capsule/state, coil/status]"], name="sim")
+        assert s.wait(timeout=90) == 0, s.output(tail=20)
     time.sleep(1.5)
     ctl.stop()
     rec.stop()
     info = subprocess.run([*CLI, "info", str(bag)], capture_output=True, text=True, timeout=60,
                           cwd=str(REPO_ROOT))
-    return info.returncode, info.stdout + info.stderr, rosbags_read(bag).get("/controller/status", [])
+    return info.returncode, info.stdout + info.stderr, rosbags_read(bag)
 
 
-@pytest.mark.timeout(120)
-def test_controller_waiting_for_a_late_recorder_has_its_first_status_on_record(ros_procs, tmp_path):
-    rc, out, status = _record_controller(ros_procs, tmp_path, wait=True)
+@pytest.mark.timeout(150)
+def test_controller_waiting_for_a_late_recorder_has_its_first_status_and_command_on_record(ros_procs, tmp_path):
+    rc, out, msgs = _record_controller(ros_procs, tmp_path, wait=True, sim=True)
+    status, cmds = msgs.get("/controller/status", []), msgs.get("/coil/command", [])
     assert status and (status[0].seq, status[0].phase_label) == (0, "idle"), [s.seq for s in status]
+    assert cmds and cmds[0].seq == 0 and [c.seq for c in cmds] == list(range(len(cmds)))
+    assert "cruise" in {s.phase_label for s in status}
     assert rc == 0, out
 
 
 @pytest.mark.timeout(120)
 def test_a_recorder_that_joins_late_is_named_never_lossless(ros_procs, tmp_path):
-    rc, out, status = _record_controller(ros_procs, tmp_path, wait=False)
+    rc, out, msgs = _record_controller(ros_procs, tmp_path, wait=False)
+    status = msgs.get("/controller/status", [])
     # 2 s of idle statuses at 2 Hz were published before the recorder existed
     assert status and status[0].seq >= 3, [s.seq for s in status]
     assert rc == 1 and "LATE START" in out and "/controller/status" in out, out
