@@ -13,7 +13,7 @@ Loss is counted from sequence numbers (state seq, batch_seq/first_seq).
     python bench/sim_node.py            # 30 s real time + 30 s model time fast
     python bench/sim_node.py --short    # 5 s + 10 s
 Options: --rt-seconds S, --fast-seconds S, --fold caseN, --chunk S, --domain N,
---kernel today|baseline|both.
+--kernel today|baseline|both, --fast-max-lead S.
 """
 from __future__ import annotations
 
@@ -131,8 +131,8 @@ def baseline(args, kernel: str = "today") -> float:
 
 def fast(args, env, tmp, kernel: str = "today") -> float:
     d, sim_out = run({"fold": args.fold, "fast": "true", "required_topics": '["capsule/state_batch"]',
-                      "fast_chunk": args.fast_chunk}, ["--topics", "batch"], args.fast_seconds, env, tmp,
-                     kernel)
+                      "fast_chunk": args.fast_chunk, "fast_max_lead": args.fast_max_lead},
+                     ["--topics", "batch"], args.fast_seconds, env, tmp, kernel)
     bseq, first, n = d["batches_batch_seq"], d["batches_first_seq"], d["batches_len"]
     lost_batches = int(bseq[-1] + 1 - len(bseq))
     expected = np.concatenate([[0], np.cumsum(n)[:-1]])
@@ -142,7 +142,8 @@ def fast(args, env, tmp, kernel: str = "today") -> float:
     ratio = (tb[-1] - tb[0]) / (wall[-1] - wall[0])
     base = baseline(args, kernel)
     print(f"fast mode, {kernel}'s kernel, {args.fast_seconds:g} s of model time (fold {args.fold}, "
-          f"chunk {args.fast_chunk * 1e3:g} ms), RELIABLE KEEP_ALL batch subscriber:")
+          f"chunk {args.fast_chunk * 1e3:g} ms, fast_max_lead {args.fast_max_lead:g} s), "
+          f"RELIABLE KEEP_ALL batch subscriber:")
     print(f"  model time / wall time  {ratio:.1f}x   (goal >= 50x)")
     print(f"  loop alone (no ROS)     {base:.1f}x   -> ROS side costs {100 * (1 - ratio / base):.0f}% of it")
     print("  " + [l for l in sim_out.splitlines() if "since start-up" in l][-1])
@@ -162,6 +163,10 @@ def main() -> int:
     ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "61")))
     ap.add_argument("--skip-rt", action="store_true")
     ap.add_argument("--skip-fast", action="store_true")
+    ap.add_argument("--fast-max-lead", type=float, default=0.1,
+                    help="the node's fast_max_lead [s]: how far it may run ahead of the probe's command "
+                         "stamps (0: not bound to the commanding probe, only to the batch subscriber's "
+                         "back-pressure)")
     ap.add_argument("--kernel", choices=("today", "baseline", "both"), default="both",
                     help="fast mode with today's integrator, the one before issue 14a, or both (ratio)")
     args = ap.parse_args()

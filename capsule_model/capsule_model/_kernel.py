@@ -494,7 +494,7 @@ def _switch(k_ev, t, y, d, P, breaks, coef, contact, ev_buf, n_ev):
     ev_buf[n_ev, 7] = m_after
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, contact,
                      rtol, atol, h_max, dt_out, k_next,
                      out_t, out_y, out_disc, ev_buf, pc_buf, counts, h_init, closed=True):
@@ -509,7 +509,8 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
     """
     # Work arrays are allocated here, once per call; the loop runs in _integrate, compiled without
     # numba's reference counting (_nrt=False): with it, the atomic increments and decrements of the
-    # arrays' reference counts at every helper call and view took most of the time.
+    # arrays' reference counts at every helper call and view took most of the time. Both release
+    # the GIL (nogil): a node's executor thread runs while its simulation thread integrates.
     K = np.empty((7, 4))
     ynew = np.empty(4)
     tmp = np.empty(4)
@@ -527,7 +528,7 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
                       K, ynew, tmp, yev, Q, dd, ymid, L, ya, dya, dyb, dyev)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, nogil=True)
 def _integrate(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, contact, rtol, atol, h_max,
                dt_out, k_next, out_t, out_y, out_disc, ev_buf, pc_buf, counts, h_init, closed,
                K, ynew, tmp, yev, Q, dd, ymid, L, ya, dya, dyb, dyev):
@@ -723,7 +724,7 @@ def _integrate(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, contact, r
     return status, t0 + tau, h
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, nogil=True)
 def sample_forces(y, disc, amp, phase, P, breaks, coef, contact, f_e, f_i, f_b, f_f, mode, fold_contact):
     """Per-sample forces and Table 3 modes from states and discrete states (same equations as _rhs)."""
     for n in range(y.shape[0]):
