@@ -6,13 +6,15 @@ Kernel vs baseline kernel: simulate() of each at A = 0.2 N, f = 45 Hz from the z
 fold and with fold case 3, at dt_out 1 ms (what classify uses) and 0.1 ms, run alternately
 --repeats times, best wall time of each; the ratio is baseline wall / today's wall. The two
 trajectories must be the same (samples, events, Poincare points): the line says whether they are.
+Also classify() (what `./capsule classify` runs) without a fold, 3 s transient + --classify-seconds,
+with each kernel's advance(), and whether both give the same result.
 
 Both use the model's own right-hand side, switching functions and discrete transitions
 (capsule_model._kernel: _rhs, _event_value, apply_event): only the integration loop differs.
 Accuracy: both at the same rtol/atol, each compared with a tight reference (our kernel with
 Runge-Kutta everywhere at rtol 1e-13) on x_c at the end of the horizon. Prints a ratio against the baseline.
 
-    .venv/bin/python bench/integrator.py [--horizon S] [--repeats N] [--ivp-horizon S]
+    .venv/bin/python bench/integrator.py [--horizon S] [--repeats N] [--classify-seconds S] [--ivp-horizon S]
 """
 from __future__ import annotations
 
@@ -24,7 +26,8 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from capsule_model import Model, initial_state, load_fold, simulate
+from capsule_model import Model, classify, initial_state, load_fold, simulate
+from capsule_model import analysis
 from capsule_model import _kernel as K
 from capsule_model.dynamics import Segment
 
@@ -72,11 +75,34 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--horizon", type=float, default=20.0, help="model time for our kernel [s]")
     ap.add_argument("--repeats", type=int, default=3, help="alternate runs of each kernel; best wall time")
+    ap.add_argument("--classify-seconds", type=float, default=100.0,
+                    help="analysis window of the classify run [s of model time] (after a 3 s transient)")
     ap.add_argument("--ivp-horizon", type=float, default=0.5, help="model time for solve_ivp [s]")
     args = ap.parse_args()
     A, f = 0.2, 45.0
     print(f"excitation A = {A} N, f = {f} Hz; rtol = 1e-10 for both")
     summary = []
+    # ./capsule classify's path (advance in 1 s chunks, dt_out 1 ms, Poincare section, labels), no fold
+    model = Model.build(rtol=1e-10)
+    periods = int(round(f * args.classify_seconds))
+    best = {"baseline": float("inf"), "today": float("inf")}
+    res = {}
+    for _ in range(args.repeats):
+        for label, adv in (("baseline", baseline_kernel.advance), ("today", analysis.advance)):
+            today_advance, analysis.advance = analysis.advance, adv
+            try:
+                t0 = time.perf_counter()
+                res[label] = classify(model, A, f, transient=3.0, periods=periods)
+                best[label] = min(best[label], time.perf_counter() - t0)
+            finally:
+                analysis.advance = today_advance
+    T = 3.0 + periods / f
+    same = res["baseline"].to_json() == res["today"].to_json()
+    rb, rt = T / best["baseline"], T / best["today"]
+    print(f"[classify, no fold] {T:g} model-s: today {rt:8.1f} model-s per wall-s, baseline kernel {rb:8.1f}, "
+          f"ratio {best['baseline'] / best['today']:5.2f}x; result {'identical' if same else 'DIFFERENT'} "
+          f"({res['today'].label}, V_avg {res['today'].v_avg:.6g} m/s)")
+    summary.append(("classify", 1e-3, rt, rb, best["baseline"] / best["today"], same))
     for name in ("none", "case3"):
         model = Model.build(fold=load_fold(name), rtol=1e-10)
         simulate(model, A, f, 0.01)                                   # compile / load cache
@@ -115,7 +141,8 @@ def main() -> None:
         print(f"[{name}] speed ratio kernel / solve_ivp = {wall_i / wall_k:8.1f}x")
     print("summary (model-s per wall-s; ratio against the baseline kernel in this run):")
     for name, dt_out, rt, rb, ratio, same in summary:
-        print(f"  {'no fold' if name == 'none' else 'fold ' + name:12s} dt_out {dt_out * 1e3:g} ms: today {rt:8.1f}  "
+        what = {"none": "no fold", "classify": "classify"}.get(name, "fold " + name)
+        print(f"  {what:12s} dt_out {dt_out * 1e3:g} ms: today {rt:8.1f}  "
               f"baseline {rb:8.1f}  ratio {ratio:5.2f}x  {'identical' if same else 'DIFFERENT'}")
 
 
