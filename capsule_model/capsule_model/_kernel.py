@@ -26,6 +26,8 @@ EV_K1_BEGIN, EV_K1_END, EV_K2_BEGIN, EV_K2_END = 0, 1, 2, 3
 EV_STICK, EV_SLIP_FWD, EV_SLIP_BWD, EV_REVERSE = 4, 5, 6, 7
 EV_FOLD_BEGIN, EV_FOLD_END, EV_FOLD_SEGMENT = 8, 9, 10
 
+TWO_PI = 2.0 * math.pi
+
 # Status codes returned by the kernel.
 ST_DONE, ST_EVENTS_FULL, ST_POINCARE_FULL, ST_ZENO, ST_STEP_TOO_SMALL = 0, 1, 2, 3, 4
 
@@ -725,14 +727,32 @@ def _integrate(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, contact, r
 
 
 @njit(cache=True, _nrt=False, nogil=True)
-def sample_forces(y, disc, amp, phase, P, breaks, coef, contact, f_e, f_i, f_b, f_f, mode, fold_contact):
-    """Per-sample forces and Table 3 modes from states and discrete states (same equations as _rhs)."""
-    for n in range(y.shape[0]):
+def sample_columns(t, y, disc, t0, A0, dA, f0, df, phase0, P, breaks, coef, contact, cols, mode, fold_contact):
+    """The per-sample columns of a Segment, in one pass over the output samples (times t, states y,
+    discrete states disc): rows of cols = x_c, v_c, x_r, v_r, amplitude, frequency, phase (wrapped
+    to [0, 2 pi)), f_e, f_i, f_b, f_f; mode (Table 3) and fold_contact. Forces by the same equations
+    as _rhs. The excitation is computed with numpy's operations in numpy's order (A0 + dA tau,
+    phase0 + 2 pi (f0 tau + (df / 2) tau tau), np.mod), so every value is the one the
+    former vectorised form gave, bit for bit."""
+    hdf = 0.5 * df
+    for n in range(t.shape[0]):
+        tau = t[n] - t0
+        amp = A0 + dA * tau
+        ph = phase0 + TWO_PI * (f0 * tau + hdf * tau * tau)
+        r = ph % TWO_PI          # Python's float rule, which is np.mod's: fmod, then into [0, 2 pi)
         h1, h2, slide, seg = disc[n, 0], disc[n, 1], disc[n, 2], disc[n, 3]
-        f_e[n] = amp[n] * math.sin(phase[n])
-        f_i[n] = interaction_force(y[n, 2], y[n, 3], h1, h2, P)
-        f_b[n] = fold_force(y[n, 0], seg, breaks, coef)
-        f_f[n] = friction_force(f_i[n] + f_b[n], slide, P)
+        for i in range(4):
+            cols[i, n] = y[n, i]
+        cols[4, n] = amp
+        cols[5, n] = f0 + df * tau
+        cols[6, n] = r
+        f_e = amp * math.sin(ph)
+        f_i = interaction_force(y[n, 2], y[n, 3], h1, h2, P)
+        f_b = fold_force(y[n, 0], seg, breaks, coef)
+        cols[7, n] = f_e
+        cols[8, n] = f_i
+        cols[9, n] = f_b
+        cols[10, n] = friction_force(f_i + f_b, slide, P)
         c = 1 if (seg >= 0 and seg < contact.shape[0] and contact[seg] == 1) else 0
-        fold_contact[n] = c
+        fold_contact[n] = c == 1
         mode[n] = mode_index(h1, h2, slide, c)

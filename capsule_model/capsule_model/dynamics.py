@@ -253,23 +253,20 @@ def advance(model: Model, state: HybridState, t_end: float, amplitude: float, fr
         est_ev *= 2
     n = int(counts[0])
     seg = _make_segment(model, state, out_t[:n], out_y[:n], out_disc[:n], t0, A0, dA, f0, df,
-                        np.concatenate(parts_ev), np.concatenate(parts_pc), int(counts[4]), int(counts[5]))
+                        np.concatenate(parts_ev), np.concatenate(parts_pc), int(counts[4]), int(counts[5]), P)
     new = HybridState(t_end, float(y[0]), float(y[1]), float(y[2]), float(y[3]), int(disc[0]),
                       int(disc[1]), int(disc[2]), int(disc[3]), ph_cur, period, int(counts[3]))
     return new, seg
 
 
-def _make_segment(model, state, t, y, disc, t0, A0, dA, f0, df, ev, pc, steps, rejected) -> Segment:
-    tau = t - t0
-    amp = A0 + dA * tau
-    freq = f0 + df * tau
-    phase = state.phase + TWO_PI * (f0 * tau + 0.5 * df * tau * tau)
+def _make_segment(model, state, t, y, disc, t0, A0, dA, f0, df, ev, pc, steps, rejected, P=None) -> Segment:
     n = len(t)
-    f_e, f_i, f_b, f_f = (np.empty(n) for _ in range(4))
+    cols = np.empty((11, n))
     mode = np.empty(n, dtype=np.uint8)
-    contact = np.empty(n, dtype=np.uint8)
-    K.sample_forces(y, disc, amp, phase, model.P, model.fold.breaks, model.fold.coef, model.fold.contact,
-                    f_e, f_i, f_b, f_f, mode, contact)
+    contact = np.empty(n, dtype=np.bool_)
+    K.sample_columns(t, y, disc, t0, A0, dA, f0, df, state.phase, model.P if P is None else P,
+                     model.fold.breaks, model.fold.coef, model.fold.contact, cols, mode, contact)
+    x_c, v_c, x_r, v_r, amp, freq, phase, f_e, f_i, f_b, f_f = cols
     events = np.zeros(len(ev), dtype=EVENT_DTYPE)
     for j, name in enumerate(EVENT_DTYPE.names or ()):
         events[name] = ev[:, j]
@@ -277,8 +274,7 @@ def _make_segment(model, state, t, y, disc, t0, A0, dA, f0, df, ev, pc, steps, r
     for j, name in enumerate(POINCARE_DTYPE.names or ()):
         poincare[name] = pc[:, j]
     seq = np.arange(state.sample, state.sample + n, dtype=np.int64)
-    return Segment(t, y[:, 0].copy(), y[:, 1].copy(), y[:, 2].copy(), y[:, 3].copy(), amp, freq,
-                   np.mod(phase, TWO_PI), f_e, f_i, f_b, f_f, mode, contact.astype(bool), seq,
+    return Segment(t, x_c, v_c, x_r, v_r, amp, freq, phase, f_e, f_i, f_b, f_f, mode, contact, seq,
                    events, poincare, steps, rejected)
 
 
