@@ -24,14 +24,19 @@ class ParameterError(ValueError):
 def _check(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = False,
            unit: str = "") -> float:
     """Return value as float if lo <= value <= hi (lo < value if lo_open), else raise."""
-    allowed = f"{'(' if lo_open else '['}{lo:g}, {hi:g}] {unit}".rstrip()
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ParameterError(name, value, allowed) from None
+        raise ParameterError(name, value, _allowed(lo, hi, lo_open, unit)) from None
     if isinstance(value, bool) or not math.isfinite(v) or v < lo or v > hi or (lo_open and v <= lo):
-        raise ParameterError(name, value, allowed)
+        raise ParameterError(name, value, _allowed(lo, hi, lo_open, unit))
     return v
+
+
+def _allowed(lo: float, hi: float, lo_open: bool, unit: str) -> str:
+    """The allowed range as an error message says it (built only for the message: _check runs at
+    every advance() call)."""
+    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}] {unit}".rstrip()
 
 
 # name -> (lo, hi, lo_open, unit, meaning). The ranges are physical plausibility bounds wide
