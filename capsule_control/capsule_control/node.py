@@ -127,8 +127,7 @@ class ControllerNode(Node):
         c = self.ctrl.cfg
         self.pub_cmd = self.create_publisher(ExcitationCommand, "coil/command", LOSSLESS_QOS)
         self.pub_status = self.create_publisher(ControllerStatus, "controller/status", LOSSLESS_QOS)
-        self.create_subscription(CapsuleState, "capsule/state", self._on_state, LOSSLESS_QOS)
-        self.sub_status = self.create_subscription(CoilDriverStatus, "coil/status", self._on_driver, CONTROL_QOS)
+        self.sub_status = None          # subscriptions: listen()
         self._gate = DriverStatusGate(lambda info: self.ctrl.on_driver_status(info))
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.05, self._on_wall_timer, clock=self._wall)
@@ -147,6 +146,14 @@ class ControllerNode(Node):
         if stale:
             log(stale)
         log("controller ready")
+
+    def listen(self) -> None:
+        """Subscribe to the inputs. Called once the node may act on them (after the recorder
+        is matched, with --wait-for-recorder): a simulator that waits for these
+        subscriptions then starts only when the controller takes what it publishes, and no
+        driver status is pushed out of the reader's short history in the meantime."""
+        self.create_subscription(CapsuleState, "capsule/state", self._on_state, LOSSLESS_QOS)
+        self.sub_status = self.create_subscription(CoilDriverStatus, "coil/status", self._on_driver, CONTROL_QOS)
 
     # --- parameters ----------------------------------------------------------------------
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
@@ -320,6 +327,7 @@ def main(argv: list[str] | None = None) -> int:
                       f"{args.wait_for_recorder} on {', '.join(short)}", file=sys.stderr, flush=True)
                 return 1
             log(f"recorder {args.wait_for_recorder} matched on /coil/command and /controller/status")
+        node.listen()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
