@@ -52,7 +52,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from .contract import LIMIT_PARAMETERS, DriverState, ParameterRangeError, Piece, Transition, send
 from .registry import drivers, limits_and_settings, make_driver, parameter_table
-from .ros import CONTROL_QOS, LOSSLESS_QOS, command_from_msg, stamp, status_to_msg
+from .ros import COMMAND_QOS, LOSSLESS_QOS, command_from_msg, stamp, status_to_msg
 from .ros_time import to_seconds
 
 NODE_NAME = "driver"
@@ -137,7 +137,7 @@ class CoilDriverNode(LifecycleNode):
         self._message = ""   # the driver's answer to the last transition
         self.status_pub = self.create_publisher(CoilDriverStatus, "status", LOSSLESS_QOS)
         self.applied_pub = self.create_publisher(CoilApplied, "applied", APPLIED_QOS)
-        self.create_subscription(ExcitationCommand, "command", self._on_command, CONTROL_QOS)
+        self.create_subscription(ExcitationCommand, "command", self._on_command, COMMAND_QOS)
         self.create_service(DriverTransition, "transition", self._on_transition)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / values["status_rate"], self.publish_status, clock=steady)

@@ -29,6 +29,11 @@ CONTROL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=History
 # reader has not acknowledged yet, which lost /coil/status messages in fast mode; KEEP_ALL
 # keeps them until every reliable reader has them. Subscribers may stay CONTROL_QOS.
 LOSSLESS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
+# Readers of /coil/command: every command counts (accepted/refused counters, its seq, the
+# watchdog), so none may be overwritten while the driver's owner is busy: a KEEP_LAST 10 reader
+# drops the oldest of a burst of more than 10 commands not yet taken by its executor (a fast-mode
+# simulator's executor thread lags behind its simulation thread under load).
+COMMAND_QOS = LOSSLESS_QOS
 
 
 def stamp(t: float) -> Time:
@@ -90,7 +95,7 @@ class CoilEndpoint:
         self.client_wall = -math.inf
         self.status_pub = node.create_publisher(CoilDriverStatus, f"{namespace}/status", LOSSLESS_QOS)
         self.status_seq = 0
-        self.sub = node.create_subscription(ExcitationCommand, f"{namespace}/command", self._on_command, CONTROL_QOS)
+        self.sub = node.create_subscription(ExcitationCommand, f"{namespace}/command", self._on_command, COMMAND_QOS)
         self.srv = node.create_service(DriverTransition, f"{namespace}/transition", self._on_transition)
 
     def _on_command(self, msg: ExcitationCommand) -> None:
