@@ -41,7 +41,7 @@ from capsule_coil.contract import Piece, piece_from
 from capsule_coil.ros_time import set_stamp, to_seconds
 from capsule_coil.node import msg_pieces, pieces_msg
 from capsule_coil.ros import CoilEndpoint, stamp
-from capsule_coil.ros import CONTROL_QOS
+from capsule_coil.ros import COMMAND_QOS
 from capsule_msgs.msg import CoilApplied, ExcitationCommand
 from .sim_config import PARAMETERS, ConfigError, SimConfig, build_config, check_value, describe
 from .sim_runner import Chunk, SimRunner
@@ -211,9 +211,11 @@ class SimNode(Node):
             self.coil = _NoEndpoint()
             self.create_subscription(CoilApplied, "/coil/applied", self._on_applied, LOSSLESS_QOS)
             # only to see how far a commanding client has got (fast_max_lead), as CoilEndpoint does
-            self.create_subscription(ExcitationCommand, "/coil/command", self._on_command_seen, CONTROL_QOS)
+            self._command_sub = self.create_subscription(ExcitationCommand, "/coil/command",
+                                                         self._on_command_seen, COMMAND_QOS)
         else:
             self.coil = CoilEndpoint(self)
+            self._command_sub = self.coil.sub
             self.applied_pub = self.create_publisher(CoilApplied, "/coil/applied", LOSSLESS_QOS)
         self.create_service(SetBool, "sim/pause", self._on_pause)
         self.create_service(StepSimulation, "sim/step", self._on_step)
@@ -306,6 +308,7 @@ class SimNode(Node):
                 return
             if self.external and not self._wait_for_driver():
                 return
+            self._hold_for_commanders()
             mode = "fast" if self.fast else f"real-time x{self.rtf:g}"
             log(f"running ({mode}, {len(self.config.folds)} fold(s), coil driver {'external (/coil/applied)' if self.external else self.runner.driver.name}, "
                 f"state {self.config['state_rate']:g} Hz, batch every {self.config.chunk * 1e3:g} ms)")
@@ -316,6 +319,18 @@ class SimNode(Node):
             raise
         finally:
             self._finish()
+
+    def _hold_for_commanders(self) -> None:
+        """Fast mode: a commanding client matched on /coil/command before the start has seen
+        model time 0 at most, so the lead limit holds from t = 0 (for fast_lead_timeout, as for
+        any client) rather than from its first command. Without this the simulator ran free
+        until a command arrived: on a loaded machine a probe's first command acted from 0.4 s of
+        model time (0.25 s at most since), and in the failures seen after a whole 1 s run
+        (test_rl_coil_swapped_..., test_batched_samples_...: no command applied, no events)."""
+        if self.fast and self._command_sub.get_publisher_count() > 0:
+            with self._wake:
+                if self.coil.client_time < self.runner.t:
+                    self.coil.client_time, self.coil.client_wall = self.runner.t, time.monotonic()
 
     def _wait_for_driver(self) -> bool:
         """coil.driver external: until a driver node publishes /coil/applied and hears /clock (else
@@ -364,6 +379,10 @@ class SimNode(Node):
             if self._conflict():
                 return False
             short = [p.topic_name for p in pubs if p.get_subscription_count() < n]
+            # a commander the graph shows but our /coil/command reader has not matched yet would
+            # lose its first commands (published before the match): wait for it too
+            if self._command_sub.get_publisher_count() < self.count_publishers("/coil/command"):
+                short.append(f"{self._command_sub.topic_name} (a commanding client not matched yet)")
             if not short:
                 time.sleep(0.2)  # let the subscribers' side of discovery match us too
                 return True
