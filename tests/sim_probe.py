@@ -1,7 +1,8 @@
 """A controller-like client of the simulator for the tests and the benchmark (its own process).
 
-Subscribes to what the simulator publishes (lossless topics with RELIABLE KEEP_ALL, as the
-contract says), commands the coil on /coil/command from a schedule in model time like a
+Subscribes to what the simulator publishes (lossless topics and /coil/status with RELIABLE
+KEEP_ALL, as the contract says: a KEEP_LAST status reader lost statuses while the probe lagged
+a fast-mode simulator), commands the coil (KEEP_ALL, as the controller node does) on /coil/command from a schedule in model time like a
 controller would, and writes everything it received to an .npz when it has seen model time
 `--until` (or on SIGINT). It knows nothing of the driver behind /coil: the same probe runs
 against every driver.
@@ -12,8 +13,11 @@ against every driver.
 
 schedule: [t_from, A, f, ramp]: from model time t_from on, send that command every
 --period of model time; [t_from, null] stops commanding (silence). once: [t, A, f, ramp] sent
-a single time when model time passes t (values may be NaN/Infinity/negative). Prints READY
-once its subscriptions exist, then DONE with counts.
+a single time when model time passes t (values may be NaN/Infinity/negative).
+--until-refused N: not done before a /coil/status counting N refused commands has arrived too
+(a product signal to wait on: a fast-mode simulator leaves a silent client behind after
+fast_lead_timeout, so commands sent after a silence may reach it only later in model time).
+Prints READY once its subscriptions exist, REACHED when done, then DONE with counts.
 """
 from __future__ import annotations
 
@@ -57,6 +61,7 @@ class Probe(Node):
         self.next_cmd = 0.0
         self.next_progress = 0.0
         self.received = 0  # lossless messages so far
+        self.refused = 0   # the highest commands_refused of any /coil/status received
         self.done = False
         self.state: list[tuple] = []
         self.state_wall: list[float] = []
@@ -78,8 +83,8 @@ class Probe(Node):
         if "clock" in topics:
             self.create_subscription(Clock, "/clock", self.on_clock, CONTROL)
         if "status" in topics:
-            self.create_subscription(CoilDriverStatus, "coil/status", self.on_status, CONTROL)
-        self.cmd_pub = self.create_publisher(ExcitationCommand, "coil/command", CONTROL)
+            self.create_subscription(CoilDriverStatus, "coil/status", self.on_status, LOSSLESS)
+        self.cmd_pub = self.create_publisher(ExcitationCommand, "coil/command", LOSSLESS)
 
     # --- model time drives the schedule, like a controller on sim time
     def tick(self, t: float) -> None:
@@ -106,7 +111,7 @@ class Probe(Node):
         if not self.a.until:
             return
         u = self.a.until - 1e-9
-        self.done = all(t >= u for t in self.reached.values())
+        self.done = all(t >= u for t in self.reached.values()) and self.refused >= self.a.until_refused
 
     def send(self, A, f, ramp) -> None:
         m = ExcitationCommand()
@@ -153,6 +158,8 @@ class Probe(Node):
     def on_status(self, m: CoilDriverStatus) -> None:
         self.status.append((ns(m.header.stamp), *(getattr(m, f) for f in STATUS_FIELDS)))
         self.status_text.append((m.driver, m.last_refusal, m.fault_reason))
+        self.refused = max(self.refused, m.commands_refused)
+        self.check_done()
 
     def save(self, path: str) -> None:
         out: dict[str, np.ndarray] = {}
@@ -195,6 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--period", type=float, default=0.02, help="command period [s model time]")
     ap.add_argument("--progress", type=float, default=0.0, help="print AT <t> every this much model time")
     ap.add_argument("--topics", default="state,batch,events,clock,status")
+    ap.add_argument("--until-refused", type=int, default=0,
+                    help="with --until: also wait for a /coil/status with commands_refused >= N")
     a = ap.parse_args(argv)
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Probe(a)
@@ -209,6 +218,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         while not node.done and not stop:
             executor.spin_once(timeout_sec=0.05)
+        if node.done:
+            print("REACHED", flush=True)
         # what has already reached this process belongs to the run: take it too, until the
         # topics have been quiet for a moment
         while True:

@@ -30,15 +30,22 @@ def ros_params(params: dict) -> list[str]:
     return out
 
 
-def run_pair(ros_procs, tmp_path, params: dict, until: float, schedule=(), once=(), sim_args=()) -> dict:
-    """Probe first (READY), then the simulator waiting for it; both run to `until` model time."""
+def run_pair(ros_procs, tmp_path, params: dict, until: float, schedule=(), once=(), sim_args=(),
+             until_refused: int = 0) -> dict:
+    """Probe first (READY), then the simulator waiting for it; both run to `until` model time.
+    until_refused N: the probe also waits for a /coil/status counting N refusals, and the
+    simulator (no duration) is stopped by SIGINT once the probe has REACHED both."""
     out = tmp_path / "probe.npz"
     probe = ros_procs.start_python([PROBE, "--out", out, "--until", until, "--schedule", json.dumps(schedule),
-                                    "--once", json.dumps(once)], name="probe")
+                                    "--once", json.dumps(once), "--until-refused", until_refused], name="probe")
     probe.wait_for_line("READY", timeout=60)
-    sim = ros_procs.start_python([*SIM, *ros_params({"required_subscribers": 1, "duration": until, **params}),
+    duration = 0.0 if until_refused else until
+    sim = ros_procs.start_python([*SIM, *ros_params({"required_subscribers": 1, "duration": duration, **params}),
                                   *sim_args], name="sim")
     sim.wait_for_line(r"running", timeout=START_TIMEOUT)
+    if until_refused:
+        probe.wait_for_line("REACHED", timeout=120)
+        assert sim.stop() == 0, sim.output()
     assert probe.wait(timeout=120) == 0, probe.output()
     assert sim.wait(timeout=60) == 0, sim.output()
     assert sim.returncode == 0 and probe.returncode == 0
@@ -226,7 +233,9 @@ BAD = [[0.20, "NaN", 45.0, 0.0], [0.22, "Infinity", 45.0, 0.0], [0.24, -0.1, 45.
 def test_bad_commands_refused_counted_never_applied_and_watchdog_zeroes_force(ros_procs, tmp_path):
     schedule = [[0.0, 0.15, 45.0, 0.0], [0.6, None], [1.3, 0.15, 45.0, 0.0]]
     once = [[t, float(A), float(f), float(r)] for t, A, f, r in BAD]
-    d = run_pair(ros_procs, tmp_path, {"fast": True}, 1.8, schedule, once)
+    # (the simulator leaves the silent probe behind after fast_lead_timeout, so the commands it
+    # sends from 1.3 s on may reach the simulator well after 1.8 s: wait for their refusal)
+    d = run_pair(ros_procs, tmp_path, {"fast": True}, 1.8, schedule, once, until_refused=len(BAD) + 1)
     A, t = d["batch_amplitude"], d["batch_t"]
     # never applied: the amplitude only ever is the valid command's, ramping, or zero
     assert np.all(np.isfinite(A)) and A.max() == pytest.approx(0.15, abs=1e-15)  # (interpolation ulp)
