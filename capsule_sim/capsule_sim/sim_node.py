@@ -30,7 +30,8 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -217,9 +218,14 @@ class SimNode(Node):
             self.coil = CoilEndpoint(self)
             self._command_sub = self.coil.sub
             self.applied_pub = self.create_publisher(CoilApplied, "/coil/applied", LOSSLESS_QOS)
-        self.create_service(SetBool, "sim/pause", self._on_pause)
-        self.create_service(StepSimulation, "sim/step", self._on_step)
-        self.create_service(ResetSimulation, "sim/reset", self._on_reset)
+        # the sim/* services wait for the simulation thread; in a group of their own (and a second
+        # executor thread) so that the subscriptions are served meanwhile: a /sim/step with an
+        # external coil waits for the driver's /coil/applied, which a blocked executor never took
+        # (every stepped chunk integrated at zero force)
+        services = MutuallyExclusiveCallbackGroup()
+        self.create_service(SetBool, "sim/pause", self._on_pause, callback_group=services)
+        self.create_service(StepSimulation, "sim/step", self._on_step, callback_group=services)
+        self.create_service(ResetSimulation, "sim/reset", self._on_reset, callback_group=services)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.rtf = c["real_time_factor"]
         self.fast = c["fast"]
@@ -774,7 +780,7 @@ def main(argv: list[str] | None = None) -> int:
 
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
-        executor = SingleThreadedExecutor()
+        executor = MultiThreadedExecutor(num_threads=2)
         executor.add_node(node)
         sim_thread.start()
         while sim_thread.is_alive():
