@@ -200,27 +200,32 @@ def test_driver_node_bad_input_exits_2_with_one_line(argv, names):
 
 @pytest.mark.timeout(120)
 def test_simulator_starved_by_a_killed_driver_node_runs_on_at_zero_force(ros_procs, ros_client):
-    """coil.driver external, the driver node SIGKILLed at t >= 0.5 s: the simulator waits for
+    """coil.driver external, the driver node SIGKILLed at t = 0.5 s: the simulator waits for
     pieces at most its horizon (coil.watchdog_timeout = 0.05 s of wall time) per chunk, then
-    integrates zero force, says so once, counts the chunks, and stops at its duration, exit 0."""
-    from rosgraph_msgs.msg import Clock
-    from rosproc import wait_until
+    integrates zero force, says so once, counts the chunks, and stops at its duration, exit 0.
+    The simulator is held at 0.5 s (start paused, /sim/step) while the driver is killed: a fast
+    run, free to run ahead of a reader that does not command, had passed 2 s before a kill
+    decided on what the test had seen (loaded machine: 0 chunks at zero force)."""
+    from capsule_msgs.srv import StepSimulation
+    from rosproc import call
+    from std_srvs.srv import SetBool
     coil = ros_procs.start_python([CLI, "coil", "--driver", "sim", "--use-sim-time", "--activate"], name="coil")
     coil.wait_for_line(r"ready: driver sim", timeout=60)
-    clocks: list[float] = []
-    ros_client.create_subscription(Clock, "/clock", lambda m: clocks.append(m.clock.sec + m.clock.nanosec * 1e-9), 10)
     sim = ros_procs.start_python([CLI, "sim", "--fold", "none", "--fast", "--duration", "2",
-                                  "-p", "coil.driver:=external", "-p", "coil.watchdog_timeout:=0.05"], name="sim")
-    wait_until(lambda: clocks and clocks[-1] >= 0.5, 60, "/clock past 0.5 s")
+                                  "-p", "coil.driver:=external", "-p", "coil.watchdog_timeout:=0.05",
+                                  "-p", "start_paused:=true"], name="sim")
+    sim.wait_for_line("running", timeout=120)
+    r = call(ros_client, StepSimulation, "sim/step", StepSimulation.Request(duration=0.5))
+    assert r.success and r.model_time == pytest.approx(0.5, abs=1e-12), r.message
     coil.send_signal(signal.SIGKILL)
-    t_kill = clocks[-1]
     assert coil.wait(timeout=10) == -signal.SIGKILL
+    assert call(ros_client, SetBool, "sim/pause", SetBool.Request(data=False)).success
     assert sim.wait(timeout=60) == 0, sim.output()
     out = sim.output()
     m = re.search(r"no /coil/applied up to t = ([0-9.]+) s within 0.05 s", out)
-    assert m and float(m.group(1)) >= t_kill - 0.05, out[-3000:]
+    # fast_chunk 0.05 s: the first chunk after the kill, 0.5-0.55 s, is the first at zero force
+    assert m and float(m.group(1)) == pytest.approx(0.55, abs=1e-9), out[-3000:]
     assert out.count("no /coil/applied up to") == 1   # said once
     assert "stopped at t = 2.000000 s" in out
     n = int(re.search(r"coil external: (\d+) chunk\(s\) at zero force", out).group(1))
-    # fast_chunk 0.05 s: every chunk after the kill (at least up to 2 s) is at zero force
-    assert n >= int((2.0 - t_kill) / 0.05) - 2 and n <= 2.0 / 0.05
+    assert n == 30   # every chunk from 0.5 s to 2 s, and none before the kill
