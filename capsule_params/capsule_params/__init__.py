@@ -1,0 +1,187 @@
+"""The suite's one parameter system: `Spec` (one parameter: default, range, unit, meaning),
+`ParameterError` (the one refusal: names the parameter, the value and what is allowed),
+`check` / `check_table` (the one checker) and `declare` (the one function that declares a
+table on a ROS node, with descriptors and ranges).
+
+Pure Python: no ROS at import (`declare` imports rclpy's messages when called), no other
+suite package, so the model, the coil, the simulator and the controller can all build on it.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+KINDS = (bool, int, float, str, list)
+
+
+class ParameterError(ValueError):
+    """A parameter is unknown, of the wrong type or outside its allowed range."""
+
+    def __init__(self, name: str, value: Any, allowed: str):
+        self.name, self.value, self.allowed = name, value, allowed
+        super().__init__(f"invalid parameter {name} = {value!r}: allowed {allowed}")
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One parameter. The type is the default's (bool, int, float, str, or list of str) unless
+    `kind` says otherwise. Numbers: the range lo..hi (None: unbounded that side), each end
+    closed unless lo_open / hi_open. str / list: `choices` restricts the values; `nonempty`
+    refuses "". `dynamic`: may change while the node runs (else declared read-only)."""
+
+    default: Any
+    lo: float | None = None
+    hi: float | None = None
+    unit: str = ""
+    meaning: str = ""
+    lo_open: bool = False
+    hi_open: bool = False
+    dynamic: bool = False
+    kind: type | None = None
+    choices: tuple[str, ...] | None = None
+    nonempty: bool = False
+
+    def __post_init__(self) -> None:
+        if self.kind is None:
+            k = type(self.default)
+            object.__setattr__(self, "kind", list if k is tuple else k)
+        if self.kind not in KINDS:
+            raise TypeError(f"Spec kind {self.kind!r}: one of bool, int, float, str, list")
+
+    @property
+    def numeric(self) -> bool:
+        return self.kind in (int, float)
+
+    @property
+    def allowed(self) -> str:
+        """What the parameter allows, as a refusal says it: `(0, 1e+06] N/m`, `true or false`."""
+        if self.kind is bool:
+            return "true or false"
+        if self.kind is str:
+            if self.choices is not None:
+                return f"one of {', '.join(self.choices)}"
+            return "a non-empty string" if self.nonempty else f"a string: {self.meaning}".rstrip(": ")
+        if self.kind is list:
+            if self.choices is not None:
+                return f"some of {', '.join(self.choices)}"
+            return f"a list of strings: {self.meaning}".rstrip(": ")
+        if self.lo is None and self.hi is None:
+            return f"a finite number {self.unit}".rstrip()
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        return f"{'(' if self.lo_open or self.lo is None else '['}{lo}, {hi}" \
+               f"{')' if self.hi_open or self.hi is None else ']'} {self.unit}".rstrip()
+
+    def describe(self) -> str:
+        """The ROS descriptor's description: meaning, and the range of a number."""
+        return f"{self.meaning}. range {self.allowed}." if self.numeric else self.meaning
+
+
+def _number(value: Any) -> float | None:
+    """value as a float if it is a real number (or text of one: YAML 1.1 reads `1e6` as text),
+    else None. bool is not a number."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, numbers.Real):
+        return float(value)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return None
+    return None
+
+
+def check(spec: Spec, name: str, value: Any) -> Any:
+    """`value` converted to the spec's type (float, int, bool, str, list of str), or
+    ParameterError(name, value, spec.allowed)."""
+    kind = spec.kind
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ParameterError(name, value, spec.allowed)
+        return value
+    if kind is str:
+        if not isinstance(value, str) or (spec.nonempty and not value) \
+                or (spec.choices is not None and value not in spec.choices):
+            raise ParameterError(name, value, spec.allowed)
+        return value
+    if kind is list:
+        if isinstance(value, str):
+            value = [value]
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            raise ParameterError(name, value, spec.allowed)
+        items = [v for v in value if v.strip()]   # ROS has no empty string array: [""] means none
+        if spec.choices is not None:
+            bad = [v for v in items if v.lstrip("/") not in spec.choices]
+            if bad:
+                raise ParameterError(name, bad[0], spec.allowed)
+        return items
+    v = _number(value)
+    if v is None:
+        raise ParameterError(name, value, f"a number in {spec.allowed}" if spec.lo is not None
+                             or spec.hi is not None else spec.allowed)
+    if kind is int and not (math.isfinite(v) and v.is_integer()):
+        raise ParameterError(name, value, f"an integer in {spec.allowed}")
+    if not math.isfinite(v) \
+            or (spec.lo is not None and (v < spec.lo or (spec.lo_open and v <= spec.lo))) \
+            or (spec.hi is not None and (v > spec.hi or (spec.hi_open and v >= spec.hi))):
+        raise ParameterError(name, value, spec.allowed)
+    return int(v) if kind is int else v
+
+
+def check_table(table: Mapping[str, Spec], values: Mapping[str, Any] | None = None, *,
+                what: str = "") -> dict[str, Any]:
+    """Every parameter of `table`: its default, or its value in `values` checked. A name not in
+    the table is refused (`what` names whose parameters they are in the message)."""
+    out = {name: spec.default for name, spec in table.items()}
+    for name, value in (values or {}).items():
+        spec = table.get(name)
+        if spec is None:
+            raise ParameterError(name, value, f"a parameter of {what} (unknown name)" if what
+                                 else f"one of {', '.join(sorted(table))}")
+        out[name] = check(spec, name, value)
+    return out
+
+
+def overrides(node: Any) -> dict[str, Any]:
+    """The values a node was started with (params files, -p), by name: what `declare` takes.
+    rclpy keeps them in `Node._parameter_overrides` (no public accessor before declaration)."""
+    return {name: p.value for name, p in getattr(node, "_parameter_overrides", {}).items()}
+
+
+def descriptor(spec: Spec, name: str) -> Any:
+    """The rcl_interfaces ParameterDescriptor of a spec: type, description, range, read-only."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+
+    types = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+             float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
+             list: ParameterType.PARAMETER_STRING_ARRAY}
+    d = ParameterDescriptor(name=name, type=types[spec.kind], description=spec.describe(),
+                            read_only=not spec.dynamic)
+    # ROS ranges are closed; an open end is enforced by check() (the node's set callback)
+    if spec.kind is float and spec.lo is not None and spec.hi is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.lo), to_value=float(spec.hi), step=0.0)]
+    elif spec.kind is int and spec.lo is not None and spec.hi is not None:
+        d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
+    return d
+
+
+def declare(node: Any, table: Mapping[str, Spec], values: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Declare every parameter of `table` on `node` with its descriptor, at its value in
+    `values` (checked; the node's overrides, usually already validated with cross-checks) or
+    its default. Returns the declared values by name; ParameterError for a refused value."""
+    checked = {name: check(spec, name, (values or {})[name]) if name in (values or {}) else spec.default
+               for name, spec in table.items()}
+    for name, spec in table.items():
+        value = checked[name]
+        if spec.kind is list:
+            value = list(value) or [""]   # an empty list has no type for ROS
+        elif spec.kind is float:
+            value = float(value)
+        node.declare_parameter(name, value, descriptor(spec, name), ignore_override=True)
+    return checked
+
+
+__all__ = ["ParameterError", "Spec", "check", "check_table", "declare", "descriptor", "overrides"]
