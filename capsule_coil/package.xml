@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>capsule_params</exec_depend>
   <exec_depend>capsule_msgs</exec_depend>
   <exec_depend>capsule_bag</exec_depend>  <!-- bringup.wait_for_recorder, only for a recorded run -->
   <exec_depend>std_msgs</exec_depend>

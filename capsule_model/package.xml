@@ -7,6 +7,7 @@
   <maintainer email="capsule-suite@example.com">Capsule suite team</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>capsule_params</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

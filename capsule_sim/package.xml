@@ -11,6 +11,7 @@
   <exec_depend>capsule_model</exec_depend>
   <exec_depend>capsule_coil</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>capsule_params</exec_depend>
   <exec_depend>capsule_msgs</exec_depend>
   <exec_depend>capsule_bag</exec_depend>  <!-- bringup.wait_for_recorder -->
   <exec_depend>std_msgs</exec_depend>

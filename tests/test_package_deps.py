@@ -41,5 +41,9 @@ def test_imports_of_suite_packages_are_declared(pkg):
     assert not missing, f"{pkg}/package.xml does not declare {sorted(missing)}"
 
 
-def test_model_depends_on_no_suite_package():
-    assert imported_suite_packages("capsule_model") == set() and declared("capsule_model") == set()
+def test_model_depends_on_no_suite_package_but_the_parameter_base():
+    assert imported_suite_packages("capsule_model") == declared("capsule_model") == {"capsule_params"}
+
+
+def test_the_parameter_base_depends_on_no_suite_package():
+    assert imported_suite_packages("capsule_params") == declared("capsule_params") == set()

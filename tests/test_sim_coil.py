@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from capsule_coil.contract import (CoilDriver, CoilLimits, DriverState, ParameterRangeError, Piece,
+from capsule_coil.contract import (CoilDriver, CoilLimits, DriverState, ParameterError, Piece,
                               Transition)
 from capsule_coil.drivers.rl import RLCoil
 from capsule_coil.drivers.sim import SimulatedCoil
@@ -282,9 +282,9 @@ def test_rl_coil_fault_stop_reaches_exact_zero():
 
 def test_make_driver_by_name_and_refuses_unknown_settings():
     assert isinstance(make_driver("rl_coil", LIM, {"inductance": 0.01}), RLCoil)
-    with pytest.raises(ParameterRangeError, match="coil.driver"):
+    with pytest.raises(ParameterError, match="coil.driver"):
         make_driver("hardware", LIM)
-    with pytest.raises(ParameterRangeError, match=r"coil.inductance = -1.*\[1e-06, 10\] H"):
+    with pytest.raises(ParameterError, match=r"coil.inductance = -1.*\[1e-06, 10\] H"):
         make_driver("rl_coil", LIM, {"inductance": -1})
 
 
@@ -296,7 +296,7 @@ def test_make_driver_by_name_and_refuses_unknown_settings():
     ({"boost_time": 20.0}, "coil.boost_time"),
 ])
 def test_limits_refuse_inconsistent_values_naming_the_parameter(kw, name):
-    with pytest.raises(ParameterRangeError, match=name):
+    with pytest.raises(ParameterError, match=name):
         CoilLimits(**kw)
 
 

@@ -56,7 +56,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from .contract import TWO_PI, CoilDriverBase, CoilLimits, DriverState, ParameterRangeError, Piece, Transition, advance_phase
+import capsule_params
+
+from .contract import TWO_PI, CoilDriverBase, CoilLimits, DriverState, ParameterError, Piece, Transition, advance_phase
 
 STEP = 0.01      # [s] driver clock per update(), as a driver node at 100 Hz
 RESEND = 0.1     # [s] commands re-sent this often (watchdog feed)
@@ -624,7 +626,7 @@ def resolve(spec: str) -> type[CoilDriverBase]:
                 return getattr(module, cls)
             return getattr(importlib.import_module(mod), cls)
         except (ImportError, AttributeError, SyntaxError) as exc:
-            raise ParameterRangeError("--driver", spec, f"an importable module:Class ({exc})") from None
+            raise ParameterError("--driver", spec, f"an importable module:Class ({exc})") from None
     from .registry import driver_class
     return driver_class(spec)
 
@@ -640,15 +642,13 @@ def settings_for(cls: type, given: dict[str, str]) -> dict[str, Any]:
             try:
                 out[k] = float(v)
             except ValueError:
-                raise ParameterRangeError(f"coil.{k}", v, "a number") from None
+                raise ParameterError(f"coil.{k}", v, "a number") from None
         else:
-            raise ParameterRangeError(f"coil.{k}", v, f"a setting of {getattr(cls, 'name', cls.__name__)}: "
+            raise ParameterError(f"coil.{k}", v, f"a setting of {getattr(cls, 'name', cls.__name__)}: "
                                       f"{', '.join([*num, *text]) or '(none)'}")
-    for k, (default, lo, hi, unit, _) in num.items():
-        v = out.setdefault(k, default)
-        if not lo <= v <= hi:
-            raise ParameterRangeError(f"coil.{k}", v, f"[{lo:g}, {hi:g}] {unit}")
-    return out
+    from .registry import driver_specs
+    return {k: capsule_params.check(spec, f"coil.{k}", out.get(k, spec.default))
+            for k, spec in driver_specs(cls).items()}
 
 
 def start_amplifier(args: Iterable[str] = ()) -> tuple[subprocess.Popen, str]:
@@ -720,11 +720,11 @@ def main(argv: list[str] | None = None) -> int:
         for kv in args.set:
             k, eq, v = kv.partition("=")
             if not eq or not k:
-                raise ParameterRangeError("--set", kv, "KEY=VALUE")
+                raise ParameterError("--set", kv, "KEY=VALUE")
             given[k.removeprefix("coil.")] = v
         cls = resolve(args.driver)
         settings = settings_for(cls, given)
-    except ParameterRangeError as exc:
+    except ParameterError as exc:
         print(f"capsule coil-check: {exc}", file=sys.stderr)
         return 2
     amp = None

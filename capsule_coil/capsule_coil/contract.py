@@ -43,6 +43,8 @@ from dataclasses import dataclass, fields
 from enum import IntEnum
 from typing import Any, Mapping, NamedTuple, Protocol, runtime_checkable
 
+from capsule_params import ParameterError, Spec, check
+
 TWO_PI = 2.0 * math.pi
 
 
@@ -133,29 +135,20 @@ class DriverStatus:
     fault_reason: str
 
 
-class ParameterRangeError(ValueError):
-    """A driver setting outside its allowed range (names parameter, value and range)."""
-
-    def __init__(self, name: str, value: Any, allowed: str):
-        self.name, self.value, self.allowed = name, value, allowed
-        super().__init__(f"invalid parameter {name} = {value!r}: allowed {allowed}")
-
-
-# name -> (default, lo, hi, unit, meaning). The sim node declares these as ROS parameters
-# `coil.<name>` with these ranges.
-LIMIT_PARAMETERS: dict[str, tuple[float, float, float, str, str]] = {
-    "continuous_amplitude": (0.2, 0.0, 10.0, "N", "amplitude allowed indefinitely"),
-    "peak_amplitude": (0.25, 0.0, 10.0, "N", "amplitude allowed while the boost budget lasts"),
-    "boost_time": (2.0, 0.0, 600.0, "s", "time above the continuous limit a full budget allows"),
-    "boost_window": (10.0, 0.001, 3600.0, "s", "thermal window: an empty budget refills in window - boost_time"),
-    "frequency_min": (10.0, 0.001, 2000.0, "Hz", "lowest frequency the driver applies"),
-    "frequency_max": (80.0, 0.001, 2000.0, "Hz", "highest frequency the driver applies"),
-    "amplitude_slew": (5.0, 1e-6, 1e6, "N/s", "maximum rate of change of the applied amplitude"),
-    "frequency_slew": (200.0, 1e-6, 1e6, "Hz/s", "maximum rate of change of the applied frequency"),
-    "watchdog_timeout": (0.5, 0.0, 60.0, "s", "fault when no valid command for this long (0: off)"),
-    "fault_ramp_time": (0.1, 0.0, 10.0, "s", "on fault the amplitude reaches zero within this time"),
-    "tick": (1e-3, 1e-5, 0.1, "s", "resolution of limits, ramps and watchdog"),
-    "max_ramp_time": (60.0, 0.0, 3600.0, "s", "longest ramp_time a command may ask for"),
+# name -> Spec. The sim node and the driver node declare these as ROS parameters `coil.<name>`.
+LIMIT_PARAMETERS: dict[str, Spec] = {
+    "continuous_amplitude": Spec(0.2, 0.0, 10.0, "N", "amplitude allowed indefinitely"),
+    "peak_amplitude": Spec(0.25, 0.0, 10.0, "N", "amplitude allowed while the boost budget lasts"),
+    "boost_time": Spec(2.0, 0.0, 600.0, "s", "time above the continuous limit a full budget allows"),
+    "boost_window": Spec(10.0, 0.001, 3600.0, "s", "thermal window: an empty budget refills in window - boost_time"),
+    "frequency_min": Spec(10.0, 0.001, 2000.0, "Hz", "lowest frequency the driver applies"),
+    "frequency_max": Spec(80.0, 0.001, 2000.0, "Hz", "highest frequency the driver applies"),
+    "amplitude_slew": Spec(5.0, 1e-6, 1e6, "N/s", "maximum rate of change of the applied amplitude"),
+    "frequency_slew": Spec(200.0, 1e-6, 1e6, "Hz/s", "maximum rate of change of the applied frequency"),
+    "watchdog_timeout": Spec(0.5, 0.0, 60.0, "s", "fault when no valid command for this long (0: off)"),
+    "fault_ramp_time": Spec(0.1, 0.0, 10.0, "s", "on fault the amplitude reaches zero within this time"),
+    "tick": Spec(1e-3, 1e-5, 0.1, "s", "resolution of limits, ramps and watchdog"),
+    "max_ramp_time": Spec(60.0, 0.0, 3600.0, "s", "longest ramp_time a command may ask for"),
 }
 
 
@@ -165,35 +158,30 @@ class CoilLimits:
     fit under the peak, the flat-substrate ones under the continuous limit."""
 
     # defaults, ranges and units: LIMIT_PARAMETERS above (written once)
-    continuous_amplitude: float = LIMIT_PARAMETERS["continuous_amplitude"][0]
-    peak_amplitude: float = LIMIT_PARAMETERS["peak_amplitude"][0]
-    boost_time: float = LIMIT_PARAMETERS["boost_time"][0]
-    boost_window: float = LIMIT_PARAMETERS["boost_window"][0]
-    frequency_min: float = LIMIT_PARAMETERS["frequency_min"][0]
-    frequency_max: float = LIMIT_PARAMETERS["frequency_max"][0]
-    amplitude_slew: float = LIMIT_PARAMETERS["amplitude_slew"][0]
-    frequency_slew: float = LIMIT_PARAMETERS["frequency_slew"][0]
-    watchdog_timeout: float = LIMIT_PARAMETERS["watchdog_timeout"][0]
-    fault_ramp_time: float = LIMIT_PARAMETERS["fault_ramp_time"][0]
-    tick: float = LIMIT_PARAMETERS["tick"][0]
-    max_ramp_time: float = LIMIT_PARAMETERS["max_ramp_time"][0]
+    continuous_amplitude: float = LIMIT_PARAMETERS["continuous_amplitude"].default
+    peak_amplitude: float = LIMIT_PARAMETERS["peak_amplitude"].default
+    boost_time: float = LIMIT_PARAMETERS["boost_time"].default
+    boost_window: float = LIMIT_PARAMETERS["boost_window"].default
+    frequency_min: float = LIMIT_PARAMETERS["frequency_min"].default
+    frequency_max: float = LIMIT_PARAMETERS["frequency_max"].default
+    amplitude_slew: float = LIMIT_PARAMETERS["amplitude_slew"].default
+    frequency_slew: float = LIMIT_PARAMETERS["frequency_slew"].default
+    watchdog_timeout: float = LIMIT_PARAMETERS["watchdog_timeout"].default
+    fault_ramp_time: float = LIMIT_PARAMETERS["fault_ramp_time"].default
+    tick: float = LIMIT_PARAMETERS["tick"].default
+    max_ramp_time: float = LIMIT_PARAMETERS["max_ramp_time"].default
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            _, lo, hi, unit, _ = LIMIT_PARAMETERS[f.name]
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or not lo <= v <= hi:
-                raise ParameterRangeError(f"coil.{f.name}", v, f"[{lo:g}, {hi:g}] {unit}")
-            object.__setattr__(self, f.name, float(v))
+            object.__setattr__(self, f.name, check(LIMIT_PARAMETERS[f.name], f"coil.{f.name}", getattr(self, f.name)))
         if self.peak_amplitude < self.continuous_amplitude:
-            raise ParameterRangeError("coil.peak_amplitude", self.peak_amplitude,
+            raise ParameterError("coil.peak_amplitude", self.peak_amplitude,
                                       f"[coil.continuous_amplitude = {self.continuous_amplitude:g}, 10] N")
         if self.frequency_max <= self.frequency_min:
-            raise ParameterRangeError("coil.frequency_max", self.frequency_max,
+            raise ParameterError("coil.frequency_max", self.frequency_max,
                                       f"(coil.frequency_min = {self.frequency_min:g}, 2000] Hz")
         if self.boost_time >= self.boost_window and self.boost_time > 0:
-            raise ParameterRangeError("coil.boost_time", self.boost_time,
+            raise ParameterError("coil.boost_time", self.boost_time,
                                       f"[0, coil.boost_window = {self.boost_window:g}) s")
 
     @classmethod
@@ -201,7 +189,7 @@ class CoilLimits:
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - names)
         if unknown:
-            raise ParameterRangeError(f"coil.{unknown[0]}", data[unknown[0]], f"one of {', '.join(sorted(names))}")
+            raise ParameterError(f"coil.{unknown[0]}", data[unknown[0]], f"one of {', '.join(sorted(names))}")
         return cls(**dict(data))
 
 

@@ -42,7 +42,6 @@ import time
 import rclpy
 from capsule_msgs.msg import CoilApplied, CoilDriverStatus, ExcitationCommand, ExcitationPiece
 from capsule_msgs.srv import DriverTransition
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -50,8 +49,10 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from .contract import LIMIT_PARAMETERS, DriverState, ParameterRangeError, Piece, Transition, send
-from .registry import drivers, limits_and_settings, make_driver, parameter_table
+from capsule_params import ParameterError, Spec, check_table, declare, overrides as node_overrides
+
+from .contract import LIMIT_PARAMETERS, DriverState, Piece, Transition, send
+from .registry import driver_specs, drivers, limits_and_settings, make_driver, parameter_table
 from .ros import COMMAND_QOS, LOSSLESS_QOS, command_from_msg, stamp, status_to_msg
 from .ros_time import to_seconds
 
@@ -61,8 +62,8 @@ APPLIED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=History
 CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 # the node's own settings (beside coil.* of the registry and `driver`)
 NODE_PARAMETERS = {
-    "update_rate": (100.0, 1.0, 1e4, "Hz", "driver updates per wall second on the monotonic clock"),
-    "status_rate": (50.0, 1.0, 1e4, "Hz", "/coil/status messages per wall second"),
+    "update_rate": Spec(100.0, 1.0, 1e4, "Hz", "driver updates per wall second on the monotonic clock"),
+    "status_rate": Spec(50.0, 1.0, 1e4, "Hz", "/coil/status messages per wall second"),
 }
 OK, FAIL, ERROR = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE, TransitionCallbackReturn.ERROR
 
@@ -86,46 +87,35 @@ def msg_pieces(m: CoilApplied) -> list[Piece]:
 
 def check_settings(overrides: dict) -> tuple[str, dict]:
     """The driver name and its settings (node's, limits, the driver's own; defaults filled in),
-    validated: ParameterRangeError naming the first value refused."""
+    validated: ParameterError naming the first value refused."""
     overrides = dict(overrides)
     overrides.pop("use_sim_time", None)
     name = overrides.pop("driver", "sim")
     if not isinstance(name, str) or name not in drivers():
-        raise ParameterRangeError("driver", name, f"one of {', '.join(drivers())}")
-    table = parameter_table()
-    mine = {f"coil.{k}" for k in (*LIMIT_PARAMETERS, *getattr(drivers()[name], "PARAMETERS", {}))}
-    values = {**{k: s[0] for k, s in NODE_PARAMETERS.items()}, **{k: float(table[k][0]) for k in mine}}
-    strings = string_settings(name)
-    values.update({k: d for k, (d, _) in strings.items()})
+        raise ParameterError("driver", name, f"one of {', '.join(drivers())}")
+    table = node_table(name)
+    mine = {*NODE_PARAMETERS, *(f"coil.{k}" for k in (*LIMIT_PARAMETERS, *driver_specs(drivers()[name])))}
     for key, v in overrides.items():
-        if key in strings:   # a text setting of this driver (serial_coil's coil.port, ...)
-            if not isinstance(v, str):
-                raise ParameterRangeError(key, v, f"a string: {strings[key][1]}")
-            values[key] = v
-            continue
-        spec = NODE_PARAMETERS.get(key) or table.get(key)
-        if spec is None:
-            raise ParameterRangeError(key, v, "a parameter of the coil driver node: driver, "
-                                              f"{', '.join(NODE_PARAMETERS)}, coil.<limit or driver setting>")
         if key in table and key not in mine:
-            raise ParameterRangeError(key, v, f"not a setting of the {name} driver")
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not spec[1] <= v <= spec[2]:
-            raise ParameterRangeError(key, v, f"[{spec[1]:g}, {spec[2]:g}] {spec[3]}".rstrip())
-        values[key] = float(v)
+            raise ParameterError(key, v, f"not a setting of the {name} driver")
+    values = check_table(table, overrides, what="the coil driver node: driver, "
+                                                f"{', '.join(NODE_PARAMETERS)}, coil.<limit or driver setting>")
     limits_and_settings(name, values)   # limits consistent with each other (peak >= continuous, ...)
     return name, values
 
 
-def string_settings(name: str) -> dict[str, tuple[str, str]]:
-    """`coil.<name>` -> (default, meaning) of the driver's text settings (its STRING_PARAMETERS)."""
-    return {f"coil.{k}": spec for k, spec in getattr(drivers()[name], "STRING_PARAMETERS", {}).items()}
+def node_table(name: str) -> dict[str, Spec]:
+    """Every parameter the node declares beside `driver`: coil.<limit>, every installed driver's
+    numeric settings (so that a parameter file for another driver still loads), the node's own,
+    and the text settings of driver `name` (serial_coil's coil.port, ...)."""
+    strings = {f"coil.{k}": s for k, s in driver_specs(drivers()[name]).items() if not s.numeric}
+    return {**parameter_table(), **NODE_PARAMETERS, **strings}
 
 
 class CoilDriverNode(LifecycleNode):
     def __init__(self, namespace: str = NAMESPACE) -> None:
         super().__init__(NODE_NAME, namespace=namespace)
-        overrides = {n: p.value for n, p in getattr(self, "_parameter_overrides", {}).items()}
-        self.driver_name, values = check_settings(dict(overrides))
+        self.driver_name, values = check_settings(node_overrides(self))
         limits, settings = limits_and_settings(self.driver_name, values)
         self.driver = make_driver(self.driver_name, limits, settings)
         self._declare(values)
@@ -147,18 +137,8 @@ class CoilDriverNode(LifecycleNode):
             self.create_timer(1.0 / values["update_rate"], lambda: self.update(), clock=steady)
 
     def _declare(self, values: dict) -> None:
-        d = ParameterDescriptor(name="driver", type=ParameterType.PARAMETER_STRING, read_only=True,
-                                description=f"coil driver implementation: {', '.join(drivers())}")
-        self.declare_parameter("driver", self.driver_name, d, ignore_override=True)
-        for name, (default, lo, hi, unit, meaning) in {**parameter_table(), **NODE_PARAMETERS}.items():
-            d = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_DOUBLE, read_only=True,
-                                    description=f"{meaning}. range [{lo:g}, {hi:g}] {unit}".rstrip(),
-                                    floating_point_range=[FloatingPointRange(from_value=float(lo), to_value=float(hi))])
-            self.declare_parameter(name, float(values.get(name, default)), d, ignore_override=True)
-        for name, (default, meaning) in string_settings(self.driver_name).items():
-            d = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_STRING, read_only=True,
-                                    description=meaning)
-            self.declare_parameter(name, str(values.get(name, default)), d, ignore_override=True)
+        declare(self, {"driver": Spec(self.driver_name, meaning=f"coil driver implementation: {', '.join(drivers())}")})
+        declare(self, node_table(self.driver_name), values)
 
     # --- the driver's clock ----------------------------------------------------------------
     def now(self) -> float | None:
@@ -303,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         try:
             node = CoilDriverNode(namespace)
-        except ParameterRangeError as exc:
+        except ParameterError as exc:
             print(f"coil driver node: refused to start: {exc}", file=sys.stderr, flush=True)
             return 2
 

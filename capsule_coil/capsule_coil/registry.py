@@ -8,15 +8,20 @@ A driver class subclasses `capsule_coil.CoilDriverBase` (or implements the `Coil
 protocol), has a unique `name` equal to its entry-point name, and a `PARAMETERS` table of its
 own settings: name -> (default, lo, hi, unit, meaning), declared on a node as `coil.<name>`;
 settings that are text (a serial port, a calibration file) go in a second table,
-`STRING_PARAMETERS`: name -> (default, meaning) (`string_driver_parameters()`).
+`STRING_PARAMETERS`: name -> (default, meaning) (`string_driver_parameters()`). Plain tuples, so
+that a driver needs nothing of ours to declare them; `driver_specs` reads both tables into the
+suite's one parameter type (capsule_params.Spec), and everything past it uses that.
 """
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from importlib.metadata import entry_points
 from typing import Any, Mapping
 
-from .contract import CoilDriverBase, CoilLimits, ParameterRangeError
+from capsule_params import ParameterError, Spec, check
+
+from .contract import LIMIT_PARAMETERS, CoilDriverBase, CoilLimits
 
 GROUP = "capsule_coil.drivers"
 _cache: dict[str, type[CoilDriverBase]] | None = None
@@ -48,29 +53,27 @@ def drivers() -> dict[str, type[CoilDriverBase]]:
 def driver_class(name: str) -> type[CoilDriverBase]:
     d = drivers()
     if name not in d:
-        raise ParameterRangeError("coil.driver", name, f"one of {', '.join(d) or '(no driver installed)'}")
+        raise ParameterError("coil.driver", name, f"one of {', '.join(d) or '(no driver installed)'}")
     return d[name]
 
 
-def driver_settings(name: str, settings: Mapping[str, Any] | None = None) -> dict[str, float]:
+def driver_specs(cls: type) -> dict[str, Spec]:
+    """A driver class's own settings (its PARAMETERS and STRING_PARAMETERS tables) as Specs."""
+    out = {key: Spec(float(d), lo, hi, unit, meaning)
+           for key, (d, lo, hi, unit, meaning) in getattr(cls, "PARAMETERS", {}).items()}
+    out.update({key: Spec(str(d), meaning=meaning)
+                for key, (d, meaning) in getattr(cls, "STRING_PARAMETERS", {}).items()})
+    return out
+
+
+def driver_settings(name: str, settings: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The driver's own settings, defaults filled in and each checked against its range."""
-    cls = driver_class(name)
+    specs = driver_specs(driver_class(name))
     settings = dict(settings or {})
-    kw: dict[str, float] = {}
-    for key, (default, lo, hi, unit, _) in getattr(cls, "PARAMETERS", {}).items():
-        v = settings.pop(key, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi:
-            raise ParameterRangeError(f"coil.{key}", v, f"[{lo:g}, {hi:g}] {unit}")
-        kw[key] = float(v)
-    for key, (default, meaning) in getattr(cls, "STRING_PARAMETERS", {}).items():
-        v = settings.pop(key, default)
-        if not isinstance(v, str):
-            raise ParameterRangeError(f"coil.{key}", v, f"a string: {meaning}")
-        kw[key] = v  # type: ignore[assignment]
-    if settings:
-        key = sorted(settings)[0]
-        raise ParameterRangeError(f"coil.{key}", settings[key], f"not a setting of the {name} driver")
-    return kw
+    unknown = sorted(set(settings) - set(specs))
+    if unknown:
+        raise ParameterError(f"coil.{unknown[0]}", settings[unknown[0]], f"not a setting of the {name} driver")
+    return {key: check(spec, f"coil.{key}", settings.get(key, spec.default)) for key, spec in specs.items()}
 
 
 def make_driver(name: str, limits: CoilLimits, settings: Mapping[str, Any] | None = None) -> CoilDriverBase:
@@ -78,40 +81,36 @@ def make_driver(name: str, limits: CoilLimits, settings: Mapping[str, Any] | Non
     return driver_class(name)(limits, **driver_settings(name, settings))
 
 
-def all_driver_parameters() -> dict[str, tuple[float, float, float, str, str]]:
-    """Every driver-specific setting of every installed driver (for ROS declaration)."""
-    out: dict[str, tuple[float, float, float, str, str]] = {}
-    for cls in drivers().values():
-        for key, spec in getattr(cls, "PARAMETERS", {}).items():
-            out[key] = (spec[0], spec[1], spec[2], spec[3], f"[{cls.name} driver] {spec[4]}")
-    return out
+def _tagged(cls: type, spec: Spec) -> Spec:
+    return replace(spec, meaning=f"[{getattr(cls, 'name', cls.__name__)} driver] {spec.meaning}")
 
 
-def string_driver_parameters() -> dict[str, tuple[str, str]]:
-    """Every text setting of every installed driver: name -> (default, meaning)."""
-    out: dict[str, tuple[str, str]] = {}
-    for cls in drivers().values():
-        for key, (default, meaning) in getattr(cls, "STRING_PARAMETERS", {}).items():
-            out[key] = (default, f"[{cls.name} driver] {meaning}")
-    return out
+def all_driver_parameters() -> dict[str, Spec]:
+    """Every numeric driver-specific setting of every installed driver (for ROS declaration)."""
+    return {key: _tagged(cls, spec) for cls in drivers().values()
+            for key, spec in driver_specs(cls).items() if spec.numeric}
 
 
-def parameter_table() -> dict[str, tuple[float, float, float, str, str]]:
-    """`coil.<name>` -> (default, lo, hi, unit, meaning): the limits and every installed driver's
-    own settings, as the simulator (in-process driver) and the driver node both declare them."""
-    from .contract import LIMIT_PARAMETERS
+def string_driver_parameters() -> dict[str, Spec]:
+    """Every text setting of every installed driver."""
+    return {key: _tagged(cls, spec) for cls in drivers().values()
+            for key, spec in driver_specs(cls).items() if not spec.numeric}
+
+
+def parameter_table() -> dict[str, Spec]:
+    """`coil.<name>` -> Spec: the limits and every installed driver's own numeric settings, as
+    the simulator (in-process driver) and the driver node both declare them."""
     return {f"coil.{n}": spec for n, spec in {**LIMIT_PARAMETERS, **all_driver_parameters()}.items()}
 
 
 def limits_and_settings(name: str, values: Mapping[str, Any]) -> tuple[CoilLimits, dict[str, float]]:
     """The limits and the named driver's own settings from `coil.<name>` values (missing ones take
-    their defaults); ParameterRangeError naming the first value refused."""
-    from .contract import LIMIT_PARAMETERS
+    their defaults); ParameterError naming the first value refused."""
     driver_class(name)
     limits = CoilLimits(**{k: values[f"coil.{k}"] for k in LIMIT_PARAMETERS if f"coil.{k}" in values})
-    own = [*getattr(drivers()[name], "PARAMETERS", {}), *getattr(drivers()[name], "STRING_PARAMETERS", {})]
+    own = driver_specs(drivers()[name])
     settings = driver_settings(name, {k: values[f"coil.{k}"] for k in own if f"coil.{k}" in values})
     return limits, settings
 
 
-__all__ = ["GROUP", "all_driver_parameters", "string_driver_parameters", "limits_and_settings", "parameter_table", "driver_class", "driver_settings", "drivers", "make_driver"]
+__all__ = ["GROUP", "all_driver_parameters", "string_driver_parameters", "limits_and_settings", "parameter_table", "driver_class", "driver_settings", "driver_specs", "drivers", "make_driver"]

@@ -2,59 +2,48 @@
 
 Every value the model uses is defined here once, with its allowed range. Anything built from
 user input (YAML files, ROS parameters, CLI flags) goes through `validate_*` so that a bad
-value raises one `ParameterError` naming the parameter, the value and the allowed range.
+value raises capsule_params' `ParameterError` naming the parameter, the value and the allowed
+range (re-exported here).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields, replace
+from functools import lru_cache
 from typing import Any, Mapping
+
+from capsule_params import ParameterError, Spec, check
 
 GRAVITY = 9.81  # [m/s^2]; the paper's g = 9810 mm/s^2
 
 
-class ParameterError(ValueError):
-    """A model parameter is missing, not a number, or outside its allowed range."""
-
-    def __init__(self, name: str, value: Any, allowed: str):
-        self.name, self.value, self.allowed = name, value, allowed
-        super().__init__(f"invalid parameter {name} = {value!r}: allowed {allowed}")
-
-
 def _check(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = False,
            unit: str = "") -> float:
-    """Return value as float if lo <= value <= hi (lo < value if lo_open), else raise."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(name, value, _allowed(lo, hi, lo_open, unit)) from None
-    if isinstance(value, bool) or not math.isfinite(v) or v < lo or v > hi or (lo_open and v <= lo):
-        raise ParameterError(name, value, _allowed(lo, hi, lo_open, unit))
-    return v
+    """Return value as float if lo <= value <= hi (lo < value if lo_open), else ParameterError."""
+    return check(_spec(lo, hi, lo_open, unit), name, value)
 
 
-def _allowed(lo: float, hi: float, lo_open: bool, unit: str) -> str:
-    """The allowed range as an error message says it (built only for the message: _check runs at
-    every advance() call)."""
-    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}] {unit}".rstrip()
+@lru_cache(maxsize=256)
+def _spec(lo: float, hi: float, lo_open: bool, unit: str) -> Spec:
+    # one Spec per range, made once: the checks run at every advance() call
+    return Spec(0.0, lo, hi, unit, lo_open=lo_open)
 
 
-# name -> (lo, hi, lo_open, unit, meaning). The ranges are physical plausibility bounds wide
-# enough for any capsule of this kind, narrow enough to catch unit mistakes (mm for m, g for kg).
-CAPSULE_RANGES: dict[str, tuple[float, float, bool, str, str]] = {
-    "R": (1e-4, 0.05, True, "m", "capsule radius"),
-    "L": (0.0, 0.2, False, "m", "capsule cylinder length"),
-    "c": (0.0, 10.0, False, "N s/m", "damping of the primary spring"),
-    "g1": (0.0, 0.05, False, "m", "front gap to spring k1"),
-    "g2": (0.0, 0.05, False, "m", "back gap to spring k2"),
-    "k": (0.0, 1e6, True, "N/m", "primary spring stiffness"),
-    "k1": (0.0, 1e8, False, "N/m", "front impact spring stiffness"),
-    "k2": (0.0, 1e8, False, "N/m", "back impact spring stiffness"),
-    "m_m": (1e-6, 1.0, True, "kg", "magnet (inner) mass"),
-    "m_c": (1e-6, 1.0, True, "kg", "capsule shell mass"),
-    "E": (0.0, 1e8, True, "Pa", "Young's modulus of the intestine substrate"),
-    "mu": (0.0, 5.0, False, "", "Coulomb friction coefficient"),
-    "H": (0.0, 0.05, True, "m", "thickness of the intestine wall"),
+# name -> Spec: the Table 1 default, and physical plausibility bounds wide enough for any capsule
+# of this kind, narrow enough to catch unit mistakes (mm for m, g for kg).
+CAPSULE_PARAMETERS: dict[str, Spec] = {
+    "R": Spec(5.50e-3, 1e-4, 0.05, "m", "capsule radius", lo_open=True),
+    "L": Spec(15e-3, 0.0, 0.2, "m", "capsule cylinder length"),
+    "c": Spec(0.0156, 0.0, 10.0, "N s/m", "damping of the primary spring"),
+    "g1": Spec(1.6e-3, 0.0, 0.05, "m", "front gap to spring k1"),
+    "g2": Spec(0.0, 0.0, 0.05, "m", "back gap to spring k2"),
+    "k": Spec(62.0, 0.0, 1e6, "N/m", "primary spring stiffness", lo_open=True),
+    "k1": Spec(27900.0, 0.0, 1e8, "N/m", "front impact spring stiffness"),
+    "k2": Spec(53500.0, 0.0, 1e8, "N/m", "back impact spring stiffness"),
+    "m_m": Spec(1.8e-3, 1e-6, 1.0, "kg", "magnet (inner) mass", lo_open=True),
+    "m_c": Spec(1.67e-3, 1e-6, 1.0, "kg", "capsule shell mass", lo_open=True),
+    "E": Spec(10e3, 0.0, 1e8, "Pa", "Young's modulus of the intestine substrate", lo_open=True),
+    "mu": Spec(0.2293, 0.0, 5.0, "", "Coulomb friction coefficient"),
+    "H": Spec(0.69e-3, 0.0, 0.05, "m", "thickness of the intestine wall", lo_open=True),
 }
 
 
@@ -62,19 +51,20 @@ CAPSULE_RANGES: dict[str, tuple[float, float, bool, str, str]] = {
 class CapsuleParams:
     """Table 1 of the paper, SI units. G = (m_m + m_c) g is derived."""
 
-    R: float = 5.50e-3
-    L: float = 15e-3
-    c: float = 0.0156
-    g1: float = 1.6e-3
-    g2: float = 0.0
-    k: float = 62.0
-    k1: float = 27900.0
-    k2: float = 53500.0
-    m_m: float = 1.8e-3
-    m_c: float = 1.67e-3
-    E: float = 10e3
-    mu: float = 0.2293
-    H: float = 0.69e-3
+    # defaults, ranges and units: CAPSULE_PARAMETERS above (written once)
+    R: float = CAPSULE_PARAMETERS["R"].default
+    L: float = CAPSULE_PARAMETERS["L"].default
+    c: float = CAPSULE_PARAMETERS["c"].default
+    g1: float = CAPSULE_PARAMETERS["g1"].default
+    g2: float = CAPSULE_PARAMETERS["g2"].default
+    k: float = CAPSULE_PARAMETERS["k"].default
+    k1: float = CAPSULE_PARAMETERS["k1"].default
+    k2: float = CAPSULE_PARAMETERS["k2"].default
+    m_m: float = CAPSULE_PARAMETERS["m_m"].default
+    m_c: float = CAPSULE_PARAMETERS["m_c"].default
+    E: float = CAPSULE_PARAMETERS["E"].default
+    mu: float = CAPSULE_PARAMETERS["mu"].default
+    H: float = CAPSULE_PARAMETERS["H"].default
 
     @property
     def G(self) -> float:
@@ -83,9 +73,7 @@ class CapsuleParams:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            lo, hi, lo_open, unit, _ = CAPSULE_RANGES[f.name]
-            object.__setattr__(self, f.name,
-                               _check(f.name, getattr(self, f.name), lo, hi, lo_open=lo_open, unit=unit))
+            object.__setattr__(self, f.name, check(CAPSULE_PARAMETERS[f.name], f.name, getattr(self, f.name)))
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> "CapsuleParams":
@@ -191,5 +179,6 @@ def validate_excitation(amplitude: Any, frequency: Any) -> tuple[float, float]:
 
 def check_number(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = False,
                  unit: str = "") -> float:
-    """Public form of the range check, for callers validating their own settings."""
+    """Public form of the range check (capsule_params.check), for callers validating their own
+    settings."""
     return _check(name, value, lo, hi, lo_open=lo_open, unit=unit)

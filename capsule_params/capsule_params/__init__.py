@@ -158,7 +158,7 @@ def descriptor(spec: Spec, name: str) -> Any:
     types = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
              float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
              list: ParameterType.PARAMETER_STRING_ARRAY}
-    d = ParameterDescriptor(name=name, type=types[spec.kind], description=spec.describe(),
+    d = ParameterDescriptor(name=name, type=types[spec.kind or float], description=spec.describe(),
                             read_only=not spec.dynamic)
     # ROS ranges are closed; an open end is enforced by check() (the node's set callback)
     if spec.kind is float and spec.lo is not None and spec.hi is not None:

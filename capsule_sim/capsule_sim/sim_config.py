@@ -3,54 +3,30 @@ pure functions that turn a flat {name: value} mapping into a validated `SimConfi
 folds, coil driver, run settings). No ROS here: the node declares the table as ROS parameters
 with descriptors and passes their values to `build_config`; unit tests call it directly.
 
-Every refusal is a `ConfigError` naming the parameter, the value and the allowed range.
+Every refusal is a `capsule_params.ParameterError` naming the parameter, the value and the
+allowed range.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
 import yaml
 
-from capsule_coil.contract import LIMIT_PARAMETERS, CoilDriverBase, CoilLimits, ParameterRangeError
+from capsule_coil.contract import LIMIT_PARAMETERS, CoilDriverBase, CoilLimits
 from capsule_coil.registry import drivers, make_driver, parameter_table
-from capsule_model import CapsuleParams, FoldFit, Model, ParameterError
-from capsule_model.params import CAPSULE_RANGES
+from capsule_model import CapsuleParams, FoldFit, Model
+from capsule_model.params import CAPSULE_PARAMETERS
 from capsule_model.presets import FOLD_NAMES, fold_from_spec, repo_root
+from capsule_params import ParameterError, Spec, check
 
 
 EXTERNAL = "external"   # coil.driver: the driver runs as its own node (capsule_coil.node)
 
-
-class ConfigError(ValueError):
-    """A setting is invalid: names the parameter, the value and what is allowed."""
-
-    def __init__(self, name: str, value: Any, allowed: str):
-        self.name, self.value, self.allowed = name, value, allowed
-        super().__init__(f"invalid parameter {name} = {value!r}: allowed {allowed}")
-
-
-@dataclass(frozen=True)
-class Spec:
-    """One parameter: default, closed range [lo, hi] for numbers (None for strings/bools),
-    unit and meaning. `lo_open` marks a range open at lo (checked here, not by ROS)."""
-
-    default: Any
-    lo: float | None = None
-    hi: float | None = None
-    unit: str = ""
-    meaning: str = ""
-    lo_open: bool = False
-    dynamic: bool = False  # may change while running
-
-    @property
-    def allowed(self) -> str:
-        if self.lo is None:
-            return self.meaning
-        return f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}] {self.unit}".rstrip()
-
+# what `required_topics` may name: every topic the simulator publishes (a recorder of the whole
+# run needs all of them matched before the first message)
+REQUIRABLE_TOPICS = ("capsule/state", "capsule/state_batch", "capsule/events", "coil/status", "clock")
 
 RUN: dict[str, Spec] = {
     "real_time_factor": Spec(1.0, 1e-3, 1e3, "", "model seconds per wall second in real-time mode", dynamic=True),
@@ -64,7 +40,8 @@ RUN: dict[str, Spec] = {
     "required_subscribers": Spec(0, 0, 1000, "", "wait until every lossless topic has this many subscribers"),
     "required_topics": Spec(["capsule/state", "capsule/state_batch", "capsule/events"],
                             meaning="the topics required_subscribers applies to (any of capsule/state, "
-                                    "capsule/state_batch, capsule/events, coil/status, clock)"),
+                                    "capsule/state_batch, capsule/events, coil/status, clock)",
+                            choices=REQUIRABLE_TOPICS),
     "subscriber_timeout": Spec(0.0, 0.0, 3600.0, "s", "give up waiting for subscribers after this wall time; 0: never"),
     "wait_for_recorder": Spec("", meaning="recorder node name (e.g. capsule_recorder): publish nothing until it "
                               "is matched on every topic the simulator publishes; empty: do not wait"),
@@ -97,13 +74,8 @@ RUN: dict[str, Spec] = {
                         "(integrate /coil/applied of a driver node in another process)"),
     "coil.auto_activate": Spec(True, meaning="configure and activate the coil driver at start"),
 }
-CAPSULE: dict[str, Spec] = {
-    f"capsule.{name}": Spec(getattr(CapsuleParams(), name), lo, hi, unit, meaning, lo_open=lo_open)
-    for name, (lo, hi, lo_open, unit, meaning) in CAPSULE_RANGES.items()
-}
-COIL: dict[str, Spec] = {   # one table with the driver node's (capsule_coil.registry.parameter_table)
-    name: Spec(d, lo, hi, unit, meaning) for name, (d, lo, hi, unit, meaning) in parameter_table().items()
-}
+CAPSULE: dict[str, Spec] = {f"capsule.{name}": spec for name, spec in CAPSULE_PARAMETERS.items()}
+COIL: dict[str, Spec] = parameter_table()   # one table with the driver node's
 PARAMETERS: dict[str, Spec] = {**RUN, **CAPSULE, **COIL}
 
 
@@ -140,45 +112,17 @@ class SimConfig:
 
 
 def check_value(name: str, value: Any) -> Any:
-    """value coerced to the parameter's type (int -> float allowed), else ConfigError."""
+    """value coerced to the parameter's type (int -> float allowed), else ParameterError."""
     spec = PARAMETERS.get(name)
     if spec is None:
-        raise ConfigError(name, value, "a parameter of the simulator (unknown name)")
-    d = spec.default
-    if isinstance(d, bool):
-        if not isinstance(value, bool):
-            raise ConfigError(name, value, "true or false")
-        return value
-    if isinstance(d, str):
-        if not isinstance(value, str):
-            raise ConfigError(name, value, f"a string: {spec.meaning}")
-        return value
-    if isinstance(d, list):
-        if isinstance(value, str):
-            value = [value]
-        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-            raise ConfigError(name, value, f"a list of strings: {spec.meaning}")
-        value = [v for v in value if v.strip()]
-        if name == "required_topics":
-            allowed = REQUIRABLE_TOPICS
-            bad = [v for v in value if v.lstrip("/") not in allowed]
-            if bad:
-                raise ConfigError(name, bad[0], f"some of {', '.join(allowed)}")
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(name, value, f"a number in {spec.allowed}")
-    if isinstance(d, int) and not float(value).is_integer():
-        raise ConfigError(name, value, f"an integer in {spec.allowed}")
-    v = float(value)
-    if not math.isfinite(v) or v < spec.lo or v > spec.hi or (spec.lo_open and v <= spec.lo):
-        raise ConfigError(name, value, spec.allowed)
-    return int(v) if isinstance(d, int) else v
+        raise ParameterError(name, value, "a parameter of the simulator (unknown name)")
+    return check(spec, name, value)
 
 
 def _multiple(name: str, value: float, base: float, base_name: str) -> int:
     n = round(value / base)
     if n < 1 or abs(n * base - value) > 1e-9 * value:
-        raise ConfigError(name, value, f"a whole multiple of {base_name} = {base:g} s")
+        raise ParameterError(name, value, f"a whole multiple of {base_name} = {base:g} s")
     return n
 
 
@@ -187,7 +131,7 @@ def _every(name: str, rate: float, dt: float) -> int:
         return 0
     n = round(1.0 / (rate * dt))
     if n < 1 or abs(n * rate * dt - 1.0) > 1e-9:
-        raise ConfigError(name, rate, f"a rate whose period is a whole number of sample_period = {dt:g} s "
+        raise ParameterError(name, rate, f"a rate whose period is a whole number of sample_period = {dt:g} s "
                                       f"(at most {1.0 / dt:g} Hz)")
     return n
 
@@ -202,20 +146,20 @@ def parse_fold_entry(entry: str, name: str = "folds") -> Any:
             key, sep, val = part.partition("=")
             key = key.strip()
             if not sep or key not in ("x_b", "h", "w", "E"):
-                raise ConfigError(name, entry, "key=value pairs of x_b [m], h [m], w [m], E [Pa]")
+                raise ParameterError(name, entry, "key=value pairs of x_b [m], h [m], w [m], E [Pa]")
             try:
                 spec[key] = float(val)
             except ValueError:
-                raise ConfigError(f"{name}.{key}", val, "a number") from None
+                raise ParameterError(f"{name}.{key}", val, "a number") from None
         if not {"h", "w", "E"} <= set(spec):
-            raise ConfigError(name, entry, "h, w and E (and optionally x_b) of a custom fold")
+            raise ParameterError(name, entry, "h, w and E (and optionally x_b) of a custom fold")
         return spec
     if "@" in s:
         preset, _, x = s.partition("@")
         try:
             return {"preset": preset.strip(), "x_b": float(x)}
         except ValueError:
-            raise ConfigError(name, entry, "preset@x_b with x_b a number [m]") from None
+            raise ParameterError(name, entry, "preset@x_b with x_b a number [m]") from None
     return s
 
 
@@ -228,10 +172,10 @@ def load_fold_file(path: str, name: str = "fold") -> list[Any]:
     try:
         data = yaml.safe_load(p.read_text()) or {}
     except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(name, path, f"a readable YAML fold file ({exc})") from None
+        raise ParameterError(name, path, f"a readable YAML fold file ({exc})") from None
     folds = data.get("folds") if isinstance(data, dict) else None
     if not isinstance(folds, list):
-        raise ConfigError(name, path, "a YAML file with a list `folds: [...]`")
+        raise ParameterError(name, path, "a YAML file with a list `folds: [...]`")
     return folds
 
 
@@ -247,9 +191,10 @@ def build_folds(values: Mapping[str, Any], cp: CapsuleParams) -> list[FoldFit]:
     for name, spec in specs:
         try:
             f = fold_from_spec(spec, cp, stiffness_scale=values["fold_stiffness_scale"])
-        except ParameterError as exc:
-            pname = exc.name if exc.name.startswith(("fold", "folds")) else f"{name}: {exc.name}"
-            raise ConfigError(pname, exc.value, exc.allowed) from None
+        except ParameterError as exc:   # a fold file's own names: say which entry they are in
+            if not exc.name.startswith(("fold", "folds")):
+                raise ParameterError(f"{name}: {exc.name}", exc.value, exc.allowed) from None
+            raise
         if f is not None:
             out.append(f)
     return out
@@ -264,20 +209,18 @@ def build_config(overrides: Mapping[str, Any] | None = None) -> SimConfig:
         cp = CapsuleParams(**{n.split(".", 1)[1]: values[n] for n in CAPSULE})
         folds = build_folds(values, cp)
         model = Model.build(cp, folds, rtol=values["rtol"], max_step=values["max_step"])
-    except ParameterError as exc:
-        name = exc.name if exc.name in PARAMETERS or exc.name.startswith("fold") else f"capsule.{exc.name}"
-        raise ConfigError(name, exc.value, exc.allowed) from None
+    except ParameterError as exc:   # CapsuleParams names its fields without the capsule. prefix
+        if exc.name in PARAMETERS or exc.name.startswith("fold"):
+            raise
+        raise ParameterError(f"capsule.{exc.name}", exc.value, exc.allowed) from None
     driver_name = values["coil.driver"]
     if driver_name not in drivers() and driver_name != EXTERNAL:
-        raise ConfigError("coil.driver", driver_name, f"one of {', '.join(drivers())}, {EXTERNAL}")
-    try:
-        limits = CoilLimits(**{k: values[f"coil.{k}"] for k in LIMIT_PARAMETERS})
-        own = getattr(drivers()[driver_name], "PARAMETERS", {}) if driver_name != EXTERNAL else {}
-        settings = {k: values[f"coil.{k}"] for k in own}
-        if driver_name != EXTERNAL:
-            make_driver(driver_name, limits, settings)  # refuse now rather than at start
-    except ParameterRangeError as exc:
-        raise ConfigError(exc.name, exc.value, exc.allowed) from None
+        raise ParameterError("coil.driver", driver_name, f"one of {', '.join(drivers())}, {EXTERNAL}")
+    limits = CoilLimits(**{k: values[f"coil.{k}"] for k in LIMIT_PARAMETERS})
+    own = getattr(drivers()[driver_name], "PARAMETERS", {}) if driver_name != EXTERNAL else {}
+    settings = {k: values[f"coil.{k}"] for k in own}
+    if driver_name != EXTERNAL:
+        make_driver(driver_name, limits, settings)  # refuse now rather than at start
     dt = values["sample_period"]
     for name in ("chunk", "fast_chunk"):
         _multiple(name, values[name], dt, "sample_period")
@@ -285,13 +228,6 @@ def build_config(overrides: Mapping[str, Any] | None = None) -> SimConfig:
     return SimConfig(values=values, model=model, folds=folds, limits=limits, driver_name=driver_name,
                      driver_settings=settings, state_every=_every("state_rate", values["state_rate"], dt),
                      clock_every=_every("clock_rate", values["clock_rate"], dt))
-
-
-def describe(name: str) -> str:
-    spec = PARAMETERS[name]
-    rng = f" range {spec.allowed}." if spec.lo is not None else ""
-    return f"{spec.meaning}.{rng}"
-
 
 
 def defaults_yaml() -> str:
@@ -328,8 +264,3 @@ def defaults_yaml() -> str:
 
 if __name__ == "__main__":
     print(defaults_yaml(), end="")
-
-
-# what `required_topics` may name: every topic the simulator publishes (a recorder of the whole
-# run needs all of them matched before the first message)
-REQUIRABLE_TOPICS = ("capsule/state", "capsule/state_batch", "capsule/events", "coil/status", "clock")

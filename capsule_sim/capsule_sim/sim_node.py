@@ -26,8 +26,7 @@ import numpy as np
 import rclpy
 from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, HybridEvent, HybridEventArray
 from capsule_msgs.srv import ResetSimulation, StepSimulation
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.duration import Duration
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -44,7 +43,8 @@ from capsule_coil.node import msg_pieces, pieces_msg
 from capsule_coil.ros import CoilEndpoint, stamp
 from capsule_coil.ros import COMMAND_QOS
 from capsule_msgs.msg import CoilApplied, ExcitationCommand
-from .sim_config import PARAMETERS, ConfigError, SimConfig, build_config, check_value, describe
+from capsule_params import ParameterError, declare, overrides
+from .sim_config import PARAMETERS, SimConfig, build_config, check_value
 from .sim_runner import Chunk, SimRunner
 
 NODE_NAME = "capsule_sim"
@@ -148,27 +148,11 @@ class _Request:
 
 def declare_parameters(node: Node) -> SimConfig:
     """Validate the overrides (params files, -p) against the table, then declare every
-    parameter with its descriptor and range. ConfigError if anything is refused."""
-    overrides = {name: p.value for name, p in getattr(node, "_parameter_overrides", {}).items()}
-    overrides.pop("use_sim_time", None)
-    config = build_config(overrides)
-    for name, spec in PARAMETERS.items():
-        d = ParameterDescriptor(name=name, description=describe(name), read_only=not spec.dynamic)
-        value = config.values[name]
-        if isinstance(spec.default, bool):
-            d.type = ParameterType.PARAMETER_BOOL
-        elif isinstance(spec.default, str):
-            d.type = ParameterType.PARAMETER_STRING
-        elif isinstance(spec.default, list):
-            d.type = ParameterType.PARAMETER_STRING_ARRAY
-            value = list(value) or [""]
-        elif isinstance(spec.default, int):
-            d.type = ParameterType.PARAMETER_INTEGER
-            d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
-        else:
-            d.type = ParameterType.PARAMETER_DOUBLE
-            d.floating_point_range = [FloatingPointRange(from_value=float(spec.lo), to_value=float(spec.hi), step=0.0)]
-        node.declare_parameter(name, value, d, ignore_override=True)
+    parameter with its descriptor and range. ParameterError if anything is refused."""
+    values = overrides(node)
+    values.pop("use_sim_time", None)
+    config = build_config(values)
+    declare(node, PARAMETERS, config.values)
     return config
 
 
@@ -282,7 +266,7 @@ class SimNode(Node):
             try:
                 for name in ("x_c", "v_c", "x_r", "v_r"):
                     check_value(f"{name}0", getattr(req, name))
-            except ConfigError as exc:
+            except ParameterError as exc:
                 resp.success, resp.message = False, f"reset refused: {name} = {getattr(req, name)!r}: " \
                     f"allowed {exc.allowed} (as the start-up parameter {name}0)"
                 return resp
@@ -591,7 +575,7 @@ class SimNode(Node):
             try:
                 model = build_config({**{k: v for k, v in self.config.values.items() if PARAMETERS[k].default != v},
                                       "fold": a["fold"], "folds": []}).model
-            except ConfigError as exc:
+            except ParameterError as exc:
                 r.finish(False, str(exc), self.runner.t)
                 return
         try:
@@ -768,7 +752,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         try:
             node = SimNode()
-        except ConfigError as exc:
+        except ParameterError as exc:
             print(f"{NODE_NAME}: refused to start: {exc}", file=sys.stderr, flush=True)
             return 2
         sim_thread = threading.Thread(target=node.run, name="simulation", daemon=True)
