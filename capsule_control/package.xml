@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>capsule_coil</exec_depend>
+  <exec_depend>capsule_params</exec_depend>
   <exec_depend>capsule_msgs</exec_depend>
   <exec_depend>capsule_bag</exec_depend>  <!-- wait_for_recorder; the replay-controller reads bags -->
   <exec_depend>std_msgs</exec_depend>

@@ -25,7 +25,8 @@ from typing import Any
 import rclpy
 from builtin_interfaces.msg import Time
 from capsule_msgs.msg import CapsuleState, CoilDriverStatus, ControllerStatus, ExcitationCommand
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from capsule_params import declare
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -51,16 +52,6 @@ def log(msg: str) -> None:
 def to_stamp(t: float) -> Time:
     """Model time -> stamp; a negative time (none yet) stamps 0."""
     return to_time(max(t, 0.0))
-
-
-def descriptor(name: str) -> ParameterDescriptor:
-    s = PARAMETERS[name]
-    d = ParameterDescriptor(name=name, description=f"{s.meaning} [{s.unit}]" if s.unit else s.meaning)
-    if s.kind is float:
-        d.floating_point_range = [FloatingPointRange(from_value=float(s.lo), to_value=float(s.hi), step=0.0)]
-    elif s.kind is int:
-        d.integer_range = [IntegerRange(from_value=int(s.lo), to_value=int(s.hi), step=1)]
-    return d
 
 
 def driver_info(m: CoilDriverStatus) -> DriverInfo:
@@ -120,8 +111,7 @@ class ControllerNode(Node):
     def __init__(self, values: dict[str, Any]) -> None:
         super().__init__(NODE_NAME, parameter_overrides=[Parameter("use_sim_time", value=True)])
         self.values = dict(values)
-        for name, v in self.values.items():
-            self.declare_parameter(name, v, descriptor(name))
+        declare(self, PARAMETERS, self.values)
         self.add_on_set_parameters_callback(self._on_set)
         self.ctrl = build_controller(self.values)
         c = self.ctrl.cfg

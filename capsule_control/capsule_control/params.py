@@ -18,47 +18,31 @@ Default limits, chosen from the paper's regimes (Sections 3-4) and the simulated
 """
 from __future__ import annotations
 
-import math
 import os
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
 import yaml
+from capsule_params import ParameterError
+from capsule_params import Spec as ParamSpec
+from capsule_params import check as check_value
 
 NODE_NAME = "capsule_controller"
 
 
-class ParamError(ValueError):
-    """A controller parameter is unknown, of the wrong type or outside its range."""
-
-    def __init__(self, name: str, value: Any, allowed: str):
-        self.name, self.value, self.allowed = name, value, allowed
-        super().__init__(f"invalid parameter {name} = {value!r}: allowed {allowed}")
+# capsule_params' one error; the old name stays while the controller's node and replay (edited
+# concurrently) still say ParamError
+ParamError = ParameterError
 
 
-@dataclass(frozen=True)
-class Spec:
-    default: Any
-    lo: float | None
-    hi: float | None
-    unit: str
-    meaning: str
-
-    @property
-    def kind(self) -> type:
-        return type(self.default)
-
-    def allowed(self) -> str:
-        if self.kind is str:
-            return "a string"
-        if self.kind is bool:
-            return "true or false"
-        return f"[{self.lo:g}, {self.hi:g}] {self.unit}".rstrip()
+def Spec(default: Any, lo: float | None, hi: float | None, unit: str, meaning: str) -> ParamSpec:  # noqa: N802
+    """A controller parameter: every one may change while the node runs (the set callback checks
+    it); text ones may not be empty."""
+    return ParamSpec(default, lo, hi, unit, meaning, dynamic=True, nonempty=isinstance(default, str))
 
 
 # name -> Spec. Times are model time [s] unless said otherwise.
-PARAMETERS: dict[str, Spec] = {
+PARAMETERS: dict[str, ParamSpec] = {
     "crossing_map": Spec("config/crossing_map.yaml", None, None, "",
                          "crossing map file (relative to the repo root or absolute)"),
     "probability_map": Spec("none", None, None, "",
@@ -123,28 +107,10 @@ PARAMETERS: dict[str, Spec] = {
 
 
 def check(name: str, value: Any) -> Any:
-    """The value converted to the parameter's type, or ParamError naming name and range."""
+    """The value converted to the parameter's type, or ParameterError naming name and range."""
     if name not in PARAMETERS:
-        raise ParamError(name, value, f"one of {', '.join(sorted(PARAMETERS))}")
-    spec = PARAMETERS[name]
-    if spec.kind is bool:
-        if not isinstance(value, bool):
-            raise ParamError(name, value, "true or false")
-        return value
-    if spec.kind is str:
-        if not isinstance(value, str) or not value:
-            raise ParamError(name, value, "a non-empty string")
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParamError(name, value, spec.allowed())
-    v = float(value)
-    if not math.isfinite(v) or v < spec.lo or v > spec.hi:
-        raise ParamError(name, value, spec.allowed())
-    if spec.kind is int:
-        if v != int(v):
-            raise ParamError(name, value, "an integer in " + spec.allowed())
-        return int(v)
-    return v
+        raise ParameterError(name, value, f"one of {', '.join(sorted(PARAMETERS))}")
+    return check_value(PARAMETERS[name], name, value)
 
 
 def defaults() -> dict[str, Any]:
