@@ -278,11 +278,10 @@ class SimNode(Node):
     def _on_set_parameters(self, params) -> SetParametersResult:
         for p in params:
             if p.name == "real_time_factor":
-                spec = PARAMETERS[p.name]
-                v = p.value
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or not spec.lo <= v <= spec.hi:
-                    return SetParametersResult(successful=False, reason=f"real_time_factor = {v!r}: allowed {spec.allowed}")
-                self.rtf = float(v)
+                try:
+                    self.rtf = check_value(p.name, p.value)
+                except ParameterError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
                 self._anchor = None
         return SetParametersResult(successful=True)
 
