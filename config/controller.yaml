@@ -47,3 +47,5 @@ capsule_controller:
     status_period: 0.05           # [s] model time (20 Hz)
     stale_timeout: 0.25           # [s] wall
     ramp_time: 0.0                # [s] 0: the driver's slew limits
+    state_input: state_batch      # state_batch: follow /capsule/state_batch (a fraction of a core); state: every /capsule/state
+    state_rate: 1000.0            # [Hz] batch samples taken (as the simulator's state_rate)

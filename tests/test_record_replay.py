@@ -114,7 +114,7 @@ def test_replay_controller_refuses_a_missing_bag_with_exit_2(tmp_path):
 def _record_controller(ros_procs, tmp_path, wait: bool, sim: bool = False) -> tuple[int, str, dict]:
     """The controller starts (alone it publishes its idle status every 0.5 s), the recorder
     only 2 s later: a deliberately late recorder match; with `sim`, a simulator then runs 1 s
-    of case 3 (waiting for the recorder, and for the controller on state and driver status)."""
+    of case 3 (waiting for the recorder, and for the controller on state batches and driver status)."""
     argv = ["./capsule", "control"] + (["--wait-for-recorder"] if wait else [])
     ctl = ros_procs.start(argv, name="control")
     ctl.wait_for_line("controller ready", timeout=60)
@@ -127,7 +127,7 @@ def _record_controller(ros_procs, tmp_path, wait: bool, sim: bool = False) -> tu
     if sim:
         s = ros_procs.start(["./capsule", "sim", "--fold", "case3", "--duration", "1", "--fast",
                              "-p", "wait_for_recorder:=capsule_recorder", "--required-subscribers", "2",
-                             "-p", "required_topics:=[capsule/state, coil/status]"], name="sim")
+                             "-p", "required_topics:=[capsule/state_batch, coil/status]"], name="sim")
         assert s.wait(timeout=90) == 0, s.output(tail=20)
     time.sleep(1.5)
     ctl.stop()

@@ -130,6 +130,9 @@ def demo_main(argv: list[str]) -> int:
     if chk.returncode != 0:
         print((chk.stderr or chk.stdout).strip(), file=sys.stderr)
         return 2
+    from capsule_control.node import load_values, parse_args as control_args
+    from capsule_control.params import state_topic
+    a.control_state_topic = state_topic(load_values(control_args(ctl_args)[0]))   # checked just above
     duration = a.duration or 2.5 + 10.0 * max(1, len(far_ends))
     if a.domain_id is not None and not 0 <= a.domain_id <= 232:
         print(f"demo: --domain-id {a.domain_id}: allowed 0..232", file=sys.stderr)
@@ -254,9 +257,10 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
         say(f"demo: view: READY {line.split('READY', 1)[1].strip()} (open it in Foxglove, layout "
             "config/foxglove/capsule.json: README 'Watching a run in Foxglove')")
     sim_argv = [py, CLI, "sim", "--fold", a.fold_train or a.fold, "--duration", f"{duration:g}",
-                # the recorder (wait_for_recorder, every topic) and the controller on the state and
-                # driver status it follows (every status it misses is one the bag's replay would feed it)
-                "--required-subscribers", "2", "-p", "required_topics:=[capsule/state, coil/status]",
+                # the recorder (wait_for_recorder, every topic) and the controller on the state stream
+                # (state_input) and driver status it follows (every status it misses is one the
+                # bag's replay would feed it)
+                "--required-subscribers", "2", "-p", f"required_topics:=[{a.control_state_topic}, coil/status]",
                 "-p", "wait_for_recorder:=capsule_recorder"]
     if a.fast:
         sim_argv += ["--fast", "-p", "fast_max_lead:=0.01"]
@@ -305,7 +309,9 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
     others = [o for o in sup.children if o is not c and o.t_exit is not None]
     if others:
         return died(others[0])
-    conflict = [ln for ln in sim.lines if "CONFLICT" in ln]
+    # a second simulator, coil driver or suite publisher on the domain (simulator, driver node,
+    # recorder say so): the recorded run is not this run alone
+    conflict = [ln for c in sup.children if c.name in ("sim", "record", "coil") for ln in c.lines if "CONFLICT" in ln]
     if conflict:
         return conflict[0]
     return None

@@ -1,5 +1,13 @@
-"""The controller node: /capsule/state and /coil/status in, /coil/command and
-/controller/status out (docs/ros-graph.md). The work is done by logic.FoldCrossingController.
+"""The controller node: /capsule/state_batch (or /capsule/state) and /coil/status in,
+/coil/command and /controller/status out (docs/ros-graph.md). The work is done by
+logic.FoldCrossingController.
+
+- State input (`state_input`): by default one /capsule/state_batch per 10 ms chunk, of which
+  the logic takes the samples at `state_rate` (1 kHz: the samples /capsule/state carries,
+  with the same stamps), sample by sample in order. One message per chunk instead of ten
+  costs a fraction of the CPU (bench/controller_cpu.py); the logic's input is the same, it
+  arrives at the chunk's end instead of spread over it. `state_input: state` follows every
+  /capsule/state message (the former way).
 
 - Parameters: params.PARAMETERS, declared with descriptors and ranges. A parameter file
   (`--params FILE`, ROS layout) is validated before rclpy starts: an invalid one is refused
@@ -24,7 +32,7 @@ from typing import Any
 
 import rclpy
 from builtin_interfaces.msg import Time
-from capsule_msgs.msg import CapsuleState, CoilDriverStatus, ControllerStatus, ExcitationCommand
+from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, CoilDriverStatus, ControllerStatus, ExcitationCommand
 from capsule_params import declare
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -34,12 +42,13 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from capsule_coil.ros_time import to_seconds, to_time
+from capsule_coil.ros_time import split, to_seconds, to_time
 from capsule_coil.ros import command_to_msg
 
 from .crossing_map import CrossingMap, load_probability_map, staleness
 from .logic import ControllerConfig, DriverInfo, FoldCrossingController, Phase
-from .params import NODE_NAME, PARAMETERS, ParamError, check, load_file, repo_root, resolve, validate
+from .params import (NODE_NAME, PARAMETERS, ParamError, check, load_file, repo_root, resolve, state_stride,
+                     state_topic, validate)
 
 LOSSLESS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
 CONTROL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
@@ -63,6 +72,22 @@ def command_due(cmd, last_sent, t: float, t_last: float, period: float) -> bool:
     """The node's send rule: a command goes out when it changes and every `period` of model
     time (also used by capsule_control.replay)."""
     return cmd is not None and (cmd != last_sent or t - t_last >= period - 1e-9)
+
+
+def batch_samples(m: CapsuleStateBatch, rate: float) -> list[tuple[float, float, float]]:
+    """(t, x_c, v_c) of the batch's samples whose sequence number is a multiple of the stride
+    of `rate` (the simulator's rule for /capsule/state), t as a stamp reads (to the
+    nanosecond): what the node would have read from those /capsule/state messages. Also used
+    by capsule_control.replay. ValueError if 1/rate is not a whole number of samples."""
+    if not len(m.t):
+        return []
+    k = state_stride(rate, m.dt)
+    i0 = (-m.first_seq) % k
+    out = []
+    for t, x, v in zip(m.t[i0::k], m.x_c[i0::k], m.v_c[i0::k]):
+        sec, ns = split(t)
+        out.append((sec + ns * 1e-9, x, v))
+    return out
 
 
 class DriverStatusGate:
@@ -142,7 +167,10 @@ class ControllerNode(Node):
         is matched, with --wait-for-recorder): a simulator that waits for these
         subscriptions then starts only when the controller takes what it publishes, and no
         driver status is pushed out of the reader's short history in the meantime."""
-        self.create_subscription(CapsuleState, "capsule/state", self._on_state, LOSSLESS_QOS)
+        if self.values["state_input"] == "state_batch":
+            self.create_subscription(CapsuleStateBatch, "capsule/state_batch", self._on_batch, LOSSLESS_QOS)
+        else:
+            self.create_subscription(CapsuleState, "capsule/state", self._on_state, LOSSLESS_QOS)
         self.sub_status = self.create_subscription(CoilDriverStatus, "coil/status", self._on_driver, CONTROL_QOS)
 
     # --- parameters ----------------------------------------------------------------------
@@ -169,10 +197,26 @@ class ControllerNode(Node):
             self._gate.flush()
 
     def _on_state(self, m: CapsuleState) -> None:
-        t = to_seconds(m.header.stamp)
         self._last_state_wall = time.monotonic()
-        # statuses already delivered but not yet taken by the executor (it serves the state
-        # subscription first while states queue up): taken now, so the gate sees them
+        self._take_statuses()
+        self._step(to_seconds(m.header.stamp), m.x_c, m.v_c)
+
+    def _on_batch(self, m: CapsuleStateBatch) -> None:
+        self._last_state_wall = time.monotonic()
+        try:
+            samples = batch_samples(m, self.ctrl.cfg.state_rate)
+        except ValueError as exc:
+            if not getattr(self, "_bad_rate", False):
+                log(f"refusing /capsule/state_batch: {exc}")
+                self._bad_rate = True
+            return
+        self._take_statuses()
+        for t, x_c, v_c in samples:
+            self._step(t, x_c, v_c)
+
+    def _take_statuses(self) -> None:
+        """Statuses already delivered but not yet taken by the executor (it serves the state
+        subscription first while states queue up): taken now, so the gate sees them."""
         h = self.sub_status.handle
         while True:
             with h:
@@ -180,8 +224,11 @@ class ControllerNode(Node):
             if r is None:
                 break
             self._gate.offer(to_seconds(r[0].header.stamp), driver_info(r[0]))
+
+    def _step(self, t: float, x_c: float, v_c: float) -> None:
+        """One state sample through the gate and the logic; the command and status it makes."""
         self._gate.before_state(t)
-        cmd = self.ctrl.on_state(t, m.x_c, m.v_c)
+        cmd = self.ctrl.on_state(t, x_c, v_c)
         c = self.ctrl.cfg
         if command_due(cmd, self._last_sent, t, self._t_cmd, c.command_period):
             self.pub_cmd.publish(command_to_msg(cmd, max(t, 0.0), self._seq_cmd))
@@ -197,7 +244,7 @@ class ControllerNode(Node):
         if self._last_state_wall is not None and now - self._last_state_wall > c.stale_timeout:
             if self.ctrl.phase != Phase.STALE:
                 self._gate.flush()
-                self.ctrl.on_stale(f"no /capsule/state for {c.stale_timeout:g} s (wall): stopped commanding; "
+                self.ctrl.on_stale(f"no /{state_topic(self.values)} for {c.stale_timeout:g} s (wall): stopped commanding; "
                                    "the driver's watchdog takes the coil to zero")
                 self._last_sent = None
                 self._publish_status()

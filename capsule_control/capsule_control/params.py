@@ -103,7 +103,34 @@ PARAMETERS: dict[str, ParamSpec] = {
     "stale_timeout": Spec(0.25, 0.01, 60.0, "s (wall)",
                           "no state for this long: stop commanding and report it"),
     "ramp_time": Spec(0.0, 0.0, 10.0, "s", "ramp_time of each command (0: the driver's slew)"),
+    "state_input": Spec("state_batch", None, None, "",
+                        "the state stream the logic follows: state_batch (/capsule/state_batch, one message per "
+                        "10 ms chunk, sampled at state_rate: a fraction of the CPU) or state (every per-sample "
+                        "/capsule/state message)"),
+    "state_rate": Spec(1000.0, 1.0, 1e6, "Hz",
+                       "with state_input state_batch: the batch samples the logic takes (the same as the "
+                       "simulator's state_rate: the logic sees the samples /capsule/state carries)"),
 }
+
+STATE_INPUTS = ("state_batch", "state")
+
+# the /capsule/state_batch samples (whole integrator steps) the logic takes: shared by the node
+# and capsule_control.replay
+
+
+def state_stride(rate: float, dt: float) -> int:
+    """Every how many integrator samples of spacing dt the logic takes one at `rate` [Hz];
+    ValueError unless 1/rate is a whole number of samples (as the simulator's state_rate)."""
+    n = round(1.0 / (rate * dt))
+    if n < 1 or abs(n * rate * dt - 1.0) > 1e-9:
+        raise ValueError(f"state_rate = {rate:g} Hz is not a whole number of the batch's sample period "
+                         f"dt = {dt:g} s (at most {1.0 / dt:g} Hz)")
+    return n
+
+
+def state_topic(values: Mapping[str, Any]) -> str:
+    """The state topic the controller subscribes to (the simulator waits for it)."""
+    return "capsule/state_batch" if values["state_input"] == "state_batch" else "capsule/state"
 
 
 def check(name: str, value: Any) -> Any:
@@ -131,6 +158,8 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
     if out["cruise_frequency_max"] <= out["cruise_frequency_min"]:
         raise ParamError("cruise_frequency_max", out["cruise_frequency_max"],
                          f"(cruise_frequency_min = {out['cruise_frequency_min']:g}, 2000] Hz")
+    if out["state_input"] not in STATE_INPUTS:
+        raise ParamError("state_input", out["state_input"], " or ".join(STATE_INPUTS))
     if (out["cruise_amplitude"] > 0) != (out["cruise_frequency"] > 0):
         raise ParamError("cruise_frequency" if out["cruise_amplitude"] > 0 else "cruise_amplitude", 0.0,
                          "both cruise_amplitude and cruise_frequency set (> 0), or both 0 (from the map)")

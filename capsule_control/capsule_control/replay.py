@@ -1,9 +1,11 @@
 """`./capsule replay-controller BAG`: a recorded run's inputs through the controller's pure logic,
 its commands compared with the recorded /coil/command, message by message (regression test).
 
-What is fed is what the node consumed, in the order the recorder wrote it (log time): every
-/capsule/state (`on_state` with the stamp, x_c, v_c) and every /coil/status
-(`on_driver_status`). The node's one input that is not on the bag is its wall-clock staleness
+What is fed is what the node consumed, in the order the recorder wrote it (log time): the
+state stream the node followed (parameter state_input: every /capsule/state_batch, sampled at
+state_rate as the node does (node.batch_samples), or every /capsule/state; `on_state` with the
+stamp, x_c, v_c) and every /coil/status (`on_driver_status`). A bag whose recorded parameters
+have no state_input was made by a controller that followed /capsule/state. The node's one input that is not on the bag is its wall-clock staleness
 check; the recorded /controller/status says when it fired (phase stale), and the replay applies
 it there. The node gives a driver status to the logic before the first state stamped after
 it (node.DriverStatusGate), not when it happens to arrive; the replay uses the same gate, so
@@ -25,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 COMMAND_FIELDS = ("amplitude", "frequency", "ramp_time", "start_phase", "burst_time")
-INPUTS = ("/capsule/state", "/coil/status", "/controller/status")
+INPUTS = ("/capsule/state", "/capsule/state_batch", "/coil/status", "/controller/status")
 
 
 class ReplayError(Exception):
@@ -60,13 +62,13 @@ def _stamp_ns(m) -> int:
 def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run the replay; returns the report (see module docstring). Raises ReplayError."""
     from capsule_bag.reader import BagError, BagReader
-    from capsule_msgs.msg import CapsuleState, ControllerStatus, CoilDriverStatus, ExcitationCommand
+    from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, ControllerStatus, CoilDriverStatus, ExcitationCommand
     from rclpy.serialization import deserialize_message
 
     from capsule_coil.ros_time import to_seconds
 
     from .logic import Phase
-    from .node import DriverStatusGate, build_controller, command_due, driver_info, to_stamp
+    from .node import DriverStatusGate, batch_samples, build_controller, command_due, driver_info, to_stamp
     from .params import ParamError, resolve, load_file, validate
 
     try:
@@ -77,12 +79,16 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
         if vals is None:
             source += "; replayed with config/controller.yaml"
             vals = load_file(resolve("config/controller.yaml"))
+        elif "state_input" not in vals:
+            vals = {**vals, "state_input": "state"}   # before the node followed batches
         values = validate({**vals, **(overrides or {})})
         ctrl = build_controller(values)
     except (ParamError, ValueError) as exc:
         raise ReplayError(f"controller configuration: {exc}") from None
     period = ctrl.cfg.command_period
-    types = {"/capsule/state": CapsuleState, "/coil/status": CoilDriverStatus,
+    state_topic = "/capsule/state_batch" if ctrl.cfg.state_input == "state_batch" else "/capsule/state"
+    types = {state_topic: CapsuleStateBatch if state_topic.endswith("batch") else CapsuleState,
+             "/coil/status": CoilDriverStatus,
              "/controller/status": ControllerStatus, "/coil/command": ExcitationCommand}
     recorded: list = []
     replayed: list = []
@@ -109,18 +115,25 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
                 last_sent = None
                 stale_applied += 1
         else:
-            t = to_seconds(m.header.stamp)      # as the node reads it
-            gate.before_state(t)
-            cmd = ctrl.on_state(t, m.x_c, m.v_c)
-            if command_due(cmd, last_sent, t, t_cmd, period):
-                st = to_stamp(t)
-                replayed.append((st.sec * 1_000_000_000 + st.nanosec, cmd))
-                last_sent, t_cmd = cmd, t
+            if raw.topic == "/capsule/state":
+                samples = [(to_seconds(m.header.stamp), m.x_c, m.v_c)]      # as the node reads it
+            else:
+                try:
+                    samples = batch_samples(m, ctrl.cfg.state_rate)
+                except ValueError as exc:
+                    raise ReplayError(f"{bag}: /capsule/state_batch {m.batch_seq}: {exc}") from None
+            for t, x_c, v_c in samples:
+                gate.before_state(t)
+                cmd = ctrl.on_state(t, x_c, v_c)
+                if command_due(cmd, last_sent, t, t_cmd, period):
+                    st = to_stamp(t)
+                    replayed.append((st.sec * 1_000_000_000 + st.nanosec, cmd))
+                    last_sent, t_cmd = cmd, t
     if reader.contents.problems:
         raise ReplayError("; ".join(reader.contents.problems[:3]))
-    if not n_in["/capsule/state"]:
-        raise ReplayError(f"{bag}: no /capsule/state recorded (the controller's input): "
-                          "record it (`record --suite`)")
+    if not n_in[state_topic]:
+        raise ReplayError(f"{bag}: no {state_topic} recorded (the controller's input, state_input "
+                          f"{ctrl.cfg.state_input}): record it (`record --suite`)")
     divergence = None
     for i in range(max(len(recorded), len(replayed))):
         rec = recorded[i] if i < len(recorded) else None
@@ -170,7 +183,9 @@ def main(argv: list[str]) -> int:
     if a.json:
         print(json.dumps(rep))
     else:
-        print(f"replay-controller: {a.bag}: {rep['inputs']['capsule/state']} states, "
+        n_states = rep['inputs']['capsule/state'] or rep['inputs']['capsule/state_batch']
+        what = "states" if rep['inputs']['capsule/state'] else "state batches"
+        print(f"replay-controller: {a.bag}: {n_states} {what}, "
               f"{rep['inputs']['coil/status']} driver statuses through the controller "
               f"(configuration {rep['configuration']}"
               + (f", overridden: {rep['overrides']}" if rep["overrides"] else "") + ")")
