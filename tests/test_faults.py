@@ -127,6 +127,32 @@ def test_two_simulators_on_one_domain_say_conflict_and_fail(ros_procs):
         assert s.wait(timeout=30) == 1, s.output(tail=20)
 
 
+def test_two_coil_driver_nodes_on_one_domain_say_conflict_and_fail(ros_procs):
+    # each publishes /coil/status at 50 Hz on its wall clock: both name the second publisher
+    # and stop as failed (exit 1)
+    coils = [ros_procs.start(["./capsule", "coil", "--driver", "sim"], name=f"coil{k}") for k in (1, 2)]
+    for c in coils:
+        c.wait_for_line(r"CONFLICT: 2 publishers of /coil/(status|applied)", timeout=60)
+        assert c.wait(timeout=30) == 1, c.output(tail=20)
+
+
+def test_a_demo_whose_domain_has_a_stray_coil_driver_is_not_reported_valid(ros_procs, tmp_path):
+    # a driver node left running on the demo's domain: the demo's simulator publishes
+    # /coil/status too (in-process coil); the recorder says CONFLICT, the demo fails the run
+    dom = str(int(os.environ["ROS_DOMAIN_ID"]) + 100 if int(os.environ["ROS_DOMAIN_ID"]) < 100
+              else int(os.environ["ROS_DOMAIN_ID"]) - 100)
+    stray = ros_procs.start(["./capsule", "coil", "--driver", "sim"], env={"ROS_DOMAIN_ID": dom}, name="stray")
+    stray.wait_for_line("ready:", timeout=60)
+    d = ros_procs.start([*DEMO, "--fast", "--duration", "2", "--domain-id", dom, "-o", str(tmp_path / "bag")],
+                        name="demo")
+    d.wait(timeout=180)
+    r = last_json(d)
+    assert d.returncode == 1, d.output(tail=30)
+    # the recorder said it (the simulator does not publish /coil/status's twin: it sees no conflict)
+    assert any(re.search(r"record: CONFLICT: 2 publishers of /coil/status", ln) for ln in d.lines), d.output(tail=30)
+    assert "CONFLICT" in r.get("error", "") and "/coil/status" in r["error"], r.get("error")
+
+
 def test_sim_reset_refuses_states_outside_the_start_up_ranges(ros_procs, ros_client):
     from capsule_msgs.srv import ResetSimulation
     sim = ros_procs.start_python(["-m", "capsule_sim.sim_node", "--ros-args", "-p", "start_paused:=true"],

@@ -51,6 +51,13 @@ SUITE_TOPICS = {
 }
 
 
+# suite topics with one publisher in a run: a second one is a second simulator, driver or
+# controller on the domain, whose messages would mix with this run's (CONFLICT). Not /clock
+# and /coil/command, which a test probe or an operator may publish too.
+UNIQUE_TOPICS = ("/capsule/state", "/capsule/state_batch", "/capsule/events", "/coil/status",
+                 "/coil/applied", "/controller/status")
+
+
 def message_class(type_name: str):
     """`pkg/msg/Type` -> the generated Python class (no rosidl_runtime_py in the wheels)."""
     pkg, ns, typ = type_name.split("/")
@@ -136,6 +143,7 @@ class Recorder:
         self._ws = None
         self._failed: set[str] = set()
         self.param_base: dict[str, str] = {}      # parameter files, stored with fetched ones
+        self.conflicts: dict[str, str] = {}       # topic -> what was said (UNIQUE_TOPICS)
 
     # -- subscriptions ----------------------------------------------------------------------
     def _subscribe(self, topic: str, type_name: str) -> None:
@@ -178,10 +186,28 @@ class Recorder:
                 if self.exclude and self.exclude.search(topic):
                     continue
                 self._subscribe(topic, types[0])
+        self.check_conflicts()
         if not self.ready and all(t in self.subs for t in self.wanted):
             self.ready = True
             print(f"READY {' '.join(sorted(self.subs))} -> {self.writer.path}",
                   file=self.out, flush=True)
+
+    def check_conflicts(self) -> None:
+        """A recorded UNIQUE_TOPICS topic with more than one publisher: said at once (once per
+        topic); the recording goes on (the evidence) but the run is invalid (exit 1)."""
+        for topic in UNIQUE_TOPICS:
+            if topic not in self.subs or topic in self.conflicts:
+                continue
+            if self.node.count_publishers(topic) < 2:
+                continue
+            pubs = self.node.get_publishers_info_by_topic(topic)
+            if len(pubs) > 1:
+                who = ", ".join(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in pubs)
+                msg = (f"record: CONFLICT: {len(pubs)} publishers of {topic} on ROS_DOMAIN_ID="
+                       f"{os.environ.get('ROS_DOMAIN_ID', '0')} ({who}): two runs mix on this domain; "
+                       "this recording is not a valid run")
+                self.conflicts[topic] = msg
+                print(msg, file=self.out, flush=True)      # with READY: a status line, at once
 
     def _register(self, s: _Sub) -> None:
         """Declare the topic in the bag at its first message: by then the publishers are
@@ -419,4 +445,8 @@ def record_main(args) -> int:
           f"sequence check: {'GAPS ' + repr(gaps) if gaps else 'complete'}; "
           f"{'log times never decrease' if not writer.out_of_order else f'{writer.out_of_order} messages out of log-time order (older than the reorder window)'}",
           file=sys.stderr)
+    if rec.conflicts:
+        print(f"record: run INVALID: CONFLICT on {', '.join(sorted(rec.conflicts))} (a second publisher "
+              "on the domain)", file=sys.stderr)
+        return 1
     return 0

@@ -31,10 +31,13 @@ To leave it: configure (= RESET_FAULT: the driver is inactive) and activate, as 
 /coil/transition RESET_FAULT does that configure.
 
 Exit: SIGINT or SIGTERM stop the node (the driver is deactivated, a last status is published)
-with exit code 0; a refused parameter exits 2 with one line naming it.
+with exit code 0; a refused parameter exits 2 with one line naming it; a second publisher of
+/coil/status or /coil/applied on the domain (another driver node, or a simulator with its coil
+in-process) is said at once (CONFLICT) and the node exits 1 a second later.
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -254,8 +257,26 @@ class CoilDriverNode(LifecycleNode):
         self.status_pub.publish(m)
 
 
+def conflict(node: CoilDriverNode) -> bool:
+    """Another publisher of this node's /coil/status or /coil/applied on the domain (a second
+    driver node, or a simulator with its coil in-process): two coils would answer one
+    controller and the simulator would integrate both. Says so (CONFLICT) and returns True."""
+    for pub in (node.status_pub, node.applied_pub):
+        n = node.count_publishers(pub.topic_name)
+        if n > 1:
+            others = [f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                      for i in node.get_publishers_info_by_topic(pub.topic_name)]
+            log(f"CONFLICT: {n} publishers of {pub.topic_name} on ROS_DOMAIN_ID="
+                f"{os.environ.get('ROS_DOMAIN_ID', '0')} ({', '.join(others)}): another coil driver "
+                "serves this domain and the runs would mix; stopping (run FAILED). Use another "
+                "ROS_DOMAIN_ID (./capsule demo picks a free one).")
+            return True
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the driver node until SIGINT/SIGTERM (exit 0); exit 2 on a refused parameter."""
+    """Run the driver node until SIGINT/SIGTERM (exit 0); exit 2 on a refused parameter; exit 1
+    when another publisher of /coil/status or /coil/applied appears (CONFLICT)."""
     args = list(sys.argv if argv is None else argv)
     namespace = NAMESPACE
     if "--namespace" in args:
@@ -313,8 +334,17 @@ def main(argv: list[str] | None = None) -> int:
         log(f"ready: driver {node.driver_name}, namespace {namespace}, clock {clock}; lifecycle "
             f"{node.lifecycle_state()}: configure and activate it ({namespace}/{NODE_NAME}/change_state "
             f"or {namespace}/transition)")
+        next_check, conflict_at = 0.0, None
         while not stop:
             executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            if conflict_at is None and now >= next_check:
+                next_check = now + 0.5
+                if conflict(node):
+                    conflict_at = now   # ends 1 s later: the other publisher sees this one too
+            elif conflict_at is not None and now - conflict_at >= 1.0:
+                node.trigger_shutdown()
+                return 1
         node.trigger_shutdown()
         log(f"stopped by {signal.Signals(stop[0]).name}: {node.applied_seq} applied messages, "
             f"{node.status_seq} status, driver {node.driver.state.label}")
