@@ -194,7 +194,7 @@ class SimNode(Node):
         self.applied_seq = 0
         if self.external:
             self.coil = _NoEndpoint()
-            self.create_subscription(CoilApplied, "/coil/applied", self._on_applied, LOSSLESS_QOS)
+            self._applied_sub = self.create_subscription(CoilApplied, "/coil/applied", self._on_applied, LOSSLESS_QOS)
             # only to see how far a commanding client has got (fast_max_lead), as CoilEndpoint does
             self._command_sub = self.create_subscription(ExcitationCommand, "/coil/command",
                                                          self._on_command_seen, COMMAND_QOS)
@@ -328,7 +328,10 @@ class SimNode(Node):
         log("coil external: waiting for a driver node on /coil/applied and /clock")
         start = time.monotonic()
         while not self.stop_requested.is_set():
-            if self.count_publishers("/coil/applied") and self.clock_pub.get_subscription_count():
+            # matched on our side, both ways (the graph showing the driver's publisher is not
+            # enough: pieces published before its writer matched our reader never arrive, and the
+            # first chunks starved a live driver on a loaded machine, 0-0.35 s at zero force)
+            if self._applied_sub.get_publisher_count() and self.clock_pub.get_subscription_count():
                 time.sleep(0.2)   # let the driver's side of discovery match us too
                 return True
             if timeout and time.monotonic() - start > timeout:
