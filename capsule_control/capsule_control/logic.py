@@ -118,6 +118,76 @@ class Status:
         return self.phase.label
 
 
+class History:
+    """The (t, x_c) history, times non-decreasing: a deque, plus what `progress` needs kept up
+    as samples come and go, so that it costs O(1) per sample instead of a pass over the
+    history (a 1 s history at 1 kHz: the pass was most of the controller's CPU).
+
+    progress(window) = (x1 - x0, max x) over the entries with t >= t1 - window - 1e-9 (t1, x1
+    the newest; x0 the first such entry), None while the history spans less than the window:
+    exactly the values of the direct pass (the same entries; max picks one of them)."""
+
+    def __init__(self) -> None:
+        self._d: deque[tuple[float, float]] = deque()
+        self._abs0 = 0                 # absolute index of _d[0]
+        self._mx: deque[tuple[int, float]] = deque()   # (index, x), x decreasing: window maxima
+        self._window: float | None = None
+        self._start = 0                # absolute index of the window's first entry
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+    def __bool__(self) -> bool:
+        return bool(self._d)
+
+    def __iter__(self):
+        return iter(self._d)
+
+    def __getitem__(self, i: int) -> tuple[float, float]:
+        return self._d[i]
+
+    def append(self, item: tuple[float, float]) -> None:
+        i, x = self._abs0 + len(self._d), item[1]
+        self._d.append(item)
+        mx = self._mx
+        while mx and mx[-1][1] <= x:
+            mx.pop()
+        mx.append((i, x))
+
+    def popleft(self) -> tuple[float, float]:
+        self._abs0 += 1
+        return self._d.popleft()
+
+    def clear(self) -> None:
+        self._abs0 += len(self._d)
+        self._d.clear()
+        self._mx.clear()
+        self._window = None
+
+    def progress(self, window: float) -> tuple[float, float] | None:
+        d = self._d
+        if not d or d[-1][0] - d[0][0] < window - 1e-9:
+            return None
+        t1, x1 = d[-1]
+        lo = t1 - window - 1e-9
+        mx = self._mx
+        if window != self._window or self._start < self._abs0:
+            # first call, another window, or the window's start trimmed away: from the front
+            self._window, self._start = window, self._abs0
+            mx.clear()
+            for k, (_, x) in enumerate(d):
+                while mx and mx[-1][1] <= x:
+                    mx.pop()
+                mx.append((self._abs0 + k, x))
+        start, a0 = self._start, self._abs0
+        while d[start - a0][0] < lo:
+            start += 1
+        self._start = start
+        while mx[0][0] < start:
+            mx.popleft()
+        return (x1 - d[start - a0][1], mx[0][1])
+
+
 @dataclass
 class ControllerConfig:
     """Validated controller settings (see params.PARAMETERS for meanings and ranges)."""
@@ -161,7 +231,7 @@ class FoldCrossingController:
         self.folds_crossed = 0
         self.boost_time_used = 0.0
         self.events: list[CrossingEvent] = []
-        self._hist: deque[tuple[float, float]] = deque()   # (t, x_c) over max(stall, v_avg) window
+        self._hist = History()   # (t, x_c) over max(stall, v_avg) window
         self._cmd: Command | None = None
         self._target: Command | None = None
         self._fold = math.nan
@@ -302,16 +372,7 @@ class FoldCrossingController:
 
     def _progress(self, window: float) -> tuple[float, float] | None:
         """(progress over the last window, furthest x_c in it); None if history is short."""
-        if not self._hist or self._hist[-1][0] - self._hist[0][0] < window - 1e-9:
-            return None
-        t1, x1 = self._hist[-1]
-        x0, xmax = None, -math.inf
-        for t0, x in self._hist:
-            if t0 >= t1 - window - 1e-9:
-                if x0 is None:
-                    x0 = x
-                xmax = max(xmax, x)
-        return (x1 - (x0 if x0 is not None else x1), xmax)
+        return self._hist.progress(window)
 
     def _enter(self, phase: Phase, message: str) -> None:
         self.phase, self.message, self.t_phase = phase, message, self.t
