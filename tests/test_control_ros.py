@@ -160,7 +160,11 @@ def test_state_stream_stop_stops_commanding_and_the_watchdog_zeroes_the_coil(ros
         assert len(cmds) == n, f"{len(cmds) - n} commands while the state stream was stopped"
         assert status[-1].phase == ControllerStatus.PHASE_STALE
     # model time advances (paused simulator stepped) with no command arriving: the driver's
-    # watchdog (0.5 s) faults and the coil goes to zero
+    # watchdog (0.5 s) faults and the coil goes to zero. The controller is stopped first: a
+    # live one takes the stepped states as the stream coming back and commands again (the
+    # batches of an 0.8 s step reach it while the step runs)
+    rc_ctl = ctl.stop()
+    assert rc_ctl == 0, ctl.output(tail=30)
     r = call(ros_client, StepSimulation, "sim/step", StepSimulation.Request(duration=0.8))
     assert r.success, r.message
     wait_until(lambda: coil and coil[-1].state == CoilDriverStatus.STATE_FAULT, 10, "coil fault")
@@ -168,7 +172,5 @@ def test_state_stream_stop_stops_commanding_and_the_watchdog_zeroes_the_coil(ros
         last = coil[-1]
     assert "watchdog" in last.fault_reason.lower(), last.fault_reason
     assert last.applied_amplitude == 0.0
-    rc_ctl = ctl.stop()
-    assert rc_ctl == 0, ctl.output(tail=30)
     rc_sim = sim.stop()
     assert rc_sim == 0, sim.output(tail=30)
