@@ -136,19 +136,21 @@ def test_two_coil_driver_nodes_on_one_domain_say_conflict_and_fail(ros_procs):
         assert c.wait(timeout=30) == 1, c.output(tail=20)
 
 
-def test_a_demo_whose_domain_has_a_stray_coil_driver_is_not_reported_valid(ros_procs, tmp_path):
-    # a driver node left running on the demo's domain: the demo's simulator publishes
-    # /coil/status too (in-process coil); the recorder says CONFLICT, the demo fails the run
-    dom = str(int(os.environ["ROS_DOMAIN_ID"]) + 100 if int(os.environ["ROS_DOMAIN_ID"]) < 100
-              else int(os.environ["ROS_DOMAIN_ID"]) - 100)
-    stray = ros_procs.start(["./capsule", "coil", "--driver", "sim"], env={"ROS_DOMAIN_ID": dom}, name="stray")
-    stray.wait_for_line("ready:", timeout=60)
-    d = ros_procs.start([*DEMO, "--fast", "--duration", "2", "--domain-id", dom, "-o", str(tmp_path / "bag")],
-                        name="demo")
+def test_a_demo_whose_domain_has_a_second_coil_status_publisher_is_not_reported_valid(ros_procs, ros_client,
+                                                                                     tmp_path):
+    # a second /coil/status publisher that stays (this test's client; a stray driver node
+    # would itself see the simulator's in-process coil and leave): the demo, on this domain,
+    # has its recorder say CONFLICT and fails the run
+    from capsule_msgs.msg import CoilDriverStatus
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    ros_client.create_publisher(CoilDriverStatus, "coil/status", QoSProfile(
+        reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10))
+    d = ros_procs.start([*DEMO, "--duration", "2", "--domain-id", os.environ["ROS_DOMAIN_ID"],
+                         "-o", str(tmp_path / "bag")], name="demo")
     d.wait(timeout=180)
     r = last_json(d)
     assert d.returncode == 1, d.output(tail=30)
-    # the recorder said it (the simulator does not publish /coil/status's twin: it sees no conflict)
     assert any(re.search(r"record: CONFLICT: 2 publishers of /coil/status", ln) for ln in d.lines), d.output(tail=30)
     assert "CONFLICT" in r.get("error", "") and "/coil/status" in r["error"], r.get("error")
 
