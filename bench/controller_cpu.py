@@ -2,9 +2,10 @@
 (state_input: state, the former way) against /capsule/state_batch (the default), each in its
 own real-time demo of the same model time, run one after the other in this command.
 
-CPU = utime + stime of the controller process (/proc/<pid>/stat) over the wall time from the
-first sample to the simulator's end, as a percentage of one core; the ratio after / before
-is the figure to compare across machines (the load of the machine moves both).
+CPU = utime + stime of the controller process (/proc/<pid>/stat) from the first sample to the
+simulator's end, per second of model time (= per wall second at real-time factor 1; a loaded
+machine stretches the wall time, not the work), as a percentage of one core; the ratio
+after / before is the figure to compare across machines (the load of the machine moves both).
 
     .venv/bin/python bench/controller_cpu.py                 # 30 s of case 3 each
     .venv/bin/python bench/controller_cpu.py --duration 60 --repeat 2
@@ -37,9 +38,9 @@ def main() -> int:
                 if rep["returncode"] != 0 or "control" not in rep["processes"]:
                     print(f"controller_cpu: the {mode} demo failed", file=sys.stderr)
                     return 1
-                res[mode].append(rep["processes"]["control"]["cpu_percent"])
+                res[mode].append(100.0 * rep["processes"]["control"]["cpu_s"] / a.duration)
     before, after = (sum(v) / len(v) for v in (res["state"], res["state_batch"]))
-    print(f"controller CPU, per-sample /capsule/state (before): {', '.join(f'{x:.1f}' for x in res['state'])} "
+    print(f"controller CPU per model second, per-sample /capsule/state (before): {', '.join(f'{x:.1f}' for x in res['state'])} "
           f"% of a core; /capsule/state_batch (after): {', '.join(f'{x:.1f}' for x in res['state_batch'])} %; "
           f"after/before = {after / before:.3f}")
     return 0

@@ -102,6 +102,7 @@ def run(demo_args: list[str], interval: float, out: Path, verbose: bool = False)
         wall = b[0] - a[0]
         procs[name] = {"pid": pids[name], "wall_s": wall,
                        "cpu_percent": 100.0 * (b[1] - a[1]) / wall if wall > 0 else float("nan"),
+                       "cpu_s": b[1] - a[1],
                        "rss_start_mb": a[2] / 2**20, "rss_end_mb": b[2] / 2**20,
                        "rss_max_mb": max(s[2] for s in run_ss) / 2**20, "samples": len(run_ss)}
     return {"demo_args": demo_args, "returncode": p.returncode, "processes": procs, "outcome": outcome,
@@ -115,6 +116,10 @@ def print_report(rep: dict) -> None:
               f"wall; RSS {s['rss_start_mb']:.1f} MB at start, {s['rss_end_mb']:.1f} MB at end, "
               f"max {s['rss_max_mb']:.1f} MB ({s['samples']} samples)")
     o = rep["outcome"]
+    mt = o.get("model_time") or 0.0
+    if mt > 0:   # a loaded machine stretches the run: CPU per model second is the real-time figure
+        print("  CPU per model second (at real-time factor 1): " + ", ".join(
+            f"{name} {100.0 * s['cpu_s'] / mt:.1f} %" for name, s in rep["processes"].items()))
     if "messages_recorded" in o:
         print(f"  messages recorded {o['messages_recorded']}, lossless {o['lossless']}"
               + ("" if o["lossless"] else f" ({o.get('lossless_problems')}, gaps {o.get('sequence_gaps')})")
