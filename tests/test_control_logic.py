@@ -8,7 +8,7 @@ import pytest
 
 from capsule_control.crossing_map import CrossingEntry, CrossingMap, FlatPoint
 from capsule_control.logic import Command, ControllerConfig, DriverInfo, FoldCrossingController, Phase
-from capsule_control.params import ParamError, load_file, repo_root
+from capsule_control.params import ParameterError, load_file, repo_root
 
 MAP_FILE = repo_root() / "config" / "crossing_map.yaml"
 
@@ -58,7 +58,7 @@ def test_repo_parameter_file_is_valid_and_complete():
 def test_invalid_parameter_file_is_refused_naming_the_parameter(tmp_path, text, name):
     p = tmp_path / "bad.yaml"
     p.write_text(text)
-    with pytest.raises(ParamError) as exc:
+    with pytest.raises(ParameterError) as exc:
         load_file(p)
     assert exc.value.name == name
     assert "allowed" in str(exc.value)

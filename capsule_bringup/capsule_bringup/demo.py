@@ -285,7 +285,7 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
             return died(coil) if coil.t_exit is not None else "coil driver node did not print 'ready:' in 60 s"
         say(f"demo: coil driver node {a.external_coil} up (lifecycle active, ticking on /clock)")
         sim_argv += ["-p", "coil.driver:=external"]
-    sim = sup.start("sim", sim_argv)
+    sup.start("sim", sim_argv)
     sup.expect_exit("sim")
     ctl = sup.start("control", [py, CLI, "control", *ctl_args, "--wait-for-recorder"])
     if ctl.wait_for("controller ready", 60) is None:

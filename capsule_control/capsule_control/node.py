@@ -47,7 +47,7 @@ from capsule_coil.ros import command_to_msg
 
 from .crossing_map import CrossingMap, load_probability_map, staleness
 from .logic import ControllerConfig, DriverInfo, FoldCrossingController, Phase
-from .params import (NODE_NAME, PARAMETERS, ParamError, check, load_file, repo_root, resolve, state_stride,
+from .params import (NODE_NAME, PARAMETERS, ParameterError, check, load_file, repo_root, resolve, state_stride,
                      state_topic, validate)
 
 LOSSLESS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
@@ -182,7 +182,7 @@ class ControllerNode(Node):
                     continue
                 new[p.name] = check(p.name, p.value)
             new = validate(new)
-        except ParamError as exc:
+        except ParameterError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self.values = new
         if hasattr(self, "ctrl"):
@@ -319,7 +319,7 @@ def load_values(args: argparse.Namespace) -> dict[str, Any]:
     for item in args.param:
         name, sep, text = item.partition(":=")
         if not sep:
-            raise ParamError(item, item, "NAME:=VALUE")
+            raise ParameterError(item, item, "NAME:=VALUE")
         merged[name] = yaml.safe_load(text)
     return validate(merged)
 
@@ -330,7 +330,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         values = load_values(args)
         ctrl = build_controller(values)
-    except (ParamError, ValueError) as exc:
+    except (ParameterError, ValueError) as exc:
         print(f"{NODE_NAME}: refused to start: {exc}", file=sys.stderr, flush=True)
         return 2
     if args.check:

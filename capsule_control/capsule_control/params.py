@@ -30,9 +30,6 @@ from capsule_params import check as check_value
 NODE_NAME = "capsule_controller"
 
 
-# capsule_params' one error; the old name stays while the controller's node and replay (edited
-# concurrently) still say ParamError
-ParamError = ParameterError
 
 
 def Spec(default: Any, lo: float | None, hi: float | None, unit: str, meaning: str) -> ParamSpec:  # noqa: N802
@@ -150,18 +147,18 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
     for name, value in values.items():
         out[name] = check(name, value)
     if out["frequency_max"] <= out["frequency_min"]:
-        raise ParamError("frequency_max", out["frequency_max"],
+        raise ParameterError("frequency_max", out["frequency_max"],
                          f"(frequency_min = {out['frequency_min']:g}, 2000] Hz")
     if out["peak_amplitude_limit"] < out["amplitude_limit"]:
-        raise ParamError("peak_amplitude_limit", out["peak_amplitude_limit"],
+        raise ParameterError("peak_amplitude_limit", out["peak_amplitude_limit"],
                          f"[amplitude_limit = {out['amplitude_limit']:g}, 10] N")
     if out["cruise_frequency_max"] <= out["cruise_frequency_min"]:
-        raise ParamError("cruise_frequency_max", out["cruise_frequency_max"],
+        raise ParameterError("cruise_frequency_max", out["cruise_frequency_max"],
                          f"(cruise_frequency_min = {out['cruise_frequency_min']:g}, 2000] Hz")
     if out["state_input"] not in STATE_INPUTS:
-        raise ParamError("state_input", out["state_input"], " or ".join(STATE_INPUTS))
+        raise ParameterError("state_input", out["state_input"], " or ".join(STATE_INPUTS))
     if (out["cruise_amplitude"] > 0) != (out["cruise_frequency"] > 0):
-        raise ParamError("cruise_frequency" if out["cruise_amplitude"] > 0 else "cruise_amplitude", 0.0,
+        raise ParameterError("cruise_frequency" if out["cruise_amplitude"] > 0 else "cruise_amplitude", 0.0,
                          "both cruise_amplitude and cruise_frequency set (> 0), or both 0 (from the map)")
     return out
 
@@ -169,7 +166,7 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
 def load_file(path: str | Path) -> dict[str, Any]:
     """Read and validate a parameter file. Accepts the ROS layout
     (`capsule_controller: {ros__parameters: {...}}`, also `/**:`) or a plain mapping.
-    Raises ParamError (bad value) or ValueError (unreadable file)."""
+    Raises ParameterError (bad value) or ValueError (unreadable file)."""
     p = Path(path)
     try:
         data = yaml.safe_load(p.read_text())

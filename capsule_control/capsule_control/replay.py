@@ -69,7 +69,7 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
 
     from .logic import Phase
     from .node import DriverStatusGate, batch_samples, build_controller, command_due, driver_info, to_stamp
-    from .params import ParamError, resolve, load_file, validate
+    from .params import ParameterError, resolve, load_file, validate
 
     try:
         vals, source = recorded_config(bag)
@@ -83,7 +83,7 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
             vals = {**vals, "state_input": "state"}   # before the node followed batches
         values = validate({**vals, **(overrides or {})})
         ctrl = build_controller(values)
-    except (ParamError, ValueError) as exc:
+    except (ParameterError, ValueError) as exc:
         raise ReplayError(f"controller configuration: {exc}") from None
     period = ctrl.cfg.command_period
     state_topic = "/capsule/state_batch" if ctrl.cfg.state_input == "state_batch" else "/capsule/state"

@@ -341,6 +341,15 @@ class SimNode(Node):
             time.sleep(0.01)
         return False
 
+    def _lossless_subscribers(self, pub) -> int:
+        """Matched subscribers that count for required_subscribers: the RELIABLE ones. An
+        observer (the live view, BEST_EFFORT) is matched too but must not stand in for the
+        controller or the recorder; one seen in the graph and not yet matched makes this count
+        low, so the wait errs on the side of waiting."""
+        observers = sum(1 for i in self.get_subscriptions_info_by_topic(pub.topic_name)
+                        if i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT)
+        return pub.get_subscription_count() - observers
+
     def _wait_for_subscribers(self) -> bool:
         rec = self.config["wait_for_recorder"]
         if rec:
@@ -370,7 +379,7 @@ class SimNode(Node):
         while not self.stop_requested.is_set():
             if self._conflict():
                 return False
-            short = [p.topic_name for p in pubs if p.get_subscription_count() < n]
+            short = [p.topic_name for p in pubs if self._lossless_subscribers(p) < n]
             # a commander the graph shows but our /coil/command reader has not matched yet would
             # lose its first commands (published before the match): wait for it too
             if self._command_sub.get_publisher_count() < self.count_publishers("/coil/command"):
