@@ -1,14 +1,6 @@
 # Crossing map of the fold-crossing controller (capsule_control).
-# Regenerate: ./capsule crossing-map   (see capsule_control/mapgen.py)
+# Regenerate: ./capsule crossing-map   (see capsule_analysis/mapgen.py)
 meta:
-  inputs_sha256: 6c5738ea69bf5efe545882f66be2bae7fb235249a0fe4d7e8340760a53e46a02
-  inputs: [capsule_model/capsule_model, capsule_coil/capsule_coil/contract.py, capsule_coil/capsule_coil/drivers/sim.py,
-    capsule_sim/capsule_sim/sim_runner.py, capsule_sim/capsule_sim/sim_config.py, capsule_control/capsule_control/logic.py,
-    capsule_control/capsule_control/params.py, capsule_control/capsule_control/crossing_map.py,
-    capsule_analysis/capsule_analysis/closed_loop.py, capsule_analysis/capsule_analysis/mapgen.py, config/folds.yaml,
-    config/fold_train_mixed.yaml]
-  inputs_note: hash written at commit 77d4fb9 for the map as generated at commit 411c3af (not regenerated, ~13 min);
-    it vouches for the inputs as of that commit, not for those of 411c3af
   cruise:
     amplitude: 0.15
     frequency: 50.0
@@ -18,21 +10,21 @@ meta:
     - [0.392699, 0.00036, 0.013463]
     - [0.785398, -0.004524, 0.007352]
     - [1.178097, -0.003815, 0.005347]
-    - [1.570796, -0.003353, 0.007899]
-    - [1.963495, 2.0e-06, 0.010457]
+    - [1.570796, -0.003353, 0.005089]
+    - [1.963495, 2.0e-06, 0.010497]
     - [2.356194, 0.000891, 0.010434]
     - [2.748894, 0.001023, 0.013501]
-    - [3.141593, -0.004269, 0.002672]
+    - [3.141593, -0.004269, 0.00254]
     - [3.534292, -0.006666, -0.001188]
     - [3.926991, -0.006886, 0.002366]
-    - [4.31969, 0.003157, 0.012618]
-    - [4.712389, 0.001534, 0.013067]
+    - [4.31969, 0.003157, 0.012616]
+    - [4.712389, 0.001534, 0.013064]
     - [5.105088, 0.001815, 0.014474]
-    - [5.497787, -0.000204, 0.005743]
+    - [5.497787, -0.002586, 0.000652]
     - [5.890486, -0.001547, 0.011926]
     scan_columns: phase [rad], worst 0.4 s progress [m], least 1 s advance [m] over mu factors
   generated_by: ./capsule crossing-map
-  model: 'capsule_sim.model, Table 1 parameters {''R'': 0.0055, ''L'': 0.015, ''c'': 0.0156, ''g1'': 0.0016, ''g2'':
+  model: 'capsule_model, Table 1 parameters {''R'': 0.0055, ''L'': 0.015, ''c'': 0.0156, ''g1'': 0.0016, ''g2'':
     0.0, ''k'': 62.0, ''k1'': 27900.0, ''k2'': 53500.0, ''m_m'': 0.0018, ''m_c'': 0.00167, ''E'': 10000.0, ''mu'':
     0.2293, ''H'': 0.00069}'
   driver: capsule_sim simulated coil, default limits
@@ -50,6 +42,11 @@ meta:
     late_commands: 0.3
     duration: 5.0
   units: SI (N, Hz, m/s, s)
+  inputs_sha256: c26d76c0405660efebc45cfa16d69e84e0eb09c99e942eae9af2f491717cbeff
+  inputs: [capsule_model/capsule_model, capsule_coil/capsule_coil/contract.py, capsule_coil/capsule_coil/drivers/sim.py,
+    capsule_sim/capsule_sim/sim_runner.py, capsule_sim/capsule_sim/sim_config.py, capsule_control/capsule_control/logic.py,
+    capsule_control/capsule_control/params.py, capsule_control/capsule_control/crossing_map.py, capsule_analysis/capsule_analysis/closed_loop.py,
+    capsule_analysis/capsule_analysis/mapgen.py, config/folds.yaml, config/fold_train_mixed.yaml]
 flat:
 - [0.1, 10.0, -0.01733662001482095, -0.005806425794021765]
 - [0.1, 12.0, -0.0051919802425102616, 0.005522628673663342]
@@ -448,51 +445,10 @@ flat:
 - [0.2, 78.0, -0.013272573367266893, -0.006712537813967919]
 - [0.2, 80.0, -0.013453878039601193, -0.007105893715859752]
 crossing:
-- amplitude: 0.22
-  frequency: 12.0
-  success: 1.0
-  mean_time: 0.761
-  start_phase: 4.712389
-  first_kick: 1.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.8]
-  - [3.926991, 1.0]
-  - [4.712389, 1.0]
-  - [5.497787, 1.0]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.498, 0.436]
-      attempts: [1, 1]
-      boost_time: [0.04, 0.04]
-    case3:
-      success: 1.0
-      crossing_time: [0.496, 0.436]
-      attempts: [1, 1]
-      boost_time: [0.04, 0.04]
-    case4:
-      success: 1.0
-      crossing_time: [0.454, 0.479]
-      attempts: [1, 1]
-      boost_time: [0.03, 0.04]
-    case5:
-      success: 1.0
-      crossing_time: [0.447, 0.475]
-      attempts: [1, 1]
-      boost_time: [0.03, 0.04]
-    train:
-      success: 1.0
-      crossing_time: [2.0, 1.886]
-      attempts: [1, 1]
-      boost_time: [0.08, 0.08]
 - amplitude: 0.2
   frequency: 12.0
   success: 1.0
-  mean_time: 0.764
+  mean_time: 0.769
   start_phase: 4.712389
   first_kick: 1.0
   phase_scan:
@@ -500,40 +456,81 @@ crossing:
   - [0.785398, 0.0]
   - [1.570796, 0.0]
   - [2.356194, 0.0]
-  - [3.141593, 0.0]
+  - [3.141593, 0.1]
   - [3.926991, 1.0]
   - [4.712389, 1.0]
   - [5.497787, 1.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.499, 0.437]
+      crossing_time: [0.449, 0.437]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [0.497, 0.437]
+      crossing_time: [0.45, 0.437]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.455, 0.48]
+      crossing_time: [0.489, 0.48]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [0.448, 0.476]
+      crossing_time: [0.453, 0.476]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     train:
       success: 1.0
-      crossing_time: [2.032, 1.877]
+      crossing_time: [2.145, 1.877]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
+- amplitude: 0.22
+  frequency: 12.0
+  success: 1.0
+  mean_time: 0.771
+  start_phase: 4.712389
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.7]
+  - [3.926991, 1.0]
+  - [4.712389, 1.0]
+  - [5.497787, 1.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.449, 0.436]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    case3:
+      success: 1.0
+      crossing_time: [0.449, 0.436]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    case4:
+      success: 1.0
+      crossing_time: [0.488, 0.479]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    case5:
+      success: 1.0
+      crossing_time: [0.452, 0.475]
+      attempts: [1, 1]
+      boost_time: [0.03, 0.04]
+    train:
+      success: 1.0
+      crossing_time: [2.161, 1.886]
+      attempts: [1, 1]
+      boost_time: [0.08, 0.08]
 - amplitude: 0.18
   frequency: 12.0
   success: 1.0
-  mean_time: 0.776
+  mean_time: 0.772
   start_phase: 4.712389
   first_kick: 1.0
   phase_scan:
@@ -548,33 +545,33 @@ crossing:
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.5, 0.439]
+      crossing_time: [0.451, 0.439]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [0.498, 0.439]
+      crossing_time: [0.451, 0.439]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.457, 0.482]
+      crossing_time: [0.491, 0.482]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [0.45, 0.478]
+      crossing_time: [0.455, 0.478]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     train:
       success: 1.0
-      crossing_time: [2.125, 1.889]
+      crossing_time: [2.144, 1.889]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
 - amplitude: 0.25
   frequency: 12.0
   success: 1.0
-  mean_time: 0.856
+  mean_time: 0.822
   start_phase: 3.926991
   first_kick: 1.0
   phase_scan:
@@ -589,33 +586,33 @@ crossing:
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.503, 0.441]
+      crossing_time: [0.454, 0.441]
       attempts: [1, 1]
       boost_time: [0.05, 0.05]
     case3:
       success: 1.0
-      crossing_time: [0.501, 0.441]
+      crossing_time: [0.455, 0.441]
       attempts: [1, 1]
       boost_time: [0.05, 0.05]
     case4:
       success: 1.0
-      crossing_time: [0.459, 0.485]
+      crossing_time: [0.494, 0.485]
       attempts: [1, 1]
-      boost_time: [0.04, 0.05]
+      boost_time: [0.05, 0.05]
     case5:
       success: 1.0
-      crossing_time: [0.452, 0.481]
+      crossing_time: [0.457, 0.481]
       attempts: [1, 1]
       boost_time: [0.04, 0.05]
     train:
       success: 1.0
-      crossing_time: [2.254, 2.548]
+      crossing_time: [1.963, 2.547]
       attempts: [1, 1]
       boost_time: [0.1, 0.1]
 - amplitude: 0.2
   frequency: 16.0
   success: 1.0
-  mean_time: 0.897
+  mean_time: 0.882
   start_phase: 4.712389
   first_kick: 1.0
   phase_scan:
@@ -626,119 +623,37 @@ crossing:
   - [3.141593, 0.0]
   - [3.926991, 0.9]
   - [4.712389, 1.0]
-  - [5.497787, 0.8]
+  - [5.497787, 1.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.526, 0.478]
+      crossing_time: [0.486, 0.478]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [0.525, 0.48]
+      crossing_time: [0.487, 0.48]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.496, 0.518]
+      crossing_time: [0.521, 0.518]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [0.491, 0.516]
+      crossing_time: [0.496, 0.516]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     train:
       success: 1.0
-      crossing_time: [2.511, 2.426]
+      crossing_time: [2.411, 2.426]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
 - amplitude: 0.18
   frequency: 16.0
   success: 1.0
-  mean_time: 1.021
-  start_phase: 4.712389
-  first_kick: 1.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.0]
-  - [3.926991, 0.8]
-  - [4.712389, 1.0]
-  - [5.497787, 1.0]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.524, 0.474]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case3:
-      success: 1.0
-      crossing_time: [0.524, 0.476]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case4:
-      success: 1.0
-      crossing_time: [0.494, 0.515]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case5:
-      success: 1.0
-      crossing_time: [0.49, 0.513]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    train:
-      success: 1.0
-      crossing_time: [3.791, 2.405]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-- amplitude: 0.2
-  frequency: 18.0
-  success: 1.0
-  mean_time: 1.15
-  start_phase: 3.926991
-  first_kick: 1.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.0]
-  - [3.926991, 1.0]
-  - [4.712389, 0.8]
-  - [5.497787, 0.3]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.55, 0.506]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case3:
-      success: 1.0
-      crossing_time: [0.55, 0.509]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case4:
-      success: 1.0
-      crossing_time: [0.524, 0.545]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case5:
-      success: 1.0
-      crossing_time: [0.521, 0.545]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    train:
-      success: 1.0
-      crossing_time: [3.666, 3.58]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-- amplitude: 0.2
-  frequency: 14.0
-  success: 1.0
-  mean_time: 1.159
+  mean_time: 0.89
   start_phase: 4.712389
   first_kick: 1.0
   phase_scan:
@@ -753,34 +668,34 @@ crossing:
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.442, 0.459]
+      crossing_time: [0.483, 0.474]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [0.44, 0.46]
+      crossing_time: [0.484, 0.476]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.477, 0.428]
+      crossing_time: [0.519, 0.515]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [0.47, 0.424]
+      crossing_time: [0.495, 0.513]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     train:
       success: 1.0
-      crossing_time: [3.971, 4.023]
+      crossing_time: [2.535, 2.405]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
-- amplitude: 0.18
-  frequency: 18.0
+- amplitude: 0.2
+  frequency: 14.0
   success: 1.0
-  mean_time: 1.176
-  start_phase: 3.926991
+  mean_time: 1.125
+  start_phase: 4.712389
   first_kick: 1.0
   phase_scan:
   - [0.0, 0.0]
@@ -788,39 +703,39 @@ crossing:
   - [1.570796, 0.0]
   - [2.356194, 0.0]
   - [3.141593, 0.0]
-  - [3.926991, 1.0]
+  - [3.926991, 0.9]
   - [4.712389, 1.0]
-  - [5.497787, 0.7]
+  - [5.497787, 1.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.549, 0.505]
+      crossing_time: [0.47, 0.459]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [0.549, 0.507]
+      crossing_time: [0.47, 0.46]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.522, 0.543]
+      crossing_time: [0.434, 0.428]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [0.517, 0.542]
+      crossing_time: [0.475, 0.424]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     train:
       success: 1.0
-      crossing_time: [4.347, 3.178]
+      crossing_time: [3.609, 4.023]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
-- amplitude: 0.22
-  frequency: 14.0
+- amplitude: 0.2
+  frequency: 18.0
   success: 1.0
-  mean_time: 1.281
+  mean_time: 1.147
   start_phase: 3.926991
   first_kick: 1.0
   phase_scan:
@@ -831,37 +746,160 @@ crossing:
   - [3.141593, 0.0]
   - [3.926991, 1.0]
   - [4.712389, 0.9]
+  - [5.497787, 0.2]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.514, 0.506]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 1.0
+      crossing_time: [0.516, 0.509]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 1.0
+      crossing_time: [0.545, 0.545]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case5:
+      success: 1.0
+      crossing_time: [0.527, 0.545]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [3.686, 3.58]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.18
+  frequency: 18.0
+  success: 1.0
+  mean_time: 1.174
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 1.0]
   - [5.497787, 0.7]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.449, 0.464]
+      crossing_time: [0.513, 0.505]
       attempts: [1, 1]
-      boost_time: [0.05, 0.04]
+      boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [0.447, 0.465]
+      crossing_time: [0.515, 0.507]
       attempts: [1, 1]
-      boost_time: [0.05, 0.04]
+      boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.482, 0.494]
+      crossing_time: [0.542, 0.543]
       attempts: [1, 1]
-      boost_time: [0.04, 0.04]
+      boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [0.476, 0.478]
+      crossing_time: [0.523, 0.542]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [4.37, 3.178]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.18
+  frequency: 20.0
+  success: 1.0
+  mean_time: 1.231
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.4]
+  - [3.926991, 1.0]
+  - [4.712389, 0.9]
+  - [5.497787, 0.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.531, 0.525]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 1.0
+      crossing_time: [0.537, 0.532]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 1.0
+      crossing_time: [0.523, 0.535]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case5:
+      success: 1.0
+      crossing_time: [0.56, 0.613]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [3.697, 4.261]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.22
+  frequency: 14.0
+  success: 1.0
+  mean_time: 1.245
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 0.9]
+  - [5.497787, 0.8]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.475, 0.464]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    case3:
+      success: 1.0
+      crossing_time: [0.475, 0.465]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    case4:
+      success: 1.0
+      crossing_time: [0.444, 0.494]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case5:
+      success: 1.0
+      crossing_time: [0.481, 0.478]
       attempts: [1, 1]
       boost_time: [0.04, 0.04]
     train:
       success: 1.0
-      crossing_time: [4.272, 4.785]
+      crossing_time: [4.206, 4.464]
       attempts: [1, 1]
-      boost_time: [0.14, 0.13]
+      boost_time: [0.12, 0.13]
 - amplitude: 0.22
   frequency: 18.0
   success: 1.0
-  mean_time: 1.293
+  mean_time: 1.25
   start_phase: 3.926991
   first_kick: 1.0
   phase_scan:
@@ -876,74 +914,33 @@ crossing:
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.567, 0.521]
+      crossing_time: [0.529, 0.521]
       attempts: [1, 1]
       boost_time: [0.05, 0.05]
     case3:
       success: 1.0
-      crossing_time: [0.568, 0.525]
+      crossing_time: [0.532, 0.525]
       attempts: [1, 1]
       boost_time: [0.05, 0.05]
     case4:
       success: 1.0
-      crossing_time: [0.544, 0.579]
+      crossing_time: [0.568, 0.579]
       attempts: [1, 1]
-      boost_time: [0.05, 0.04]
+      boost_time: [0.04, 0.04]
     case5:
       success: 1.0
-      crossing_time: [0.546, 0.597]
+      crossing_time: [0.551, 0.597]
       attempts: [1, 1]
       boost_time: [0.05, 0.04]
     train:
       success: 1.0
-      crossing_time: [4.808, 3.676]
+      crossing_time: [4.427, 3.676]
       attempts: [1, 1]
-      boost_time: [0.14, 0.14]
-- amplitude: 0.18
-  frequency: 20.0
-  success: 1.0
-  mean_time: 1.319
-  start_phase: 3.926991
-  first_kick: 1.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.5]
-  - [3.926991, 1.0]
-  - [4.712389, 0.9]
-  - [5.497787, 0.0]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.517, 0.525]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case3:
-      success: 1.0
-      crossing_time: [0.519, 0.532]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case4:
-      success: 1.0
-      crossing_time: [0.553, 0.535]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case5:
-      success: 1.0
-      crossing_time: [0.554, 0.613]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    train:
-      success: 1.0
-      crossing_time: [4.576, 4.267]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
+      boost_time: [0.13, 0.14]
 - amplitude: 0.22
   frequency: 16.0
   success: 1.0
-  mean_time: 1.33
+  mean_time: 1.288
   start_phase: 3.926991
   first_kick: 1.0
   phase_scan:
@@ -958,34 +955,34 @@ crossing:
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.575, 0.579]
+      crossing_time: [0.581, 0.579]
       attempts: [1, 1]
       boost_time: [0.04, 0.05]
     case3:
       success: 1.0
-      crossing_time: [0.581, 0.587]
+      crossing_time: [0.585, 0.587]
       attempts: [1, 1]
       boost_time: [0.04, 0.05]
     case4:
       success: 1.0
-      crossing_time: [0.554, 0.573]
+      crossing_time: [0.565, 0.573]
       attempts: [1, 1]
       boost_time: [0.05, 0.05]
     case5:
       success: 1.0
-      crossing_time: [0.558, 0.581]
+      crossing_time: [0.61, 0.581]
       attempts: [1, 1]
-      boost_time: [0.05, 0.05]
+      boost_time: [0.04, 0.05]
     train:
       success: 1.0
-      crossing_time: [4.545, 4.17]
+      crossing_time: [4.052, 4.17]
       attempts: [1, 1]
-      boost_time: [0.12, 0.14]
+      boost_time: [0.13, 0.14]
 - amplitude: 0.18
   frequency: 14.0
   success: 1.0
-  mean_time: 1.337
-  start_phase: 5.497787
+  mean_time: 1.374
+  start_phase: 4.712389
   first_kick: 1.0
   phase_scan:
   - [0.0, 0.0]
@@ -993,39 +990,39 @@ crossing:
   - [1.570796, 0.0]
   - [2.356194, 0.0]
   - [3.141593, 0.0]
-  - [3.926991, 0.8]
-  - [4.712389, 0.9]
+  - [3.926991, 0.9]
+  - [4.712389, 1.0]
   - [5.497787, 1.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.528, 0.537]
+      crossing_time: [0.471, 0.461]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [0.534, 0.534]
+      crossing_time: [0.472, 0.461]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.612, 0.597]
+      crossing_time: [0.436, 0.429]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case5:
       success: 1.0
-      crossing_time: [0.939, 0.967]
+      crossing_time: [0.477, 0.426]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     train:
       success: 1.0
-      crossing_time: [4.028, 4.091]
+      crossing_time: [5.487, 4.622]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
 - amplitude: 0.25
   frequency: 16.0
   success: 1.0
-  mean_time: 1.51
+  mean_time: 1.514
   start_phase: 3.926991
   first_kick: 1.0
   phase_scan:
@@ -1036,78 +1033,119 @@ crossing:
   - [3.141593, 0.0]
   - [3.926991, 1.0]
   - [4.712389, 0.9]
-  - [5.497787, 0.1]
+  - [5.497787, 0.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.602, 0.602]
+      crossing_time: [0.61, 0.602]
       attempts: [1, 1]
-      boost_time: [0.04, 0.05]
+      boost_time: [0.05, 0.05]
     case3:
       success: 1.0
-      crossing_time: [0.604, 0.608]
+      crossing_time: [0.613, 0.608]
       attempts: [1, 1]
-      boost_time: [0.04, 0.05]
+      boost_time: [0.05, 0.05]
     case4:
       success: 1.0
-      crossing_time: [0.571, 0.923]
+      crossing_time: [0.61, 0.923]
       attempts: [1, 1]
       boost_time: [0.05, 0.05]
     case5:
       success: 1.0
-      crossing_time: [0.574, 0.957]
+      crossing_time: [0.641, 0.957]
       attempts: [1, 1]
-      boost_time: [0.05, 0.05]
+      boost_time: [0.04, 0.05]
     train:
       success: 1.0
-      crossing_time: [4.654, 5.007]
+      crossing_time: [4.569, 5.007]
       attempts: [1, 1]
-      boost_time: [0.14, 0.15]
-- amplitude: 0.22
+      boost_time: [0.15, 0.15]
+- amplitude: 0.2
   frequency: 20.0
   success: 1.0
-  mean_time: 2.544
+  mean_time: 1.821
   start_phase: 3.926991
-  first_kick: 0.9
+  first_kick: 1.0
   phase_scan:
   - [0.0, 0.0]
   - [0.785398, 0.0]
   - [1.570796, 0.0]
   - [2.356194, 0.0]
   - [3.141593, 0.6]
-  - [3.926991, 0.9]
+  - [3.926991, 1.0]
+  - [4.712389, 0.6]
+  - [5.497787, 0.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.929, 0.947]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case3:
+      success: 1.0
+      crossing_time: [0.614, 0.676]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case4:
+      success: 1.0
+      crossing_time: [1.146, 1.318]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    case5:
+      success: 1.0
+      crossing_time: [1.114, 1.392]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [5.165, 4.909]
+      attempts: [1, 1]
+      boost_time: [0.0, 0.0]
+- amplitude: 0.22
+  frequency: 20.0
+  success: 1.0
+  mean_time: 2.603
+  start_phase: 3.926991
+  first_kick: 0.8
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.6]
+  - [3.926991, 0.8]
   - [4.712389, 0.0]
   - [5.497787, 0.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [1.402, 1.327]
+      crossing_time: [1.285, 1.327]
       attempts: [1, 1]
       boost_time: [0.04, 0.04]
     case3:
       success: 1.0
-      crossing_time: [1.449, 1.514]
+      crossing_time: [1.344, 1.514]
       attempts: [1, 1]
       boost_time: [0.04, 0.04]
     case4:
       success: 1.0
-      crossing_time: [1.479, 1.98]
+      crossing_time: [1.555, 1.98]
       attempts: [1, 2]
-      boost_time: [0.04, 0.08]
+      boost_time: [0.05, 0.08]
     case5:
       success: 1.0
-      crossing_time: [1.55, 1.613]
+      crossing_time: [1.551, 1.613]
       attempts: [1, 1]
       boost_time: [0.04, 0.04]
     train:
       success: 1.0
-      crossing_time: [6.444, 6.683]
-      attempts: [1, 1]
-      boost_time: [0.12, 0.13]
+      crossing_time: [6.497, 7.364]
+      attempts: [1, 2]
+      boost_time: [0.13, 0.18]
 - amplitude: 0.25
   frequency: 14.0
   success: 0.5
-  mean_time: 0.952
+  mean_time: 0.954
   start_phase: 4.712389
   first_kick: 0.9
   phase_scan:
@@ -1115,81 +1153,81 @@ crossing:
   - [0.785398, 0.0]
   - [1.570796, 0.0]
   - [2.356194, 0.0]
-  - [3.141593, 0.7]
+  - [3.141593, 0.8]
   - [3.926991, 0.8]
   - [4.712389, 0.9]
   - [5.497787, 0.3]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.441, 0.459]
+      crossing_time: [0.469, 0.459]
       attempts: [1, 1]
-      boost_time: [0.05, 0.04]
+      boost_time: [0.04, 0.04]
     case3:
       success: 1.0
-      crossing_time: [0.439, 0.459]
+      crossing_time: [0.469, 0.459]
       attempts: [1, 1]
       boost_time: [0.05, 0.04]
     case4:
       success: 1.0
-      crossing_time: [0.476, 0.426]
+      crossing_time: [0.433, 0.426]
       attempts: [1, 1]
       boost_time: [0.05, 0.05]
     case5:
       success: 1.0
-      crossing_time: [0.469, 0.423]
+      crossing_time: [0.474, 0.423]
       attempts: [1, 1]
       boost_time: [0.05, 0.05]
     train:
       success: 0.5
-      crossing_time: [null, 4.976]
+      crossing_time: [null, 4.974]
       attempts: [1, 1]
-      boost_time: [0.1, 0.14]
-- amplitude: 0.2
-  frequency: 20.0
+      boost_time: [0.05, 0.14]
+- amplitude: 0.25
+  frequency: 18.0
   success: 0.5
-  mean_time: 1.495
+  mean_time: 2.746
   start_phase: 3.926991
-  first_kick: 0.9
+  first_kick: 0.8
   phase_scan:
   - [0.0, 0.0]
   - [0.785398, 0.0]
   - [1.570796, 0.0]
   - [2.356194, 0.0]
-  - [3.141593, 0.7]
-  - [3.926991, 0.9]
-  - [4.712389, 0.5]
+  - [3.141593, 0.2]
+  - [3.926991, 0.8]
+  - [4.712389, 0.8]
   - [5.497787, 0.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [1.044, 0.947]
+      crossing_time: [1.326, 1.328]
       attempts: [1, 1]
-      boost_time: [0.0, 0.0]
+      boost_time: [0.05, 0.05]
     case3:
       success: 1.0
-      crossing_time: [1.059, 0.676]
+      crossing_time: [1.367, 1.405]
       attempts: [1, 1]
-      boost_time: [0.0, 0.0]
+      boost_time: [0.05, 0.05]
     case4:
       success: 1.0
-      crossing_time: [1.0, 1.318]
+      crossing_time: [1.587, 1.593]
       attempts: [1, 1]
-      boost_time: [0.0, 0.0]
+      boost_time: [0.05, 0.05]
     case5:
-      success: 1.0
-      crossing_time: [1.113, 1.392]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    train:
       success: 0.5
-      crossing_time: [null, 4.909]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
+      crossing_time: [1.788, null]
+      attempts: [1, 2]
+      boost_time: [0.05, 0.1]
+    train:
+      success: 1.0
+      crossing_time: [7.596, 6.721]
+      attempts: [3, 1]
+      boost_time: [0.2, 0.15]
 - amplitude: 0.18
   frequency: 22.0
   success: 0.5
-  mean_time: 2.212
+  mean_time: 2.242
   start_phase: 3.926991
   first_kick: 0.7
   phase_scan:
@@ -1197,81 +1235,40 @@ crossing:
   - [0.785398, 0.0]
   - [1.570796, 0.0]
   - [2.356194, 0.0]
-  - [3.141593, 0.5]
+  - [3.141593, 0.4]
   - [3.926991, 0.7]
   - [4.712389, 0.0]
   - [5.497787, 0.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [1.378, 1.321]
+      crossing_time: [1.302, 1.321]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [1.4, 1.361]
+      crossing_time: [1.327, 1.361]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [1.415, 1.631]
+      crossing_time: [1.529, 1.631]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case5:
       success: 0.5
-      crossing_time: [1.453, null]
+      crossing_time: [1.467, null]
       attempts: [1, 3]
       boost_time: [0.0, 0.0]
     train:
       success: 0.5
-      crossing_time: [null, 7.74]
+      crossing_time: [null, 7.996]
       attempts: [1, 2]
       boost_time: [0.0, 0.0]
-- amplitude: 0.25
-  frequency: 18.0
-  success: 0.5
-  mean_time: 2.544
-  start_phase: 3.926991
-  first_kick: 0.7
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.1]
-  - [3.926991, 0.7]
-  - [4.712389, 0.6]
-  - [5.497787, 0.0]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [1.925, 1.328]
-      attempts: [2, 1]
-      boost_time: [0.1, 0.05]
-    case3:
-      success: 1.0
-      crossing_time: [1.494, 1.405]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.05]
-    case4:
-      success: 1.0
-      crossing_time: [1.519, 1.593]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.05]
-    case5:
-      success: 0.5
-      crossing_time: [1.609, null]
-      attempts: [1, 2]
-      boost_time: [0.05, 0.1]
-    train:
-      success: 1.0
-      crossing_time: [5.303, 6.721]
-      attempts: [3, 1]
-      boost_time: [0.15, 0.15]
 - amplitude: 0.2
   frequency: 22.0
   success: 0.0
-  mean_time: 2.895
+  mean_time: 2.89
   start_phase: 3.141593
   first_kick: 0.4
   phase_scan:
@@ -1286,17 +1283,17 @@ crossing:
   per_case:
     case2:
       success: 1.0
-      crossing_time: [1.559, 1.54]
+      crossing_time: [1.522, 1.54]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [1.615, 1.59]
+      crossing_time: [1.565, 1.59]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
     case4:
-      success: 0.0
-      crossing_time: [null, null]
+      success: 0.5
+      crossing_time: [3.162, null]
       attempts: [2, 3]
       boost_time: [0.0, 0.0]
     case5:
@@ -1306,13 +1303,13 @@ crossing:
       boost_time: [0.0, 0.0]
     train:
       success: 0.5
-      crossing_time: [8.172, null]
+      crossing_time: [7.959, null]
       attempts: [4, 4]
       boost_time: [0.0, 0.0]
 - amplitude: 0.25
   frequency: 20.0
   success: 0.0
-  mean_time: 1.654
+  mean_time: 1.636
   start_phase: 3.926991
   first_kick: 0.2
   phase_scan:
@@ -1327,14 +1324,14 @@ crossing:
   per_case:
     case2:
       success: 1.0
-      crossing_time: [1.663, 1.646]
+      crossing_time: [1.626, 1.646]
       attempts: [1, 1]
-      boost_time: [0.04, 0.05]
+      boost_time: [0.05, 0.05]
     case3:
       success: 0.0
       crossing_time: [null, null]
-      attempts: [3, 3]
-      boost_time: [0.08, 0.1]
+      attempts: [2, 3]
+      boost_time: [0.1, 0.1]
     case4:
       success: 0.0
       crossing_time: [null, null]
@@ -1349,7 +1346,7 @@ crossing:
       success: 0.0
       crossing_time: [null, null]
       attempts: [4, 4]
-      boost_time: [0.19, 0.2]
+      boost_time: [0.21, 0.2]
 - amplitude: 0.22
   frequency: 22.0
   success: 0.0
@@ -1375,17 +1372,17 @@ crossing:
       success: 0.0
       crossing_time: [null, null]
       attempts: [3, 3]
-      boost_time: [0.12, 0.12]
+      boost_time: [0.14, 0.12]
     case4:
       success: 0.0
       crossing_time: [null, null]
       attempts: [3, 3]
-      boost_time: [0.12, 0.12]
+      boost_time: [0.15, 0.12]
     case5:
       success: 0.0
       crossing_time: [null, null]
       attempts: [3, 3]
-      boost_time: [0.12, 0.12]
+      boost_time: [0.13, 0.12]
     train:
       success: 0.0
       crossing_time: [null, null]
@@ -1394,7 +1391,7 @@ crossing:
 - amplitude: 0.25
   frequency: 22.0
   success: 0.0
-  mean_time: .inf
+  mean_time: 5.549
   start_phase: 0.0
   first_kick: 0.0
   phase_scan:
@@ -1411,12 +1408,12 @@ crossing:
       success: 0.0
       crossing_time: [null, null]
       attempts: [3, 3]
-      boost_time: [0.15, 0.15]
+      boost_time: [0.13, 0.15]
     case3:
       success: 0.0
       crossing_time: [null, null]
       attempts: [3, 3]
-      boost_time: [0.15, 0.15]
+      boost_time: [0.13, 0.15]
     case4:
       success: 0.0
       crossing_time: [null, null]
@@ -1428,7 +1425,7 @@ crossing:
       attempts: [3, 2]
       boost_time: [0.15, 0.1]
     train:
-      success: 0.0
-      crossing_time: [null, null]
+      success: 0.5
+      crossing_time: [null, 5.549]
       attempts: [3, 3]
-      boost_time: [0.15, 0.15]
+      boost_time: [0.13, 0.15]

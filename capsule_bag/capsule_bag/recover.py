@@ -38,13 +38,7 @@ def _salvage(src: Path, fs: FileScan):
         if isinstance(rec, Schema):
             schemas.setdefault(rec.id, rec)
         elif isinstance(rec, Channel) and rec.id not in topics:
-            sch = schemas.get(rec.schema_id)
-            typ = sch.name if sch else ""
-            topics[rec.id] = fmt.TopicInfo(
-                rec.topic, typ, fmt.load_qos(rec.metadata.get("offered_qos_profiles", "")),
-                rec.metadata.get("topic_type_hash", ""), rec.message_encoding)
-            if sch:
-                check.add_topic(rec.topic, typ, sch.data.decode())
+            topics[rec.id] = _topic(rec, schemas, check)
         elif isinstance(rec, Message) and rec.channel_id in topics:
             t = topics[rec.channel_id]
             t.count += 1
@@ -148,13 +142,7 @@ def _recover_file(src: Path, dst: Path) -> dict:
                 channel_map[rec.id] = w.register_channel(
                     rec.topic, rec.message_encoding, schema_map.get(rec.schema_id, 0),
                     rec.metadata)
-                sch = schemas.get(rec.schema_id)
-                typ = sch.name if sch else ""
-                topics[rec.id] = fmt.TopicInfo(
-                    rec.topic, typ, fmt.load_qos(rec.metadata.get("offered_qos_profiles", "")),
-                    rec.metadata.get("topic_type_hash", ""), rec.message_encoding)
-                if sch:
-                    check.add_topic(rec.topic, typ, sch.data.decode())
+                topics[rec.id] = _topic(rec, schemas, check)
             elif isinstance(rec, Message) and rec.channel_id in channel_map:
                 w.add_message(channel_map[rec.channel_id], rec.log_time, rec.data,
                               rec.publish_time, rec.sequence)
@@ -237,3 +225,14 @@ def _write_dir_metadata(dst: Path, reports: list[dict]) -> None:
              for r in reports for f in r["meta"]["files"]]
     (dst / "metadata.yaml").write_text(
         fmt.metadata_yaml(fmt.bag_metadata(list(topics.values()), infos)))
+
+
+def _topic(rec: Channel, schemas: dict, check: SeqChecker) -> fmt.TopicInfo:
+    """A channel record as the bag's topic (rosbag2 metadata from its channel metadata), and
+    its schema handed to the sequence check."""
+    sch = schemas.get(rec.schema_id)
+    typ = sch.name if sch else ""
+    if sch:
+        check.add_topic(rec.topic, typ, sch.data.decode())
+    return fmt.TopicInfo(rec.topic, typ, fmt.load_qos(rec.metadata.get("offered_qos_profiles", "")),
+                         rec.metadata.get("topic_type_hash", ""), rec.message_encoding)
