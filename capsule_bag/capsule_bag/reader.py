@@ -84,6 +84,15 @@ def scan(path: Path, scan_info: FileScan | None = None) -> Iterator[object]:
     Raises BagError if the file is not MCAP at all; any later damage ends or skips with a
     problem noted in `scan_info`.
     """
+    # Why this loop frames records itself instead of mcap.reader.make_reader (issue 16; the
+    # record classes and breakup_chunk are mcap's): measured by `bench/bag_readers.py` on a
+    # demo bag (`./capsule demo --fold case3 --fast --duration 3`, 8 chunks, 3761 messages):
+    #  - intact file: make_reader is 1.27x faster (15 vs 19 ms), not worth two read paths;
+    #  - truncated at 10/50/80/99.5 %: the seeking reader yields 0 messages (it reads the
+    #    summary from the missing end: RecordLengthLimitExceeded); ours and the non-seeking
+    #    reader yield every complete chunk's (1/1939/2937/3761);
+    #  - one corrupted chunk (4 of 8): both library readers stop at the ZstdError (0 seeking,
+    #    1939 non-seeking); this loop skips that chunk with a note and keeps 2763 = all others.
     info = scan_info if scan_info is not None else FileScan(path)
     info.path = path
     try:

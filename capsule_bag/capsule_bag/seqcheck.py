@@ -8,7 +8,6 @@ every message as it writes it and `info` re-checks any file (even a crashed one)
 from __future__ import annotations
 
 import json
-import re
 import struct
 from dataclasses import dataclass, field
 
@@ -20,23 +19,6 @@ _SIZES = {"bool": 1, "byte": 1, "char": 1, "int8": 1, "uint8": 1, "int16": 2, "u
 _FMT = {"bool": "?", "byte": "B", "char": "B", "int8": "b", "uint8": "B", "int16": "h",
         "uint16": "H", "int32": "i", "uint32": "I", "int64": "q", "uint64": "Q",
         "float32": "f", "float64": "d"}
-
-
-def msg_fields(text: str) -> list[tuple[str, str]]:
-    """(type, name) of the fields of a `.msg` text, constants and comments left out."""
-    out = []
-    for line in text.splitlines():
-        line = line.split("#", 1)[0].strip()
-        if not line:
-            continue
-        parts = line.split(None, 1)
-        if len(parts) < 2:
-            continue
-        typ, rest = parts
-        if "=" in rest:         # constant: TYPE NAME=VALUE
-            continue
-        out.append((typ, rest.split()[0]))
-    return out
 
 
 @dataclass(frozen=True)
@@ -51,19 +33,23 @@ class SeqLayout:
 
 def layout_for(schema_name: str, schema_text: str) -> SeqLayout:
     """Layout of the leading fields of `schema_name`, from its rosbag2 schema text: up to the
-    last sequence field (and, for batches, the length of the first array)."""
-    root = msgdefs.parse_full_text(schema_name, schema_text)[msgdefs.normalize(schema_name)]
+    last sequence field (and, for batches, the length of the first array). The fields come from
+    rosbags' `.msg` parser, the one the loader's typestore uses."""
+    from rosbags.typesys import get_types_from_msg
+    from rosbags.typesys.base import Nodetype
+    name = msgdefs.normalize(schema_name)
+    root = msgdefs.parse_full_text(schema_name, schema_text)[name]
     steps: list[tuple] = []
-    for typ, name in msg_fields(root):
-        base = re.sub(r"<=\d+$", "", typ)
-        if base in ("std_msgs/Header", "Header") and "[" not in typ:
+    for fname, (kind, desc) in get_types_from_msg(root, name)[name][1]:
+        if kind == Nodetype.NAME and desc == "std_msgs/msg/Header":
             steps.append(("header",))
-        elif base == "builtin_interfaces/Time" and "[" not in typ:
+        elif kind == Nodetype.NAME and desc == "builtin_interfaces/msg/Time":
             steps.append(("time",))
-        elif base in _SIZES:
-            steps.append(("prim", base, name))
-        elif base.endswith("[]") and base[:-2] in _SIZES:
-            steps.append(("seqlen", name))
+        elif kind == Nodetype.BASE and desc[0] in _SIZES:
+            steps.append(("prim", desc[0], fname))
+        elif kind == Nodetype.SEQUENCE and desc[0][0] == Nodetype.BASE \
+                and desc[0][1][0] in _SIZES:
+            steps.append(("seqlen", fname))
             break
         else:
             break
@@ -117,6 +103,10 @@ _PLANS: dict = {}
 
 def read_leading(layout: SeqLayout, data: bytes) -> dict[str, int]:
     """Values of the sequence fields (and `n` = length of the first array) of one message."""
+    # Why not rosbags' deserialize_cdr (issue 16): this runs on every message the recorder
+    # writes. `bench/bag_readers.py` on a demo bag: 0.9-1.2 M msgs/s here against rosbags'
+    # 17.8 k (HybridEventArray) to 400 k (ExcitationCommand) msgs/s, 2.2-67x (5.9x on
+    # CapsuleState); both give the same counters on every message of that bag.
     key = (layout, data[1])
     first = _PLANS.get(key)
     if first is None:
