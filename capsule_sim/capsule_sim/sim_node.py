@@ -13,7 +13,6 @@ chunk and every per-sample state lies in a published batch.
 """
 from __future__ import annotations
 
-import array
 import math
 import os
 import signal
@@ -24,7 +23,7 @@ from typing import Any, Callable
 
 import numpy as np
 import rclpy
-from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, HybridEvent, HybridEventArray
+from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, HybridEventArray
 from capsule_msgs.srv import ResetSimulation, StepSimulation
 from rcl_interfaces.msg import SetParametersResult
 from rclpy._rclpy_pybind11 import RCLError
@@ -40,97 +39,22 @@ from std_srvs.srv import SetBool
 from capsule_coil.contract import Piece, piece_from
 from capsule_coil.ros_time import set_stamp, to_seconds
 from capsule_coil.node import msg_pieces, pieces_msg
-from capsule_coil.ros import CoilEndpoint, stamp
+from capsule_coil.ros import CoilEndpoint
 from capsule_coil.ros import COMMAND_QOS
 from capsule_msgs.msg import CoilApplied, ExcitationCommand
 from capsule_params import ParameterError, declare, overrides
+from .messages import StateWriter, batch_msg, events_msg
+from .pacing import Pacer
 from .sim_config import PARAMETERS, SimConfig, build_config, check_value
 from .sim_runner import Chunk, SimRunner
 
 NODE_NAME = "capsule_sim"
 LOSSLESS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
 CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
-FRAME_ID = "intestine"
-FLOAT_FIELDS = ("t", "x_m", "v_m", "x_c", "v_c", "x_r", "v_r", "f_e", "f_i", "f_b", "f_f",
-                "amplitude", "frequency", "phase")
-LATE_REANCHOR = 0.1  # [s] wall: further behind than this, the real-time schedule restarts from now
 
 
 def log(msg: str) -> None:
     print(f"{NODE_NAME}: {msg}", flush=True)
-
-
-def _f64(a: np.ndarray) -> array.array:
-    out = array.array("d")
-    out.frombytes(np.ascontiguousarray(a, dtype=np.float64).tobytes())
-    return out
-
-
-def batch_msg(chunk: Chunk, dt: float) -> CapsuleStateBatch:
-    seg = chunk.seg
-    m = CapsuleStateBatch()
-    m.header.stamp = stamp(float(seg.t[0]) if len(seg.t) else chunk.t1)
-    m.header.frame_id = FRAME_ID
-    m.batch_seq = chunk.batch_seq
-    m.first_seq = int(seg.seq[0]) if len(seg.seq) else 0
-    m.dt = dt
-    for name in FLOAT_FIELDS:
-        setattr(m, name, _f64(getattr(seg, name)))
-    m.mode = array.array("B", seg.mode.astype(np.uint8).tobytes())
-    m.fold_contact = seg.fold_contact.tolist()
-    return m
-
-
-STATE_FIELDS = ("x_c", "v_c", "x_r", "v_r", "x_m", "v_m", "f_e", "f_i", "f_b", "f_f", "amplitude",
-                "frequency", "phase")
-
-
-class StateWriter:
-    """Per-sample CapsuleState messages of one chunk. One message object is refilled for each
-    sample (publish() serializes at once), from plain Python lists taken once per chunk:
-    building a message from numpy scalars costs ~30 times more."""
-
-    def __init__(self) -> None:
-        self.msg = CapsuleState()
-        self.msg.header.frame_id = FRAME_ID
-        self.cols: dict[str, list] = {}
-
-    def load(self, seg, idx: np.ndarray) -> None:
-        self.cols = {f: getattr(seg, f)[idx].tolist() for f in (*STATE_FIELDS, "t")}
-        self.cols["mode"] = seg.mode[idx].tolist()
-        self.cols["fold_contact"] = seg.fold_contact[idx].tolist()
-
-    def fill(self, k: int, seq: int) -> CapsuleState:
-        m, c = self.msg, self.cols
-        set_stamp(m.header.stamp, c["t"][k])
-        m.seq = seq
-        for f in STATE_FIELDS:
-            setattr(m, f, c[f][k])
-        m.mode = c["mode"][k]
-        m.fold_contact = c["fold_contact"][k]
-        return m
-
-
-def events_msg(chunk: Chunk) -> HybridEventArray:
-    m = HybridEventArray()
-    m.header.stamp = stamp(chunk.t1)
-    m.header.frame_id = FRAME_ID
-    m.batch_seq = chunk.batch_seq
-    ev = chunk.seg.events
-    cols = {n: ev[n].tolist() for n in ev.dtype.names}
-    out = []
-    for k in range(len(ev)):
-        e = HybridEvent()
-        t = cols["t"][k]
-        set_stamp(e.header.stamp, t)
-        e.header.frame_id = FRAME_ID
-        e.seq = chunk.first_event_seq + k
-        e.kind = cols["kind"][k]
-        e.t, e.x_c, e.v_c, e.x_r, e.v_r = t, cols["x_c"][k], cols["v_c"][k], cols["x_r"][k], cols["v_r"][k]
-        e.mode_before, e.mode_after = cols["mode_before"][k], cols["mode_after"][k]
-        out.append(e)
-    m.events = out
-    return m
 
 
 class _Request:
@@ -211,7 +135,7 @@ class SimNode(Node):
         self.create_service(StepSimulation, "sim/step", self._on_step, callback_group=services)
         self.create_service(ResetSimulation, "sim/reset", self._on_reset, callback_group=services)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.rtf = c["real_time_factor"]
+        self.pacer = Pacer(c["real_time_factor"])  # real-time mode: the schedule and its lateness
         self.fast = c["fast"]
         self.paused = c["start_paused"]
         self.stop_requested = threading.Event()
@@ -223,9 +147,6 @@ class SimNode(Node):
                        "zero_force": 0}
         self.timing = {k: 0.0 for k in ("integrate", "build_batch", "publish_batch", "wait_client")}
         self.t_start = time.perf_counter()
-        # real-time mode: histogram of publish time - deadline, 10 us bins up to 100 ms
-        self.lateness = np.zeros(10001, dtype=np.int64)
-        self._anchor: tuple[float, float] | None = None  # (wall, model) of the real-time schedule
         self._next_status = 0.0
         self._ahead: Chunk | None = None  # integrated, not yet published
         self.exit_code = 0
@@ -279,10 +200,10 @@ class SimNode(Node):
         for p in params:
             if p.name == "real_time_factor":
                 try:
-                    self.rtf = check_value(p.name, p.value)
+                    rtf = check_value(p.name, p.value)
                 except ParameterError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
-                self._anchor = None
+                self.pacer.set_rtf(rtf)
         return SetParametersResult(successful=True)
 
     def request_stop(self, drain: bool = True) -> None:
@@ -298,7 +219,7 @@ class SimNode(Node):
             if self.external and not self._wait_for_driver():
                 return
             self._hold_for_commanders()
-            mode = "fast" if self.fast else f"real-time x{self.rtf:g}"
+            mode = "fast" if self.fast else f"real-time x{self.pacer.rtf:g}"
             log(f"running ({mode}, {len(self.config.folds)} fold(s), coil driver {'external (/coil/applied)' if self.external else self.runner.driver.name}, "
                 f"state {self.config['state_rate']:g} Hz, batch every {self.config.chunk * 1e3:g} ms)")
             self._loop()
@@ -405,7 +326,7 @@ class SimNode(Node):
                 log(f"duration {duration:g} s of model time reached")
                 return
             if self.paused and self._ahead is None:
-                self._anchor = None
+                self.pacer.restart()
                 with self._wake:
                     if not self._requests and not self.stop_requested.is_set() and not self.coil.pending():
                         self._wake.wait(0.1)
@@ -597,7 +518,7 @@ class SimNode(Node):
         except ValueError as exc:
             r.finish(False, str(exc), self.runner.t)
             return
-        self._anchor = None
+        self.pacer.restart()
         self._next_status = 0.0
         self.coil.cancel_pending("simulator reset: driver replaced", self.runner.driver)
         r.finish(True, f"reset to t = 0 (fold: {a['fold'] or 'unchanged'})", 0.0)
@@ -711,20 +632,8 @@ class SimNode(Node):
             self.request_stop(drain=True)
 
     def _pace(self, t: float) -> None:
-        now = time.monotonic()
-        if self._anchor is None:
-            self._anchor = (now, t)
-            return
-        wall0, model0 = self._anchor
-        deadline = wall0 + (t - model0) / self.rtf
-        delay = deadline - now
-        if delay > 0:
-            time.sleep(delay)
-            now = time.monotonic()
-        self.lateness[min(max(int((now - deadline) * 1e5), 0), 10000)] += 1
-        if delay < -LATE_REANCHOR:
+        if self.pacer.pace(t):
             self.counts["late"] += 1
-            self._anchor = (now, t)
 
     def _finish(self) -> None:
         c = self.counts
@@ -740,13 +649,9 @@ class SimNode(Node):
             f"publish blocked {c['blocked']} time(s), longest stall {self.max_stall:.3f} s, dropped {c['dropped']} "
             f"(only on a forced stop or a subscriber given up)"
             + (f"; coil external: {c['zero_force']} chunk(s) at zero force (no pieces in time)" if self.external else ""))
-        n = int(self.lateness.sum())
-        if n:
-            cum = np.cumsum(self.lateness)
-            p50, p99 = (int(np.searchsorted(cum, q * n)) * 0.01 for q in (0.5, 0.99))
-            worst = int(np.nonzero(self.lateness)[0][-1]) * 0.01
-            log(f"real-time schedule: lateness p50 {p50:.2f} ms, p99 {p99:.2f} ms, max {worst:.2f} ms"
-                f"{'+' if worst >= 100 else ''} over {n} deadlines")
+        lateness = self.pacer.summary()
+        if lateness:
+            log(f"real-time schedule: {lateness}")
         wall = time.perf_counter() - self.t_start
         log(f"since start-up {wall:.3f} s wall: " + ", ".join(f"{k} {v:.3f} s" for k, v in self.timing.items()))
 
