@@ -29,7 +29,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.duration import Duration
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -680,7 +680,12 @@ def main(argv: list[str] | None = None) -> int:
 
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
-        executor = MultiThreadedExecutor(num_threads=2)
+        # coil.driver external: a second executor thread takes /coil/applied while /sim/step
+        # waits for its chunks. Otherwise one thread: a MultiThreadedExecutor's threads compete
+        # for the GIL with the simulation thread, and in real time at the fold (case 2, fixed
+        # cruise) the node then fell behind its schedule 51-77 times in 12 s (> 100 ms late,
+        # the controller going stale) against 0 times with one executor thread.
+        executor = MultiThreadedExecutor(num_threads=2) if node.external else SingleThreadedExecutor()
         executor.add_node(node)
         sim_thread.start()
         while sim_thread.is_alive():
