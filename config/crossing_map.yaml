@@ -42,7 +42,7 @@ meta:
     late_commands: 0.3
     duration: 5.0
   units: SI (N, Hz, m/s, s)
-  inputs_sha256: 42b77832989a29a124dc65bfc727964a7d7f5f1d2e14943a5cf144552d8c2a2d
+  inputs_sha256: c26d76c0405660efebc45cfa16d69e84e0eb09c99e942eae9af2f491717cbeff
   inputs: [capsule_model/capsule_model, capsule_coil/capsule_coil/contract.py, capsule_coil/capsule_coil/drivers/sim.py,
     capsule_sim/capsule_sim/sim_runner.py, capsule_sim/capsule_sim/sim_config.py, capsule_control/capsule_control/logic.py,
     capsule_control/capsule_control/params.py, capsule_control/capsule_control/crossing_map.py, capsule_analysis/capsule_analysis/closed_loop.py,

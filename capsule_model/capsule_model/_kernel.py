@@ -496,7 +496,7 @@ def _switch(k_ev, t, y, d, P, breaks, coef, contact, ev_buf, n_ev):
     ev_buf[n_ev, 7] = m_after
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, contact,
                      rtol, atol, h_max, dt_out, k_next,
                      out_t, out_y, out_disc, ev_buf, pc_buf, counts, h_init, closed=True):
@@ -511,10 +511,8 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
     """
     # Work arrays are allocated here, once per call; the loop runs in _integrate, compiled without
     # numba's reference counting (_nrt=False): with it, the atomic increments and decrements of the
-    # arrays' reference counts at every helper call and view took most of the time. They keep
-    # the GIL: with nogil, the simulator node's integration took 5.7 s instead of 0.35 s for 12 s
-    # of model time (case 2, fixed cruise, real time): every return waited for the GIL behind the
-    # executor's threads.
+    # arrays' reference counts at every helper call and view took most of the time. Both release
+    # the GIL (nogil): a node's executor thread runs while its simulation thread integrates.
     K = np.empty((7, 4))
     ynew = np.empty(4)
     tmp = np.empty(4)
@@ -532,7 +530,7 @@ def integrate_kernel(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, cont
                       K, ynew, tmp, yev, Q, dd, ymid, L, ya, dya, dyb, dyev)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, nogil=True)
 def _integrate(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, contact, rtol, atol, h_max,
                dt_out, k_next, out_t, out_y, out_disc, ev_buf, pc_buf, counts, h_init, closed,
                K, ynew, tmp, yev, Q, dd, ymid, L, ya, dya, dyb, dyev):
@@ -728,7 +726,7 @@ def _integrate(y, disc, t0, t1, A0, dA, ph0, f0, df, P, breaks, coef, contact, r
     return status, t0 + tau, h
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, nogil=True)
 def sample_columns(t, y, disc, t0, A0, dA, f0, df, phase0, P, breaks, coef, contact, cols, mode, fold_contact):
     """The per-sample columns of a Segment, in one pass over the output samples (times t, states y,
     discrete states disc): rows of cols = x_c, v_c, x_r, v_r, amplitude, frequency, phase (wrapped
