@@ -28,11 +28,6 @@ def read_topics(bag: Path, topics: list[str]) -> dict[str, list]:
 
 @pytest.mark.timeout(240)
 def test_external_coil_demo_crosses_and_bag_replays_bit_for_bit_through_advance(tmp_path):
-    pytest.skip("known regression, issue 10 left open: at the session's end the external-coil demo "
-                "(--external-coil sim --fast) went stale repeatedly (no /capsule/state_batch for "
-                "0.25 s of wall time) and did not cross in 4 of 4 runs on a quiet machine; in the "
-                "fresh-clone rehearsal it crossed but one chunk (4.50-4.55 s) was integrated at zero "
-                "force, so the bit-for-bit replay failed. Cause not found yet.")
     """recorder, driver node, simulator (coil.driver external) and controller as processes: the
     capsule crosses case 3, /coil/applied is sequence-complete, and the recorded pieces, fed to
     the model's advance() from the initial state with each piece's phase0, give the recorded

@@ -132,7 +132,8 @@ def test_topic_hz_state_is_1000_hz_at_rtf_1_in_wall_and_sim_time(sim):
                               ["topic", "bw", "/capsule/state_batch", "--duration", "3"])
     rate, window = last_rate(wall)
     assert window >= 4000, str(wall)  # a rate over >= 4 s of messages
-    assert abs(rate - 1000.0) <= 20.0, str(wall)
+    # (on failure, the simulator's own account: its schedule restarts, blocked publishes)
+    assert abs(rate - 1000.0) <= 20.0, f"{wall}\nsimulator:\n{sim.output()[-1500:]}"
     rate, window = last_rate(simt)
     assert window >= 4000 and abs(rate - 1000.0) <= 0.01, str(simt)  # stamps are model time, exact
     assert "sim time (header.stamp)" in simt.err

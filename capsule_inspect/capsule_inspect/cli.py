@@ -317,8 +317,11 @@ def topic_info(ros: Ros, a) -> int:
     return 0
 
 
-def _subscribe_target(ros: Ros, a, depth: int):
-    """(name, message class, subscription QoS) for hz / bw / echo."""
+def _subscribe_target(ros: Ros, a, depth: int, observer: bool = False):
+    """(name, message class, subscription QoS) for hz / bw / echo. `observer` (hz, bw): BEST_EFFORT,
+    as ros2cli's hz and bw subscribe (qos_profile_sensor_data), so that measuring a rate never
+    holds back the publisher it measures (the suite's lossless topics are RELIABLE KEEP_ALL:
+    a reliable reader that falls behind makes the simulator's publish wait)."""
     name = absolute(a.topic)
     given = getattr(a, "type", None)
     if given is not None:
@@ -331,7 +334,11 @@ def _subscribe_target(ros: Ros, a, depth: int):
         types = ros.find_topic(name, a.timeout)
         cls = check_type(None, types, "topic", name)
     infos = ros.wait_for(lambda: ros.node.get_publishers_info_by_topic(name), 0.5) or []
-    return name, cls, adapted_qos(infos, depth)
+    qos = adapted_qos(infos, depth)
+    if observer:
+        from rclpy.qos import ReliabilityPolicy
+        qos.reliability = ReliabilityPolicy.BEST_EFFORT
+    return name, cls, qos
 
 
 def _received_wall(info: Any) -> float:
@@ -340,7 +347,7 @@ def _received_wall(info: Any) -> float:
 
 
 def topic_hz(ros: Ros, a) -> int:
-    name, cls, qos = _subscribe_target(ros, a, depth=max(1000, min(a.window, 10000)))
+    name, cls, qos = _subscribe_target(ros, a, depth=max(1000, min(a.window, 10000)), observer=True)
     fields = cls.get_fields_and_field_types()
     use_stamp = a.use_sim_time and fields.get("header") == "std_msgs/Header"
     times: deque[float] = deque(maxlen=a.window + 1)
@@ -398,7 +405,7 @@ def _size_str(n: float) -> str:
 
 
 def topic_bw(ros: Ros, a) -> int:
-    name, cls, qos = _subscribe_target(ros, a, depth=max(1000, a.window))
+    name, cls, qos = _subscribe_target(ros, a, depth=max(1000, a.window), observer=True)
     samples: deque[tuple[float, int]] = deque(maxlen=a.window)
     new = [0]
 

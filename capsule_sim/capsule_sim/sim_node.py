@@ -29,7 +29,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.duration import Duration
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -58,16 +58,33 @@ def log(msg: str) -> None:
 
 
 class _Request:
-    """A service request handed to the simulation thread; the callback waits for `done`."""
+    """A service request handed to the simulation thread. The service callback (a coroutine)
+    awaits it: the executor resumes the callback at each wake-up until the simulation thread
+    has finished it (`finish` wakes the executor) or `timeout` s of wall time have passed, and
+    meanwhile serves every other callback. A blocking wait would stall the executor's one
+    thread: /coil/command, /coil/applied (coil.driver external: a /sim/step would then wait for
+    pieces that nobody takes) and parameter services would go unanswered."""
 
     def __init__(self, kind: str, **args: Any) -> None:
         self.kind, self.args = kind, args
         self.done = threading.Event()
         self.ok, self.message, self.model_time = False, "", 0.0
+        self.timeout = 30.0
+        self.wake: Callable[[], None] = lambda: None
 
     def finish(self, ok: bool, message: str, model_time: float) -> None:
         self.ok, self.message, self.model_time = ok, message, model_time
         self.done.set()
+        self.wake()
+
+    def __await__(self):
+        deadline = time.monotonic() + self.timeout
+        while not self.done.is_set():
+            if time.monotonic() > deadline:
+                self.ok, self.message = False, "simulator busy: request not handled in time"
+                break
+            yield
+        return self
 
 
 def declare_parameters(node: Node) -> SimConfig:
@@ -126,10 +143,9 @@ class SimNode(Node):
             self.coil = CoilEndpoint(self)
             self._command_sub = self.coil.sub
             self.applied_pub = self.create_publisher(CoilApplied, "/coil/applied", LOSSLESS_QOS)
-        # the sim/* services wait for the simulation thread; in a group of their own (and a second
-        # executor thread) so that the subscriptions are served meanwhile: a /sim/step with an
-        # external coil waits for the driver's /coil/applied, which a blocked executor never took
-        # (every stepped chunk integrated at zero force)
+        # the sim/* services wait for the simulation thread: coroutines (see _Request) in a group
+        # of their own, so that one request at a time is handed over and the subscriptions are
+        # served meanwhile (a /sim/step with an external coil waits for the driver's /coil/applied)
         services = MutuallyExclusiveCallbackGroup()
         self.create_service(SetBool, "sim/pause", self._on_pause, callback_group=services)
         self.create_service(StepSimulation, "sim/step", self._on_step, callback_group=services)
@@ -161,28 +177,30 @@ class SimNode(Node):
             self._wake.notify_all()
 
     def _submit(self, req: _Request, timeout: float = 30.0) -> _Request:
+        """Hand `req` to the simulation thread; the caller awaits the returned request."""
+        req.timeout = timeout
+        executor = self.executor
+        req.wake = executor.wake if executor is not None else req.wake
         with self._wake:
             self._requests.append(req)
             self._wake.notify_all()
-        if not req.done.wait(timeout):
-            req.ok, req.message = False, "simulator busy: request not handled in time"
         return req
 
-    def _on_pause(self, req: SetBool.Request, resp: SetBool.Response):
-        r = self._submit(_Request("pause", pause=bool(req.data)))
+    async def _on_pause(self, req: SetBool.Request, resp: SetBool.Response):
+        r = await self._submit(_Request("pause", pause=bool(req.data)))
         resp.success, resp.message = r.ok, r.message
         return resp
 
-    def _on_step(self, req: StepSimulation.Request, resp: StepSimulation.Response):
+    async def _on_step(self, req: StepSimulation.Request, resp: StepSimulation.Response):
         if not (math.isfinite(req.duration) and 0.0 < req.duration <= 3600.0):
             resp.success, resp.message = False, f"duration = {req.duration!r}: allowed (0, 3600] s"
             resp.model_time = self.runner.t
             return resp
-        r = self._submit(_Request("step", duration=float(req.duration)), timeout=600.0)
+        r = await self._submit(_Request("step", duration=float(req.duration)), timeout=600.0)
         resp.success, resp.message, resp.model_time = r.ok, r.message, r.model_time
         return resp
 
-    def _on_reset(self, req: ResetSimulation.Request, resp: ResetSimulation.Response):
+    async def _on_reset(self, req: ResetSimulation.Request, resp: ResetSimulation.Response):
         if req.use_state:  # the same ranges as the start-up parameters x_c0, v_c0, x_r0, v_r0
             try:
                 for name in ("x_c", "v_c", "x_r", "v_r"):
@@ -191,7 +209,7 @@ class SimNode(Node):
                 resp.success, resp.message = False, f"reset refused: {name} = {getattr(req, name)!r}: " \
                     f"allowed {exc.allowed} (as the start-up parameter {name}0)"
                 return resp
-        r = self._submit(_Request("reset", use_state=req.use_state, x_c=req.x_c, v_c=req.v_c,
+        r = await self._submit(_Request("reset", use_state=req.use_state, x_c=req.x_c, v_c=req.v_c,
                                   x_r=req.x_r, v_r=req.v_r, fold=req.fold))
         resp.success, resp.message = r.ok, r.message
         return resp
@@ -680,12 +698,14 @@ def main(argv: list[str] | None = None) -> int:
 
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
-        # coil.driver external: a second executor thread takes /coil/applied while /sim/step
-        # waits for its chunks. Otherwise one thread: a MultiThreadedExecutor's threads compete
-        # for the GIL with the simulation thread, and in real time at the fold (case 2, fixed
-        # cruise) the node then fell behind its schedule 51-77 times in 12 s (> 100 ms late,
-        # the controller going stale) against 0 times with one executor thread.
-        executor = MultiThreadedExecutor(num_threads=2) if node.external else SingleThreadedExecutor()
+        # One executor thread, in every mode. A MultiThreadedExecutor(2) competed for the GIL
+        # with the simulation thread (real time at the fold, case 2, fixed cruise: the schedule
+        # fell > 100 ms behind 51-77 times in 12 s, against 0 with one thread), and it delivered
+        # /coil/applied late: measured, coil.driver external, no fold, fast, 5 s of model time,
+        # a probe's receive stamp to the simulator's callback p50 39 ms, p90 186 ms, max 387 ms
+        # (the driver's answer to /clock itself: p50 0.6 ms), so chunks starved of pieces and a
+        # fast run took 7.4 s; with this one thread: p50 0.2 ms, max 1.0 ms, 0.18 s.
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         sim_thread.start()
         while sim_thread.is_alive():
