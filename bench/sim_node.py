@@ -9,11 +9,17 @@
    ROS side costs; and (--kernel both, the default) the same node with the integrator as it was
    before issue 14a (bench/baseline_kernel), so the ratio says what the integrator gained.
 Loss is counted from sequence numbers (state seq, batch_seq/first_seq).
+3. Fast mode with the suite's recorder (--recorder): `./capsule record --suite` as the lossless
+   subscriber of every topic the node publishes (the node waits for it: wait_for_recorder),
+   no commanding client; the rate is model time over the bag's log-time span of the batches,
+   and the bag's sequence check must be complete. `--state-rate 0` leaves out per-sample
+   /capsule/state (every sample is in the batches); at 1000 Hz the recorder takes 30 k more
+   messages per 30 s of model time. Baseline kernel and today's in the same run.
 
     python bench/sim_node.py            # 30 s real time + 30 s model time fast
     python bench/sim_node.py --short    # 5 s + 10 s
 Options: --rt-seconds S, --fast-seconds S, --fold caseN, --chunk S, --domain N,
---kernel today|baseline|both, --fast-max-lead S.
+--kernel today|baseline|both, --fast-max-lead S, --recorder [--state-rate HZ].
 """
 from __future__ import annotations
 
@@ -152,6 +158,44 @@ def fast(args, env, tmp, kernel: str = "today") -> float:
     return ratio
 
 
+def fast_recorded(args, env, tmp: Path, kernel: str = "today") -> float:
+    """Fast mode, `./capsule record --suite` as the subscriber (see the module docstring, 3)."""
+    from capsule_bag.reader import BagReader
+    from capsule_bag.info import bag_info
+    bag = tmp / f"rec-{kernel}"
+    rec = start([sys.executable, str(ROOT / "tools" / "capsule_cli.py"), "record", "--suite", "-o", str(bag)], env)
+    sim = None
+    try:
+        wait_line(rec, "READY", 60)
+        ros = []
+        for k, v in {"fold": args.fold, "fast": "true", "fast_chunk": args.fast_chunk, "duration": args.fast_seconds,
+                     "state_rate": args.state_rate, "wait_for_recorder": "capsule_recorder"}.items():
+            ros += ["-p", f"{k}:={v}"]
+        sim = start([sys.executable, *NODE[kernel], "--ros-args", *ros], env)
+        sim_out, _ = sim.communicate(timeout=args.fast_seconds * 10 + 300)
+    finally:
+        for p in (sim, rec):
+            if p is not None:
+                stop(p)
+    counts: dict[str, int] = {}
+    logs = []
+    for m in BagReader(bag).messages_by_time():
+        counts[m.topic] = counts.get(m.topic, 0) + 1
+        if m.topic == "/capsule/state_batch":
+            logs.append(m.log_time)
+    span = (logs[-1] - logs[0]) * 1e-9
+    ratio = (len(logs) - 1) * args.fast_chunk / span
+    info = bag_info(bag)
+    lossless, problems = info.lossless(sorted(t for t in counts if t != "/clock"))   # /clock has no seq
+    print(f"fast mode, {kernel}'s kernel, {args.fast_seconds:g} s of model time (fold {args.fold}, chunk "
+          f"{args.fast_chunk * 1e3:g} ms, state_rate {args.state_rate:g} Hz), ./capsule record --suite:")
+    print(f"  model time / wall time  {ratio:.1f}x   (goal >= 50x)   from the bag's batch log times")
+    print(f"  recorded {sum(counts.values())} messages: " + ", ".join(f"{t} {n}" for t, n in sorted(counts.items())))
+    print(f"  sequence check of every topic: {'complete' if lossless else 'INCOMPLETE: ' + '; '.join(problems)}")
+    print("  " + [line for line in sim_out.splitlines() if "since start-up" in line][-1])
+    return ratio
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--short", action="store_true", help="5 s real time and 10 s fast")
@@ -167,6 +211,10 @@ def main() -> int:
                     help="the node's fast_max_lead [s]: how far it may run ahead of the probe's command "
                          "stamps (0: not bound to the commanding probe, only to the batch subscriber's "
                          "back-pressure)")
+    ap.add_argument("--recorder", action="store_true",
+                    help="fast mode with ./capsule record --suite as the subscriber (no commanding probe)")
+    ap.add_argument("--state-rate", type=float, default=0.0,
+                    help="with --recorder: the node's state_rate (per-sample /capsule/state) [Hz]")
     ap.add_argument("--kernel", choices=("today", "baseline", "both"), default="both",
                     help="fast mode with today's integrator, the one before issue 14a, or both (ratio)")
     args = ap.parse_args()
@@ -181,7 +229,8 @@ def main() -> int:
             realtime(args, env, Path(tmp))
         if not args.skip_fast:
             kernels = ("baseline", "today") if args.kernel == "both" else (args.kernel,)
-            rtf = {k: fast(args, env, Path(tmp), k) for k in kernels}
+            run_fast = fast_recorded if args.recorder else fast
+            rtf = {k: run_fast(args, env, Path(tmp), k) for k in kernels}
             if len(rtf) == 2:
                 print(f"fast mode RTF: today {rtf['today']:.1f}x, baseline kernel {rtf['baseline']:.1f}x, "
                       f"ratio {rtf['today'] / rtf['baseline']:.2f}x")

@@ -555,16 +555,19 @@ class SimNode(Node):
         paced = (not self.fast) if paced is None else paced
         seq = seg.seq
         se, ce = c.state_every, c.clock_every
-        want_state = se and self.state_pub.get_subscription_count() > 0
-        idx_state = np.nonzero(seq % se == 0)[0] if want_state else np.empty(0, dtype=np.int64)
+        want_state = bool(se) and self.state_pub.get_subscription_count() > 0
+        none = np.zeros(len(seq), dtype=bool)
+        m_state = (seq % se == 0) if want_state else none
         # external coil: /clock goes out at each chunk's end before the chunk (_external_pieces)
-        idx_clock = np.nonzero(seq % ce == 0)[0] if not self.external else np.empty(0, dtype=np.int64)
-        idx = np.union1d(idx_state, idx_clock).tolist()
-        is_state = np.isin(idx, idx_state).tolist()
-        is_clock = np.isin(idx, idx_clock).tolist()
-        times = seg.t[idx].tolist()
-        seqs = seq[idx].tolist()
-        self.writer.load(seg, np.asarray(idx, dtype=np.int64))
+        m_clock = (seq % ce == 0) if not self.external else none
+        idx_a = np.flatnonzero(m_state | m_clock)   # samples that publish something, in order
+        is_state = m_state[idx_a].tolist()
+        is_clock = m_clock[idx_a].tolist()
+        idx = idx_a.tolist()
+        times = seg.t[idx_a].tolist()
+        seqs = seq[idx_a].tolist()
+        if want_state:
+            self.writer.load(seg, idx_a)
         mid = len(idx) // 2
         clk = Clock()
         for n in range(len(idx)):
