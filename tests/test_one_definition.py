@@ -133,3 +133,23 @@ def test_command_type_is_the_drivers_arguments_and_the_message_fields():
     assert msg == names
     d = SimulatedCoil()
     assert "unconfigured" in send(d, Command(0.1, 45.0)).reason and d.refused == 1
+
+
+def test_the_suite_nodes_qos_profiles_are_defined_once():
+    """The simulator, the controller and the driver node take their QoS profiles (lossless,
+    control, command, clock) from capsule_coil.ros: none of their modules builds its own, so a
+    recorder and its producers cannot drift apart (the same RELIABLE KEEP_ALL stood in four
+    files). The lossless one keeps every sample for every reliable reader."""
+    from rclpy.qos import HistoryPolicy, ReliabilityPolicy
+
+    from capsule_coil import node as coil_node, ros
+    from capsule_control import node as control_node
+    from capsule_sim import sim_node
+    for pkg in ("capsule_sim", "capsule_control", "capsule_coil"):
+        for f in sorted((REPO_ROOT / pkg / pkg).rglob("*.py")):
+            if f.name != "ros.py" or pkg != "capsule_coil":
+                assert "QoSProfile(" not in f.read_text(), f"{f.relative_to(REPO_ROOT)} builds its own QoS profile"
+    assert ros.LOSSLESS_QOS.history == HistoryPolicy.KEEP_ALL
+    assert ros.LOSSLESS_QOS.reliability == ReliabilityPolicy.RELIABLE
+    assert sim_node.LOSSLESS_QOS is control_node.LOSSLESS_QOS is coil_node.APPLIED_QOS is ros.LOSSLESS_QOS
+    assert sim_node.CLOCK_QOS is coil_node.CLOCK_QOS is ros.CLOCK_QOS

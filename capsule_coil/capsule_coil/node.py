@@ -48,7 +48,6 @@ from capsule_msgs.srv import DriverTransition
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 
@@ -56,13 +55,12 @@ from capsule_params import ParameterError, Spec, check_table, declare, overrides
 
 from .contract import LIMIT_PARAMETERS, DriverState, Piece, Transition, send
 from .registry import driver_specs, drivers, limits_and_settings, make_driver, parameter_table
-from .ros import COMMAND_QOS, LOSSLESS_QOS, command_from_msg, stamp, status_to_msg
+from .ros import CLOCK_QOS, COMMAND_QOS, LOSSLESS_QOS, command_from_msg, stamp, status_to_msg
 from .ros_time import to_seconds
 
 NODE_NAME = "driver"
 NAMESPACE = "/coil"
-APPLIED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
-CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+APPLIED_QOS = LOSSLESS_QOS   # every piece the driver applied, to every reader
 # the node's own settings (beside coil.* of the registry and `driver`)
 NODE_PARAMETERS = {
     "update_rate": Spec(100.0, 1.0, 1e4, "Hz", "driver updates per wall second on the monotonic clock"),

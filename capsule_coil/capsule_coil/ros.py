@@ -34,6 +34,9 @@ LOSSLESS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=Histor
 # drops the oldest of a burst of more than 10 commands not yet taken by its executor (a fast-mode
 # simulator's executor thread lags behind its simulation thread under load).
 COMMAND_QOS = LOSSLESS_QOS
+# /clock: the newest time is what a reader needs (the simulator publishes, a driver node on
+# sim time reads it)
+CLOCK_QOS = CONTROL_QOS
 
 
 def stamp(t: float) -> Time:

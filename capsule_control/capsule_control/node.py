@@ -39,19 +39,16 @@ from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from capsule_coil.ros_time import split, to_seconds, to_time
-from capsule_coil.ros import command_to_msg
+from capsule_coil.ros import CONTROL_QOS, LOSSLESS_QOS, command_to_msg
 
 from .crossing_map import CrossingMap, load_probability_map, staleness
 from .logic import ControllerConfig, DriverInfo, FoldCrossingController, Phase
 from .params import (NODE_NAME, PARAMETERS, ParameterError, check, load_file, repo_root, resolve, state_stride,
                      state_topic, validate)
 
-LOSSLESS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
-CONTROL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 
 
 def log(msg: str) -> None:

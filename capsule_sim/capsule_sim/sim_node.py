@@ -31,7 +31,7 @@ from rclpy.duration import Duration
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool
@@ -40,7 +40,7 @@ from capsule_coil.contract import Piece, piece_from
 from capsule_coil.ros_time import set_stamp, to_seconds
 from capsule_coil.node import msg_pieces, pieces_msg
 from capsule_coil.ros import CoilEndpoint
-from capsule_coil.ros import COMMAND_QOS
+from capsule_coil.ros import CLOCK_QOS, COMMAND_QOS, LOSSLESS_QOS
 from capsule_msgs.msg import CoilApplied, ExcitationCommand
 from capsule_params import ParameterError, declare, overrides
 from .messages import StateWriter, batch_msg, events_msg
@@ -49,8 +49,6 @@ from .sim_config import PARAMETERS, SimConfig, build_config, check_value
 from .sim_runner import Chunk, SimRunner
 
 NODE_NAME = "capsule_sim"
-LOSSLESS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
-CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 
 
 def log(msg: str) -> None:
