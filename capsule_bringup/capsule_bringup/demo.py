@@ -208,7 +208,11 @@ def demo_main(argv: list[str]) -> int:
         info = bag_info(bag)
         res["messages_recorded"] = sum(s["count"] for s in info.seq.values()) if info.seq else 0
         res["sequence_gaps"] = {t: len(g) for t, g in info.gaps.items()}
-        res["lossless"], res["lossless_problems"] = info.lossless(REQUIRED_TOPICS + ["/coil/applied"])
+        # a simulator told state_rate 0 publishes no per-sample /capsule/state (the batches hold
+        # every sample): then it is not a topic of the run
+        required = [t for t in REQUIRED_TOPICS + ["/coil/applied"]
+                    if not (t == "/capsule/state" and a.sim_params.get("state_rate", 1.0) == 0)]
+        res["lossless"], res["lossless_problems"] = info.lossless(required)
         res["late_start"] = sorted(info.late_starts)     # topics the recorder joined late
         res["sequence_checked"] = sorted(info.seq)
         checked = ", ".join(f"{t} {s['count']} msgs" + (f" / {s['samples']} samples" if s["samples"] else "")
