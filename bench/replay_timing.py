@@ -48,28 +48,34 @@ def _stop(rec: subprocess.Popen) -> None:
         raise SystemExit(f"recorder exited {rec.returncode}")
 
 
-def _log_times(bag: Path) -> np.ndarray:
+def _log_times(bag: Path) -> dict[str, np.ndarray]:
+    """Log times per topic, in order: message k of a topic is paired with message k of the
+    same topic in the other bag (two bags may interleave topics differently)."""
     from capsule_bag.reader import BagReader
-    return np.array([m.log_time for m in BagReader(bag).messages_by_time()], dtype=np.int64)
+    out: dict[str, list[int]] = {}
+    for m in BagReader(bag).messages_by_time():
+        out.setdefault(m.topic, []).append(m.log_time)
+    return {t: np.array(v, dtype=np.int64) for t, v in out.items()}
 
 
 def run_once(tmp: Path, realtime: list[str], env: dict) -> np.ndarray:
     from capsule_bag import synthetic
     topics = list(synthetic.TOPICS)
-    rec = _record(tmp / "orig", topics, realtime, env)
-    prod = _start(["-m", "capsule_bag.synthetic", "--duration", "1.5", "--decimate", "50", *realtime], env)
-    if prod.wait(timeout=120) != 0:
-        raise SystemExit(f"producer failed: {prod.stdout.read()}")
-    _stop(rec)
-    rec = _record(tmp / "again", topics, realtime, env)
-    play = _start([CLI, "play", str(tmp / "orig"), "--wait-for-subscribers", "30", *realtime], env)
-    if play.wait(timeout=120) != 0:
-        raise SystemExit(f"player failed: {play.stdout.read()}")
-    _stop(rec)
+    for name, cmd in (("orig", ["-m", "capsule_bag.synthetic", "--duration", "1.5", "--decimate", "50"]),
+                      ("again", [CLI, "play", str(tmp / "orig"), "--wait-for-subscribers", "30"])):
+        rec = _record(tmp / name, topics, realtime, env)
+        try:
+            proc = _start([*cmd, *realtime], env)
+            if proc.wait(timeout=120) != 0:
+                raise SystemExit(f"{cmd[1]} failed: {proc.stdout.read()}")
+        finally:
+            _stop(rec)
     ta, tb = _log_times(tmp / "orig"), _log_times(tmp / "again")
-    if len(ta) != len(tb):
-        raise SystemExit(f"replay lost messages: {len(ta)} recorded, {len(tb)} re-recorded")
-    d = (tb - tb[0]) - (ta - ta[0])
+    if {t: len(v) for t, v in ta.items()} != {t: len(v) for t, v in tb.items()}:
+        raise SystemExit(f"replay lost messages: {[(t, len(v)) for t, v in ta.items()]} recorded, "
+                         f"{[(t, len(v)) for t, v in tb.items()]} re-recorded")
+    a0, b0 = min(v[0] for v in ta.values()), min(v[0] for v in tb.values())
+    d = np.concatenate([(tb[t] - b0) - (ta[t] - a0) for t in ta])
     return np.abs(d - np.median(d)) / 1e6
 
 

@@ -177,12 +177,16 @@ def fast_recorded(args, env, tmp: Path, kernel: str = "today") -> float:
         for p in (sim, rec):
             if p is not None:
                 stop(p)
+    if sim.returncode != 0 or rec.returncode != 0:
+        raise SystemExit(f"simulator exit {sim.returncode}, recorder exit {rec.returncode}:\n{sim_out[-2000:]}")
     counts: dict[str, int] = {}
     logs = []
     for m in BagReader(bag).messages_by_time():
         counts[m.topic] = counts.get(m.topic, 0) + 1
         if m.topic == "/capsule/state_batch":
             logs.append(m.log_time)
+    if len(logs) < 2:
+        raise SystemExit(f"the bag holds {len(logs)} batch(es):\n{sim_out[-2000:]}")
     span = (logs[-1] - logs[0]) * 1e-9
     ratio = (len(logs) - 1) * args.fast_chunk / span
     info = bag_info(bag)

@@ -202,6 +202,18 @@ def test_replay_rerecorded_is_the_same_messages_in_the_same_order(ros_procs, tmp
     # lengthens the copy, by far less than 1 s)
     span_a, span_b = (ta[-1] - ta[0]) / 1e9, (tb[-1] - tb[0]) / 1e9
     assert span_a > 1.4 and span_a - 0.1 < span_b < span_a + 1.0, (span_a, span_b)
+    # no topic held back: message k of each topic, against message k of the same topic in the
+    # original, within 0.25 s (a gross-error bound, some 200 times the p99 that
+    # bench/replay_timing.py measures; a player that delayed or reordered a topic fails it)
+    def per_topic(topics, t):
+        out: dict[str, list[int]] = {}
+        for name, x in zip(topics, t):
+            out.setdefault(name, []).append(int(x))
+        return out
+    pa, pb = per_topic(topics_a, ta), per_topic(topics_b, tb)
+    d = np.concatenate([(np.array(pb[k]) - tb[0]) - (np.array(pa[k]) - ta[0]) for k in pa])
+    d = np.abs(d - np.median(d)) / 1e9
+    assert d.max() < 0.25, f"a message {d.max():.3f} s off the original's relative timing"
 
 
 def test_player_services_pause_resume_and_set_rate(ros_procs, tmp_path):

@@ -135,7 +135,12 @@ def test_topic_hz_state_is_1000_hz_at_rtf_1_in_wall_and_sim_time(sim):
     # (on failure, the simulator's own account: its schedule restarts, blocked publishes)
     assert abs(rate - 1000.0) <= 20.0, f"{wall}\nsimulator:\n{sim.output()[-1500:]}"
     rate, window = last_rate(simt)
-    assert window >= 4000 and abs(rate - 1000.0) <= 0.01, str(simt)  # stamps are model time, exact
+    # stamps are model time: consecutive ones exactly 1 ms apart. hz subscribes BEST_EFFORT (as
+    # ros2cli's does), so a sample may be lost under load: that is a 2 ms period and 0.2 Hz less
+    # over 5000; the rate is allowed two such losses, the shortest period must be exact
+    assert window >= 4000 and abs(rate - 1000.0) <= 0.4, str(simt)
+    periods = re.findall(r"min: ([\d.]+)s max: ([\d.]+)s", simt.out)
+    assert periods and periods[-1][0] == "0.001000", str(simt)
     assert "sim time (header.stamp)" in simt.err
     m = re.findall(r"([\d.]+) (B|KB|MB)/s from (\d+) messages", ok(bw))
     assert m and int(m[-1][2]) >= 50, str(bw)

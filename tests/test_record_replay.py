@@ -180,13 +180,14 @@ def listen(node, topics: dict[str, type]) -> dict[str, list[bytes]]:
 
 @pytest.mark.timeout(180)
 def test_play_filters_duration_and_until_deliver_exactly_the_selected_messages(demo_bag, ros_procs, ros_client):
-    from capsule_msgs.msg import CoilDriverStatus, ControllerStatus, ExcitationCommand
+    from capsule_msgs.msg import CoilApplied, CoilDriverStatus, ControllerStatus, ExcitationCommand
     from rosproc import wait_until
 
     bag, _ = demo_bag
     start = bag_start(bag)
-    got = listen(ros_client, {"/coil/command": ExcitationCommand, "/coil/status": CoilDriverStatus,
-                              "/controller/status": ControllerStatus})
+    # every topic the filters select has a subscriber here (the player waits for one on each)
+    got = listen(ros_client, {"/coil/command": ExcitationCommand, "/coil/applied": CoilApplied,
+                              "/coil/status": CoilDriverStatus, "/controller/status": ControllerStatus})
     # /coil/* by regex, status excluded, the bag's first D s: up to 0.5 s past the first command
     cmds = recorded(bag, "/coil/command")
     duration = (cmds[0][0] - start) / 1e9 + 0.5
@@ -196,8 +197,13 @@ def test_play_filters_duration_and_until_deliver_exactly_the_selected_messages(d
     assert play.wait(timeout=120) == 0, play.output()
     want = [d for t, d in cmds if t <= start + int(duration * 1e9)]
     assert 10 < len(want) < len(cmds)      # 20 ms command period: about 25
-    wait_until(lambda: len(got["/coil/command"]) >= len(want), timeout=10, what="commands")
+    applied = recorded(bag, "/coil/applied")
+    want_applied = [d for t, d in applied if t <= start + int(duration * 1e9)]
+    assert 0 < len(want_applied) < len(applied)
+    wait_until(lambda: len(got["/coil/command"]) >= len(want) and len(got["/coil/applied"]) >= len(want_applied),
+               timeout=10, what="commands and applied pieces")
     assert got["/coil/command"] == want
+    assert got["/coil/applied"] == want_applied
     assert got["/coil/status"] == [] and got["/controller/status"] == []
     # --playback-until: up to and including the 11th controller status
     st = recorded(bag, "/controller/status")

@@ -385,6 +385,21 @@ def test_step_pause_resume_and_reset_services(ros_procs, ros_client):
     assert "stopped at t = 0.020000 s" in sim.output()
 
 
+def test_a_step_past_the_duration_is_answered_and_the_simulator_exits(ros_procs, ros_client):
+    """Paused at 0, duration 0.2 s, a step of 0.5 s: integrated to 0.2 s, answered refused with
+    the time reached and the reason (the sim/* services are coroutines awaiting the simulation
+    thread, which ends at the duration: the reply must still go out), then exit 0. Before, the
+    step looped at the duration without end, and a reply pending at the thread's end was lost."""
+    from capsule_msgs.srv import StepSimulation
+    sim = ros_procs.start_python([*SIM, *ros_params({"start_paused": True, "duration": 0.2})], name="sim")
+    sim.wait_for_line("running", timeout=START_TIMEOUT)
+    r = call(ros_client, StepSimulation, "sim/step", StepSimulation.Request(duration=0.5))
+    assert not r.success and r.model_time == pytest.approx(0.2, abs=1e-12), r.message
+    assert "before the step's end 0.500000 s (the run's duration)" in r.message, r.message
+    assert sim.wait(timeout=60) == 0, sim.output()
+    assert "stopped at t = 0.200000 s" in sim.output()
+
+
 # --- stopping mid-run leaves no half chunk and lets the lossless subscriber catch up --------
 def test_sigint_mid_run_finishes_the_chunk_and_drains(ros_procs, tmp_path):
     import re

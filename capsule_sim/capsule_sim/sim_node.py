@@ -69,17 +69,27 @@ class _Request:
         self.ok, self.message, self.model_time = False, "", 0.0
         self.timeout = 30.0
         self.wake: Callable[[], None] = lambda: None
+        # takes the request back from the simulation thread's queue; False once it took it
+        self.withdraw: Callable[[_Request], bool] = lambda r: True
+        self._lock = threading.Lock()
 
     def finish(self, ok: bool, message: str, model_time: float) -> None:
-        self.ok, self.message, self.model_time = ok, message, model_time
-        self.done.set()
+        """The answer; the first one given stands (a request given up as busy, or answered at
+        the simulator's stop, is not answered again)."""
+        with self._lock:
+            if self.done.is_set():
+                return
+            self.ok, self.message, self.model_time = ok, message, model_time
+            self.done.set()
         self.wake()
 
     def __await__(self):
         deadline = time.monotonic() + self.timeout
         while not self.done.is_set():
-            if time.monotonic() > deadline:
-                self.ok, self.message = False, "simulator busy: request not handled in time"
+            # busy only if the simulation thread has not taken it: one it took, it answers
+            # (and is made to answer at its stop, SimNode._close_requests), never half-done
+            if time.monotonic() > deadline and self.withdraw(self):
+                self.finish(False, "simulator busy: request not handled in time", self.model_time)
                 break
             yield
         return self
@@ -155,7 +165,10 @@ class SimNode(Node):
         self.stop_requested = threading.Event()
         self.drain = True
         self._wake = threading.Condition()
-        self._requests: list[_Request] = []
+        self._requests: list[_Request] = []   # queued for the simulation thread
+        self._taken: list[_Request] = []      # taken by it, being handled
+        self._closed = False                  # the simulation thread has ended
+        self._in_flight = 0                   # sim/* calls not yet answered (executor thread only)
         self.coil.on_request = self._notify
         self.counts = {"state": 0, "batch": 0, "events": 0, "clock": 0, "late": 0, "blocked": 0, "dropped": 0,
                        "zero_force": 0}
@@ -175,17 +188,52 @@ class SimNode(Node):
             self._wake.notify_all()
 
     def _submit(self, req: _Request, timeout: float = 30.0) -> _Request:
-        """Hand `req` to the simulation thread; the caller awaits the returned request."""
+        """Hand `req` to the simulation thread; the caller awaits the returned request. After
+        the simulation thread has stopped, answered at once (refused)."""
         req.timeout = timeout
         executor = self.executor
         req.wake = executor.wake if executor is not None else req.wake
+        req.withdraw = self._withdraw
         with self._wake:
-            self._requests.append(req)
-            self._wake.notify_all()
+            closed = self._closed
+            if not closed:
+                self._requests.append(req)
+                self._wake.notify_all()
+        if closed:
+            req.finish(False, f"simulator stopped at t = {self.runner.t:.6f} s", self.runner.t)
         return req
 
+    async def _ask(self, req: _Request, timeout: float = 30.0) -> _Request:
+        """Submit and await; counted while unanswered (the response is sent right after)."""
+        self._in_flight += 1
+        try:
+            return await self._submit(req, timeout)
+        finally:
+            self._in_flight -= 1
+
+    def unanswered(self) -> int:
+        """Service calls whose coroutine has not returned its response yet."""
+        return self._in_flight
+
+    def _withdraw(self, req: _Request) -> bool:
+        with self._wake:
+            if req in self._requests:
+                self._requests.remove(req)
+                return True
+            return False
+
+    def _close_requests(self) -> None:
+        """The simulation thread ends: every request still queued, or taken and not answered
+        (an error mid-request), is answered as refused, so that no client waits for a reply
+        that never comes; main() spins until those replies are sent."""
+        with self._wake:
+            self._closed = True
+            reqs, self._requests = self._requests + self._taken, []
+        for r in reqs:
+            r.finish(False, f"simulator stopped at t = {self.runner.t:.6f} s", self.runner.t)
+
     async def _on_pause(self, req: SetBool.Request, resp: SetBool.Response):
-        r = await self._submit(_Request("pause", pause=bool(req.data)))
+        r = await self._ask(_Request("pause", pause=bool(req.data)))
         resp.success, resp.message = r.ok, r.message
         return resp
 
@@ -194,7 +242,7 @@ class SimNode(Node):
             resp.success, resp.message = False, f"duration = {req.duration!r}: allowed (0, 3600] s"
             resp.model_time = self.runner.t
             return resp
-        r = await self._submit(_Request("step", duration=float(req.duration)), timeout=600.0)
+        r = await self._ask(_Request("step", duration=float(req.duration)), timeout=600.0)
         resp.success, resp.message, resp.model_time = r.ok, r.message, r.model_time
         return resp
 
@@ -207,7 +255,7 @@ class SimNode(Node):
                 resp.success, resp.message = False, f"reset refused: {name} = {getattr(req, name)!r}: " \
                     f"allowed {exc.allowed} (as the start-up parameter {name}0)"
                 return resp
-        r = await self._submit(_Request("reset", use_state=req.use_state, x_c=req.x_c, v_c=req.v_c,
+        r = await self._ask(_Request("reset", use_state=req.use_state, x_c=req.x_c, v_c=req.v_c,
                                   x_r=req.x_r, v_r=req.v_r, fold=req.fold))
         resp.success, resp.message = r.ok, r.message
         return resp
@@ -244,6 +292,7 @@ class SimNode(Node):
             self.exit_code = 1
             raise
         finally:
+            self._close_requests()
             self._finish()
 
     def _hold_for_commanders(self) -> None:
@@ -493,6 +542,7 @@ class SimNode(Node):
             self._publish_status()
         with self._wake:
             reqs, self._requests = self._requests, []
+            self._taken = reqs
         for r in reqs:
             if r.kind == "pause":
                 self._play_ahead()
@@ -503,11 +553,20 @@ class SimNode(Node):
                     r.finish(False, "step needs a paused simulator (call sim/pause true first)", self.runner.t)
                     continue
                 target = self.runner.t + r.args["duration"]
-                while self.runner.t < target - 1e-12 and not self.stop_requested.is_set():
+                duration = self.config["duration"]
+                while self.runner.t < target - 1e-12 and not self.stop_requested.is_set() \
+                        and not (duration and self.runner.t >= duration - 1e-12):
                     self._play(self._compute(limit=target, wait=False), None, paced=False)
-                r.finish(True, f"stepped to t = {self.runner.t:.6f} s", self.runner.t)
+                if self.runner.t < target - 1e-12:   # the run's duration or a stop came first
+                    why = "the run's duration" if duration and self.runner.t >= duration - 1e-12 else "a stop"
+                    r.finish(False, f"stopped at t = {self.runner.t:.6f} s before the step's end "
+                                    f"{target:.6f} s ({why})", self.runner.t)
+                else:
+                    r.finish(True, f"stepped to t = {self.runner.t:.6f} s", self.runner.t)
             elif r.kind == "reset":
                 self._reset(r)
+        with self._wake:
+            self._taken = []
         if self.runner.t >= self._next_status:
             self._publish_status()
 
@@ -712,6 +771,11 @@ def main(argv: list[str] | None = None) -> int:
         while sim_thread.is_alive():
             executor.spin_once(timeout_sec=0.05)
         sim_thread.join()
+        # replies still to be sent (a step that reached the duration, requests refused at the
+        # stop): the executor resumes their coroutines, which send them
+        end = time.monotonic() + 1.0
+        while node.unanswered() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
         return node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
         return 130
