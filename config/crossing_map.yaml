@@ -42,7 +42,7 @@ meta:
     late_commands: 0.3
     duration: 5.0
   units: SI (N, Hz, m/s, s)
-  inputs_sha256: c26d76c0405660efebc45cfa16d69e84e0eb09c99e942eae9af2f491717cbeff
+  inputs_sha256: 5bb1be78fe6d8ae23ebc4c69e755bec9b39836e64e067a8eaaf56ff2db767209
   inputs: [capsule_model/capsule_model, capsule_coil/capsule_coil/contract.py, capsule_coil/capsule_coil/drivers/sim.py,
     capsule_sim/capsule_sim/sim_runner.py, capsule_sim/capsule_sim/sim_config.py, capsule_control/capsule_control/logic.py,
     capsule_control/capsule_control/params.py, capsule_control/capsule_control/crossing_map.py, capsule_analysis/capsule_analysis/closed_loop.py,

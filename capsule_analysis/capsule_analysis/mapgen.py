@@ -19,7 +19,7 @@ pool, or a Dask cluster with --scheduler):
    success, then first-kick rate, then mean crossing time; the controller tries them in that
    order, so a fold of a case not in the map gets the entry that crossed all known cases.
 
-Regenerate: ./capsule crossing-map            (about 15 min on 2 cores)
+Regenerate: ./capsule crossing-map            (about 2.5 min on 2 cores)
 """
 from __future__ import annotations
 

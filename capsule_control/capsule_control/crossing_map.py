@@ -76,7 +76,7 @@ def staleness(cmap: "CrossingMap", root: str | Path) -> str:
         return "crossing map carries no inputs hash: it may be stale (regenerate: ./capsule crossing-map)"
     if recorded != now:
         return (f"crossing map is stale: made from inputs {str(recorded)[:12]}, the model/controller/"
-                f"parameters are now {now[:12]} (regenerate: ./capsule crossing-map, ~15 min)")
+                f"parameters are now {now[:12]} (regenerate: ./capsule crossing-map, ~2.5 min on 2 cores)")
     return ""
 
 
