@@ -3,9 +3,13 @@ and controller as separate processes over DDS, brought up by `./capsule demo`, j
 recorded bag; and the state-stream stop on a live simulator + controller.
 
 Model-time budget: from rest at x_c = 0 before a Table-2 fold (centre at 12.66 mm), the closed
-loop must have passed the fold's far end (~32 mm, where contact ends) within 12 s of model time,
-be beyond it at the end, and the controller itself must count the fold as crossed (it declares
-a crossing only 30 mm past the stall point: the whole capsule past the fold).
+loop must have passed the fold's far end (~32 mm, where contact ends) within 6 s of model time
+(measured: 1.26-1.35 s for cases 2-5, one attempt each; each further attempt costs about 0.5 s
+engaged, so 6 s leaves room for several), be beyond it at the end, and the controller itself
+must count the fold as crossed (it declares a crossing only 30 mm past the stall point: the
+whole capsule past the fold). The train of three folds gets 8 s (measured: last at 3.10 s).
+The controller itself would go on trying for 11 s engaged; the demos run in real time, so each
+second of budget is a second of the suite.
 """
 from __future__ import annotations
 
@@ -19,7 +23,8 @@ import pytest
 from rosproc import REPO_ROOT, call, ros_client, wait_until  # noqa: F401  (fixture)
 
 
-BUDGET = 12.0  # [s] model time for one fold (the controller gives up after 11 s engaged)
+BUDGET = 6.0        # [s] model time for one fold (see the module docstring)
+TRAIN_BUDGET = 8.0  # [s] model time for the train of three folds
 
 
 def demo(ros_procs, tmp_path, *args: str, timeout: float = 150) -> dict:
@@ -79,7 +84,7 @@ def test_fixed_cruise_without_the_logic_does_not_cross(ros_procs, tmp_path):
 @pytest.mark.timeout(150)
 def test_closed_loop_crosses_a_train_of_three_mixed_folds_end_to_end(ros_procs, tmp_path):
     train = REPO_ROOT / "config" / "fold_train_mixed.yaml"   # case2, case5, case3, 32 mm apart
-    res = demo(ros_procs, tmp_path, "--fold-train", str(train), "--duration", f"{BUDGET:g}")
+    res = demo(ros_procs, tmp_path, "--fold-train", str(train), "--duration", f"{TRAIN_BUDGET:g}")
     print(f"TRAIN: crossing times {res['crossing_times']} s, boost {res['boost_time_used']:.3f} s")
     assert_crossed_all(res, 3)
     assert res["lossless"], res["sequence_gaps"]
