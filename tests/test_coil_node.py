@@ -39,6 +39,8 @@ def test_external_coil_demo_crosses_and_bag_replays_bit_for_bit_through_advance(
     assert r.returncode == 0, r.stderr[-3000:]
     assert res["crossed"] and res["lossless"], res
     assert res["children"]["coil"]["returncode"] == 0
+    # every chunk integrated from the driver's pieces, and the pieces on record to the run's end
+    assert res["zero_force_chunks"] == 0 and res["applied_until"] == res["model_time"], res
     bag = Path(res["bag"])
     d = read_topics(bag, ["/coil/applied", "/capsule/state_batch"])
     applied, batches = d["/coil/applied"], d["/capsule/state_batch"]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -224,6 +225,23 @@ def demo_main(argv: list[str]) -> int:
     say(f"demo: bag {res['bag']}")
     if error is None and not res["lossless"]:
         error = "the recorded bag fails its sequence check: the run is not the whole record"
+    if a.external_coil:
+        # the simulator integrates only what the driver node applied: chunks it integrated at
+        # zero force (no pieces within the driver's horizon), or pieces on record that stop
+        # short of the run's end, mean the run is not what the driver applied
+        sim = next((c for c in sup.children if c.name == "sim"), None)
+        lines = sim.lines if sim is not None else []
+        m = next((m for ln in lines if (m := re.search(r"coil external: (\d+) chunk\(s\) at zero force", ln))), None)
+        res["zero_force_chunks"] = int(m.group(1)) if m else None
+        res["applied_until"] = _applied_until(bag)
+        if error is None and res["zero_force_chunks"]:
+            first = next((ln.strip() for ln in lines if "no /coil/applied up to" in ln), "")
+            error = (f"the simulator integrated {res['zero_force_chunks']} chunk(s) at zero force, the "
+                     f"driver node's pieces not in within its watchdog horizon ({first})")
+        end = res.get("model_time")
+        if error is None and end is not None and (res["applied_until"] is None or res["applied_until"] < end - 1e-9):
+            error = (f"/coil/applied on record ends at t = {res['applied_until']} s, the run at {end:g} s: "
+                     "the driver's last pieces are not in the bag")
     res["domain_id"] = domain
     res["children"] = {c.name: {"pid": c.pid, "exit": describe_exit(c.returncode), "returncode": c.returncode}
                        for c in sup.children}
@@ -235,6 +253,21 @@ def demo_main(argv: list[str]) -> int:
     if sup.interrupted is not None:
         return 128 + sup.interrupted
     return 1 if error is not None else 0
+
+
+def _applied_until(bag: Path) -> float | None:
+    """The end t1 of the last piece of /coil/applied in the bag (None: none recorded)."""
+    from capsule_msgs.msg import CoilApplied
+    from rclpy.serialization import deserialize_message
+
+    from capsule_bag.reader import BagReader
+    last = None
+    for m in BagReader(bag).messages_by_time(topics={"/coil/applied"}):
+        last = m.data
+    if last is None:
+        return None
+    msg = deserialize_message(bytes(last), CoilApplied)
+    return float(msg.pieces[-1].t1) if msg.pieces else None
 
 
 def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], bag: Path,

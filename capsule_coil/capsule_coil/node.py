@@ -30,8 +30,9 @@ deactivate, whose callback returns ERROR, and `on_error` returns SUCCESS: the no
 To leave it: configure (= RESET_FAULT: the driver is inactive) and activate, as after any start.
 /coil/transition RESET_FAULT does that configure.
 
-Exit: SIGINT or SIGTERM stop the node (the driver is deactivated, a last status is published)
-with exit code 0; a refused parameter exits 2 with one line naming it; a second publisher of
+Exit: SIGINT or SIGTERM stop the node (the driver is deactivated, a last status is published,
+every subscriber has acknowledged every /coil/applied and /coil/status message) with exit code 0
+(1 if a subscriber did not within 10 s); a refused parameter exits 2 with one line naming it; a second publisher of
 /coil/status or /coil/applied on the domain (another driver node, or a simulator with its coil
 in-process) is said at once (CONFLICT) and the node exits 1 a second later.
 """
@@ -46,6 +47,7 @@ import rclpy
 from capsule_msgs.msg import CoilApplied, CoilDriverStatus, ExcitationCommand, ExcitationPiece
 from capsule_msgs.srv import DriverTransition
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
@@ -255,6 +257,21 @@ class CoilDriverNode(LifecycleNode):
         self.status_pub.publish(m)
 
 
+def drain(node: CoilDriverNode, timeout: float = 10.0) -> bool:
+    """Before the node goes: wait until every subscriber has acknowledged every /coil/applied
+    and /coil/status message (RELIABLE KEEP_ALL), as the simulator drains its own topics. A
+    process that exits with samples in flight loses them: a demo's bag lacked the last 132 of
+    250 /coil/applied messages, the tail that no sequence gap shows. False if one did not."""
+    ok = True
+    end = time.monotonic() + timeout   # one deadline for both (a dead subscriber costs it once)
+    for pub in (node.applied_pub, node.status_pub):
+        left = max(0.0, end - time.monotonic())
+        if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=left)):
+            log(f"{pub.topic_name}: subscribers did not acknowledge everything within {timeout:g} s")
+            ok = False
+    return ok
+
+
 def conflict(node: CoilDriverNode) -> bool:
     """Another publisher of this node's /coil/status or /coil/applied on the domain (a second
     driver node, or a simulator with its coil in-process): two coils would answer one
@@ -344,9 +361,11 @@ def main(argv: list[str] | None = None) -> int:
                 node.trigger_shutdown()
                 return 1
         node.trigger_shutdown()
+        drained = drain(node)
         log(f"stopped by {signal.Signals(stop[0]).name}: {node.applied_seq} applied messages, "
-            f"{node.status_seq} status, driver {node.driver.state.label}")
-        return 0
+            f"{node.status_seq} status, driver {node.driver.state.label}"
+            + ("" if drained else "; NOT every message acknowledged by its subscribers (exit 1)"))
+        return 0 if drained else 1
     except (KeyboardInterrupt, ExternalShutdownException):
         return 130
     finally:

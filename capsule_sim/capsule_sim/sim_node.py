@@ -717,10 +717,13 @@ class SimNode(Node):
         c = self.counts
         if self.drain:
             timeout = self.config["drain_timeout"]
-            for pub in (self.state_pub, self.batch_pub, self.events_pub):
+            own_coil = [] if self.external else [self.applied_pub, self.coil.status_pub]   # in-process driver's
+            end = time.monotonic() + timeout   # one deadline for all (a dead subscriber costs it once)
+            for pub in (self.state_pub, self.batch_pub, self.events_pub, *own_coil):
                 if pub.topic_name in self.stuck:
                     continue
-                if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=timeout)):
+                left = max(0.0, end - time.monotonic())
+                if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=left)):
                     log(f"{pub.topic_name}: subscribers did not acknowledge everything within {timeout:g} s")
         log(f"stopped at t = {self.runner.t:.6f} s model time: {c['state']} state, {c['batch']} batches, "
             f"{c['events']} events, {c['clock']} clock; real-time schedule restarted {c['late']} time(s); "
