@@ -12,6 +12,7 @@
   <exec_depend>capsule_bag</exec_depend>
   <exec_depend>capsule_coil</exec_depend>
   <exec_depend>capsule_model</exec_depend>
+  <exec_depend>capsule_msgs</exec_depend>  <!-- demo: reads /coil/applied (CoilApplied) from the bag -->
 
   <test_depend>python3-pytest</test_depend>
 
