@@ -47,7 +47,6 @@ import rclpy
 from capsule_msgs.msg import CoilApplied, CoilDriverStatus, ExcitationCommand, ExcitationPiece
 from capsule_msgs.srv import DriverTransition
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
@@ -57,7 +56,7 @@ from capsule_params import ParameterError, Spec, check_table, declare, overrides
 
 from .contract import LIMIT_PARAMETERS, DriverState, Piece, Transition, send
 from .registry import driver_specs, drivers, limits_and_settings, make_driver, parameter_table
-from .ros import CLOCK_QOS, COMMAND_QOS, LOSSLESS_QOS, command_from_msg, stamp, status_to_msg
+from .ros import CLOCK_QOS, COMMAND_QOS, LOSSLESS_QOS, command_from_msg, stamp, status_to_msg, wait_acked
 from .ros_time import to_seconds
 
 NODE_NAME = "driver"
@@ -262,14 +261,10 @@ def drain(node: CoilDriverNode, timeout: float = 10.0) -> bool:
     and /coil/status message (RELIABLE KEEP_ALL), as the simulator drains its own topics. A
     process that exits with samples in flight loses them: a demo's bag lacked the last 132 of
     250 /coil/applied messages, the tail that no sequence gap shows. False if one did not."""
-    ok = True
-    end = time.monotonic() + timeout   # one deadline for both (a dead subscriber costs it once)
-    for pub in (node.applied_pub, node.status_pub):
-        left = max(0.0, end - time.monotonic())
-        if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=left)):
-            log(f"{pub.topic_name}: subscribers did not acknowledge everything within {timeout:g} s")
-            ok = False
-    return ok
+    late = wait_acked((node.applied_pub, node.status_pub), timeout)
+    for topic in late:
+        log(f"{topic}: subscribers did not acknowledge everything within {timeout:g} s")
+    return not late
 
 
 def conflict(node: CoilDriverNode) -> bool:

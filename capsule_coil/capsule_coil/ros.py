@@ -18,6 +18,7 @@ from typing import Any, Callable
 from builtin_interfaces.msg import Time
 from capsule_msgs.msg import CoilDriverStatus, ExcitationCommand
 from capsule_msgs.srv import DriverTransition
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -37,6 +38,20 @@ COMMAND_QOS = LOSSLESS_QOS
 # /clock: the newest time is what a reader needs (the simulator publishes, a driver node on
 # sim time reads it)
 CLOCK_QOS = CONTROL_QOS
+
+
+def wait_acked(pubs, timeout: float) -> list[str]:
+    """Wait until every matched subscriber has acknowledged every message of each publisher in
+    `pubs` (RELIABLE KEEP_ALL), within one deadline of `timeout` s for all of them (a dead
+    subscriber costs it once); the names of the topics not acknowledged in time. A process
+    that exits with samples in flight loses them, a tail no sequence gap shows."""
+    end = time.monotonic() + timeout
+    late = []
+    for pub in pubs:
+        left = max(0.0, end - time.monotonic())
+        if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=left)):
+            late.append(pub.topic_name)
+    return late
 
 
 def stamp(t: float) -> Time:

@@ -27,7 +27,6 @@ from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, HybridEventArray
 from capsule_msgs.srv import ResetSimulation, StepSimulation
 from rcl_interfaces.msg import SetParametersResult
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.duration import Duration
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -40,7 +39,7 @@ from capsule_coil.contract import Piece, piece_from
 from capsule_coil.ros_time import set_stamp, to_seconds
 from capsule_coil.node import msg_pieces, pieces_msg
 from capsule_coil.ros import CoilEndpoint
-from capsule_coil.ros import CLOCK_QOS, COMMAND_QOS, LOSSLESS_QOS
+from capsule_coil.ros import CLOCK_QOS, COMMAND_QOS, LOSSLESS_QOS, wait_acked
 from capsule_msgs.msg import CoilApplied, ExcitationCommand
 from capsule_params import ParameterError, declare, overrides
 from .messages import StateWriter, batch_msg, events_msg
@@ -200,7 +199,7 @@ class SimNode(Node):
                 self._requests.append(req)
                 self._wake.notify_all()
         if closed:
-            req.finish(False, f"simulator stopped at t = {self.runner.t:.6f} s", self.runner.t)
+            self._refuse_stopped(req)
         return req
 
     async def _ask(self, req: _Request, timeout: float = 30.0) -> _Request:
@@ -230,7 +229,10 @@ class SimNode(Node):
             self._closed = True
             reqs, self._requests = self._requests + self._taken, []
         for r in reqs:
-            r.finish(False, f"simulator stopped at t = {self.runner.t:.6f} s", self.runner.t)
+            self._refuse_stopped(r)
+
+    def _refuse_stopped(self, req: _Request) -> None:
+        req.finish(False, f"simulator stopped at t = {self.runner.t:.6f} s", self.runner.t)
 
     async def _on_pause(self, req: SetBool.Request, resp: SetBool.Response):
         r = await self._ask(_Request("pause", pause=bool(req.data)))
@@ -387,7 +389,7 @@ class SimNode(Node):
             if self.stop_requested.is_set():
                 self._play_ahead()  # computed, so published: a run never ends mid-chunk
                 return
-            if duration and self.runner.t >= duration - 1e-12 and self._ahead is None:
+            if self._at_duration(self.runner.t) and self._ahead is None:
                 log(f"duration {duration:g} s of model time reached")
                 return
             if self.paused and self._ahead is None:
@@ -401,10 +403,15 @@ class SimNode(Node):
 
             def compute_ahead() -> None:   # called by _play below, for this chunk
                 if not self.paused and not self.stop_requested.is_set() and not self._request_pending() \
-                        and not (duration and chunk.t1 >= duration - 1e-12):  # noqa: B023
+                        and not self._at_duration(chunk.t1):  # noqa: B023
                     self._ahead = self._compute()
 
             self._play(chunk, compute_ahead)
+
+    def _at_duration(self, t: float) -> bool:
+        """Model time t is at the run's `duration` (0: none)."""
+        duration = self.config["duration"]
+        return bool(duration) and t >= duration - 1e-12
 
     def _play_ahead(self) -> None:
         if self._ahead is not None:
@@ -553,12 +560,11 @@ class SimNode(Node):
                     r.finish(False, "step needs a paused simulator (call sim/pause true first)", self.runner.t)
                     continue
                 target = self.runner.t + r.args["duration"]
-                duration = self.config["duration"]
                 while self.runner.t < target - 1e-12 and not self.stop_requested.is_set() \
-                        and not (duration and self.runner.t >= duration - 1e-12):
+                        and not self._at_duration(self.runner.t):
                     self._play(self._compute(limit=target, wait=False), None, paced=False)
                 if self.runner.t < target - 1e-12:   # the run's duration or a stop came first
-                    why = "the run's duration" if duration and self.runner.t >= duration - 1e-12 else "a stop"
+                    why = "the run's duration" if self._at_duration(self.runner.t) else "a stop"
                     r.finish(False, f"stopped at t = {self.runner.t:.6f} s before the step's end "
                                     f"{target:.6f} s ({why})", self.runner.t)
                 else:
@@ -718,13 +724,10 @@ class SimNode(Node):
         if self.drain:
             timeout = self.config["drain_timeout"]
             own_coil = [] if self.external else [self.applied_pub, self.coil.status_pub]   # in-process driver's
-            end = time.monotonic() + timeout   # one deadline for all (a dead subscriber costs it once)
-            for pub in (self.state_pub, self.batch_pub, self.events_pub, *own_coil):
-                if pub.topic_name in self.stuck:
-                    continue
-                left = max(0.0, end - time.monotonic())
-                if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=left)):
-                    log(f"{pub.topic_name}: subscribers did not acknowledge everything within {timeout:g} s")
+            pubs = [p for p in (self.state_pub, self.batch_pub, self.events_pub, *own_coil)
+                    if p.topic_name not in self.stuck]
+            for topic in wait_acked(pubs, timeout):
+                log(f"{topic}: subscribers did not acknowledge everything within {timeout:g} s")
         log(f"stopped at t = {self.runner.t:.6f} s model time: {c['state']} state, {c['batch']} batches, "
             f"{c['events']} events, {c['clock']} clock; real-time schedule restarted {c['late']} time(s); "
             f"publish blocked {c['blocked']} time(s), longest stall {self.max_stall:.3f} s, dropped {c['dropped']} "
