@@ -25,28 +25,26 @@ CAPSULE = str(REPO_ROOT / "capsule")
 
 # A small rclpy node that also spawns a sleeping grandchild in its own process group.
 NODE_WITH_CHILD = textwrap.dedent("""
-    import subprocess, sys, rclpy
-    from rclpy.executors import ExternalShutdownException
+    import signal, subprocess, sys, threading, rclpy
+    from rclpy.signals import SignalHandlerOptions
 
-    def main():
-        # Left running on purpose: the group signal of stop() must end it.
-        child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"])
-        rclpy.init()
-        try:
-            node = rclpy.create_node("foundation_proc_test")
-            print("READY", child.pid, flush=True)
-            rclpy.spin(node)
-        except ExternalShutdownException:
-            pass
-        finally:
-            rclpy.try_shutdown()
-
-    # The ros2/examples pattern: SIGINT makes rclpy shut the context down (spin raises
-    # ExternalShutdownException) and Python raise KeyboardInterrupt, at any later bytecode.
-    try:
-        main()
-    except KeyboardInterrupt:
-        pass
+    # Left running on purpose: the group signal of stop() must end it.
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"])
+    # Stopped the way the suite's nodes stop (sim_node, the coil driver node): rclpy's own
+    # signal handler off, SIGINT/SIGTERM set a flag, the spin loop ends, a clean shutdown.
+    # The ros2/examples pattern (rclpy's handler shuts the context down and Python raises
+    # KeyboardInterrupt at any later bytecode) raced with rclpy.try_shutdown() in a full
+    # make test: RCLError 'rcl_shutdown already called', exit 1.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    node = rclpy.create_node("foundation_proc_test")
+    print("READY", child.pid, flush=True)
+    while not stop.is_set():
+        rclpy.spin_once(node, timeout_sec=0.05)
+    node.destroy_node()
+    rclpy.shutdown()
 """)
 
 IGNORES_SIGNALS = textwrap.dedent("""
