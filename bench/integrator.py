@@ -1,5 +1,5 @@
 """Benchmark: model-seconds per wall-second of the event-located kernel against the kernel as it was
-before issue 14a (bench/baseline_kernel/, a frozen copy) and against scipy.integrate.solve_ivp with
+before issue 14a (bench/git_baseline.py, from git history) and against scipy.integrate.solve_ivp with
 events, all in the same run.
 
 Kernel vs baseline kernel: simulate() of each at A = 0.2 N, f = 45 Hz from the zero state, without a
@@ -32,7 +32,9 @@ from capsule_model import _kernel as K
 from capsule_model.dynamics import Segment
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import baseline_kernel  # noqa: E402  (bench/baseline_kernel: the kernel before issue 14a)
+from git_baseline import baseline_kernel as _baseline  # noqa: E402
+
+baseline_kernel = _baseline()   # the kernel before issue 14a, from git history (bench/git_baseline.py)
 
 
 def ivp_simulate(model: Model, A: float, f: float, T: float, rtol: float, method: str = "RK45"):

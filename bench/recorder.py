@@ -41,7 +41,7 @@ def produce(kind: str, n: int, batch: int, rate: float = 0.0) -> None:
     from capsule_msgs.msg import CapsuleState, CapsuleStateBatch
 
     sys.path.insert(0, str(REPO / "capsule_bag"))
-    from capsule_bag.bringup import wait_for_subscribers
+    from capsule_graph.handshake import wait_for_subscribers
 
     rclpy.init()
     node = rclpy.create_node("bench_producer")

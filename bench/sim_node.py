@@ -7,7 +7,7 @@
    every /capsule/state_batch; goal >= 50x with zero loss. Baselines in the same run: the
    simulation loop alone (SimRunner: driver + advance(), no ROS), so the ratio says what the
    ROS side costs; and (--kernel both, the default) the same node with the integrator as it was
-   before issue 14a (bench/baseline_kernel), so the ratio says what the integrator gained.
+   before issue 14a (bench/git_baseline.py, from git history), so the ratio says what the integrator gained.
 Loss is counted from sequence numbers (state seq, batch_seq/first_seq).
 3. Fast mode with the suite's recorder (--recorder): `./capsule record --suite` as the lossless
    subscriber of every topic the node publishes (the node waits for it: wait_for_recorder),
@@ -38,7 +38,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 PROBE = ROOT / "tests" / "sim_probe.py"
 NODE = {"today": ["-m", "capsule_sim.sim_node"],
-        "baseline": [str(ROOT / "bench" / "baseline_kernel" / "run_sim_node.py")]}
+        "baseline": [str(ROOT / "bench" / "git_baseline.py"), "--node"]}
 CMD = [[0.0, 0.2, 45.0, 0.0]]  # re-sent every 50 ms of model time, like a 20 Hz controller
 
 
@@ -121,8 +121,8 @@ def baseline(args, kernel: str = "today") -> float:
     today = sim_runner.advance
     if kernel == "baseline":
         sys.path.insert(0, str(ROOT / "bench"))
-        import baseline_kernel
-        sim_runner.advance = baseline_kernel.advance
+        from git_baseline import baseline_kernel
+        sim_runner.advance = baseline_kernel().advance
     try:
         r = SimRunner(build_config({"fold": args.fold, "fast": True, "fast_chunk": args.fast_chunk}))
         r.warm_up()

@@ -19,5 +19,5 @@ setup(
     license="Apache-2.0",
     # Node executables: "name = capsule_bag.module:main". The ./capsule CLI (tools/capsule_cli.py)
     # is the user-facing entry point; these exist for ROS tooling conventions.
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["recorder = capsule_bag.cli:record_entry", "player = capsule_bag.cli:play_entry"]},
 )

@@ -7,6 +7,8 @@
   <maintainer email="capsule-suite@example.com">Capsule suite team</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>capsule_graph</exec_depend>
+  <exec_depend>capsule_params</exec_depend>
   <exec_depend>capsule_sim</exec_depend>
   <exec_depend>capsule_control</exec_depend>
   <exec_depend>capsule_bag</exec_depend>

@@ -7,10 +7,10 @@
   <maintainer email="capsule-suite@example.com">Capsule suite team</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>capsule_graph</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>capsule_params</exec_depend>
   <exec_depend>capsule_msgs</exec_depend>
-  <exec_depend>capsule_bag</exec_depend>  <!-- bringup.wait_for_recorder, only for a recorded run -->
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>

@@ -7,11 +7,12 @@
   <maintainer email="capsule-suite@example.com">Capsule suite team</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>capsule_graph</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>capsule_coil</exec_depend>
   <exec_depend>capsule_params</exec_depend>
   <exec_depend>capsule_msgs</exec_depend>
-  <exec_depend>capsule_bag</exec_depend>  <!-- wait_for_recorder; the replay-controller reads bags -->
+  <exec_depend>capsule_bag</exec_depend>  <!-- the replay-controller reads bags -->
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
 

@@ -7,6 +7,7 @@
   <maintainer email="capsule-suite@example.com">Capsule suite team</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>capsule_graph</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>

@@ -18,5 +18,5 @@ setup(
     description="Live and recorded view of a capsule run in Foxglove (foxglove-sdk WebSocket server, 3D scene, plots).",
     license="Apache-2.0",
     # The ./capsule CLI (tools/capsule_cli.py, subcommand `view`) is the user-facing entry point.
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["view = capsule_view.cli:entry"]},
 )

@@ -83,7 +83,7 @@ class CoilListener:
 
     def __init__(self, node) -> None:
         from capsule_coil.node import APPLIED_QOS
-        from capsule_coil.ros import CONTROL_QOS
+        from capsule_graph.qos import CONTROL as CONTROL_QOS
         from capsule_msgs.msg import CoilApplied, CoilDriverStatus, ExcitationCommand
         self.status: list = []
         self.applied: list = []

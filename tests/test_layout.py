@@ -55,6 +55,25 @@ def test_capsule_coil_imports_without_numba_scipy_or_the_model():
     assert res.stdout.strip() == "[]"
 
 
+def test_capsule_coil_and_its_node_import_without_the_recorder():
+    """A lab that installs capsule_coil for its driver gets the graph glue (capsule_graph), not
+    the recorder: the driver node's module imports no capsule_bag."""
+    res = _run("import sys, capsule_coil.node, capsule_coil.ros, capsule_coil.conformance_node; "
+               "print(sorted({m.split('.')[0] for m in sys.modules if m.startswith('capsule_') and m != 'capsule_ws_env'}))")
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "['capsule_coil', 'capsule_graph', 'capsule_msgs', 'capsule_params']"
+
+
+def test_capsule_graph_imports_no_node_package():
+    """The glue is imported by every node package and imports none of them."""
+    import ast
+    for f in (REPO_ROOT / "capsule_graph" / "capsule_graph").rglob("*.py"):
+        for n in ast.walk(ast.parse(f.read_text())):
+            mods = [a.name for a in n.names] if isinstance(n, ast.Import) else \
+                [n.module] if isinstance(n, ast.ImportFrom) and n.module and n.level == 0 else []
+            assert not [m for m in mods if m.startswith("capsule_")], f"{f.name} imports {mods}"
+
+
 def test_capsule_analysis_imports_no_ros():
     res = _run("import sys, capsule_analysis.closed_loop, capsule_analysis.mapgen, capsule_analysis.sweeps, "
                "capsule_analysis.continuation, capsule_analysis.executor; "

@@ -101,12 +101,15 @@ def test_crossed_has_one_definition():
 
 
 @pytest.mark.parametrize("env", [None, "/tmp/capsule-root-elsewhere"])
-def test_the_three_repo_roots_follow_one_rule(env):
-    """capsule_model, capsule_control and capsule_bag cannot import each other, so each has a
-    repo_root(); one rule: $CAPSULE_ROOT, else the tree the file is in."""
+def test_repo_root_has_one_definition(env):
+    """capsule_params.repo_root, the pure base's: $CAPSULE_ROOT, else the tree the file is in;
+    the model, the controller and the bag code use that one (no other `def repo_root`)."""
     import os
     import subprocess
     import sys
+    hits = [str(p.relative_to(REPO_ROOT)) for p in REPO_ROOT.glob("capsule_*/capsule_*/**/*.py")
+            if re.search(r"^\s*def repo_root\b", p.read_text(), re.M)]
+    assert hits == ["capsule_params/capsule_params/__init__.py"]
     code = ("from capsule_model.presets import repo_root as a; from capsule_control.params import repo_root as b; "
             "from capsule_bag.msgdefs import repo_root as c, REPO_ROOT; print(a(), b(), c(), REPO_ROOT)")
     e = {k: v for k, v in os.environ.items() if k != "CAPSULE_ROOT"}
@@ -136,20 +139,58 @@ def test_command_type_is_the_drivers_arguments_and_the_message_fields():
 
 
 def test_the_suite_nodes_qos_profiles_are_defined_once():
-    """The simulator, the controller and the driver node take their QoS profiles (lossless,
-    control, command, clock) from capsule_coil.ros: none of their modules builds its own, so a
-    recorder and its producers cannot drift apart (the same RELIABLE KEEP_ALL stood in four
-    files). The lossless one keeps every sample for every reliable reader."""
+    """Every package of the suite takes its QoS profiles (lossless, control, command, clock,
+    observer) and its adaptation to offered profiles from capsule_graph.qos: no other module
+    builds a QoSProfile, so a recorder and its producers cannot drift apart (the same RELIABLE
+    KEEP_ALL once stood in four files, the adaptation in three). The lossless profile keeps
+    every sample for every reliable reader."""
     from rclpy.qos import HistoryPolicy, ReliabilityPolicy
 
-    from capsule_coil import node as coil_node, ros
-    from capsule_control import node as control_node
-    from capsule_sim import sim_node
-    for pkg in ("capsule_sim", "capsule_control", "capsule_coil"):
-        for f in sorted((REPO_ROOT / pkg / pkg).rglob("*.py")):
-            if f.name != "ros.py" or pkg != "capsule_coil":
-                assert "QoSProfile(" not in f.read_text(), f"{f.relative_to(REPO_ROOT)} builds its own QoS profile"
-    assert ros.LOSSLESS_QOS.history == HistoryPolicy.KEEP_ALL
-    assert ros.LOSSLESS_QOS.reliability == ReliabilityPolicy.RELIABLE
-    assert sim_node.LOSSLESS_QOS is control_node.LOSSLESS_QOS is coil_node.APPLIED_QOS is ros.LOSSLESS_QOS
-    assert sim_node.CLOCK_QOS is coil_node.CLOCK_QOS is ros.CLOCK_QOS
+    from capsule_graph import qos
+    builders = sorted(str(f.relative_to(REPO_ROOT)) for f in REPO_ROOT.glob("capsule_*/capsule_*/**/*.py")
+                      if "QoSProfile(" in f.read_text())
+    assert builders == ["capsule_graph/capsule_graph/qos.py"]
+    assert qos.LOSSLESS.history == HistoryPolicy.KEEP_ALL
+    assert qos.LOSSLESS.reliability == ReliabilityPolicy.RELIABLE
+    assert qos.COMMAND is qos.LOSSLESS and qos.CLOCK is qos.CONTROL
+
+
+@pytest.mark.parametrize("offers, history, expect", [
+    # (reliability, durability) of each publisher -> (reliability, durability, history) asked
+    ([], "keep_all", ("RELIABLE", "VOLATILE", "KEEP_ALL")),
+    ([("reliable", "volatile"), ("best_effort", "volatile")], "keep_all", ("BEST_EFFORT", "VOLATILE", "KEEP_ALL")),
+    ([("reliable", "transient_local")], "keep_last", ("RELIABLE", "TRANSIENT_LOCAL", "KEEP_LAST")),
+    ([("reliable", "transient_local"), ("reliable", "volatile")], "keep_last", ("RELIABLE", "VOLATILE", "KEEP_LAST")),
+    ([("best_effort", "volatile")], "keep_all_if_reliable", ("BEST_EFFORT", "VOLATILE", "KEEP_LAST")),
+    ([("reliable", "volatile")], "keep_all_if_reliable", ("RELIABLE", "VOLATILE", "KEEP_ALL")),
+])
+def test_qos_adaptation_pairs_with_every_offer(offers, history, expect):
+    """rosbag2's rule: reliable unless one publisher is best effort, transient-local only if all
+    are; the same from the graph's QoSProfiles and a bag's offered_qos_profiles dicts."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from capsule_graph.qos import adapted
+    dicts = [{"reliability": r, "durability": d} for r, d in offers]
+    profiles = [QoSProfile(depth=1, reliability=ReliabilityPolicy[r.upper()], durability=DurabilityPolicy[d.upper()])
+                for r, d in offers]
+    for given in (dicts, profiles):
+        q = adapted(given, history=history)
+        assert (q.reliability.name, q.durability.name, q.history.name) == expect
+
+
+def test_the_suite_topics_are_listed_once():
+    """No module but capsule_graph/topics.py writes a list of suite topics (a tuple, list, set
+    or dict literal naming two or more of them): the recorder's, the demo's, the view's, the
+    simulator's and the synthetic bag's lists are all read from the one table."""
+    import ast
+
+    from capsule_graph.topics import TOPICS
+    names = {t.name for t in TOPICS} | {t.relative for t in TOPICS}
+    hits = set()
+    for f in REPO_ROOT.glob("capsule_*/capsule_*/**/*.py"):
+        for n in ast.walk(ast.parse(f.read_text())):
+            items = n.keys if isinstance(n, ast.Dict) else n.elts if isinstance(n, (ast.Tuple, ast.List, ast.Set)) else []
+            named = [k.value for k in items if isinstance(k, ast.Constant) and k.value in names]
+            if len(named) >= 2:
+                hits.add(f"{f.relative_to(REPO_ROOT)}:{n.lineno}")
+    assert sorted(h.split(":")[0] for h in hits) == ["capsule_graph/capsule_graph/topics.py"] * len(hits), sorted(hits)

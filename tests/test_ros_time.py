@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from capsule_coil.ros_time import set_stamp, split, stamp_ns, to_ns, to_seconds, to_time
+from capsule_graph.ros_time import set_stamp, split, stamp_ns, to_ns, to_seconds, to_time
 
 
 @pytest.mark.parametrize("t, sec, nanosec", [

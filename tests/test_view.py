@@ -205,6 +205,7 @@ def test_mode_labels():
     assert sc.mode_label(0) == "Nck-Vc0-Ncb"
     assert sc.mode_label(9) == "Ck1-Vcp-Cb"
     assert sc.mode_label(17) == "Ck2-Vcn-Cb"
+    assert sc.mode_label(18) == "?18"        # the bag's label function, one table
 
 
 def test_intestine_profile_is_eq1():

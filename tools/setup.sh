@@ -26,7 +26,7 @@ REQ="${CAPSULE_REQUIREMENTS:-$ROOT/tools/requirements.in}"
 CON="${CAPSULE_CONSTRAINTS:-$ROOT/tools/constraints.txt}"
 PY="${CAPSULE_PYTHON:-python3.11}"
 WS="$ROOT/ros2_ws"
-PACKAGES=(capsule_msgs capsule_params capsule_model capsule_coil capsule_control capsule_sim capsule_analysis capsule_bag capsule_inspect capsule_bringup capsule_view)
+PACKAGES=(capsule_msgs capsule_params capsule_graph capsule_model capsule_coil capsule_control capsule_sim capsule_analysis capsule_bag capsule_inspect capsule_bringup capsule_view)
 # Bump when the way a step is done changes, so that existing trees redo that step.
 DEPS_RECIPE=1
 BUILD_RECIPE=1

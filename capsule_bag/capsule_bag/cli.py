@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from capsule_graph.args import split as split_ros_args
+
 
 def _record_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="capsule record", description=(
@@ -151,10 +153,13 @@ def bag_main(argv: list[str]) -> int:
 
 
 def main(argv: list[str]) -> int:
-    """argv[0] is the subcommand name (record, play, info, analyze, bag)."""
+    """argv[0] is the subcommand name (record, play, info, analyze, bag). record and play are
+    nodes: their own options, then the standard `--ros-args ...` (remaps, -p, --log-level)."""
     name, rest = argv[0], argv[1:]
+    rest, ros_args = split_ros_args(rest)
     if name == "record":
         a = _record_parser().parse_args(rest)
+        a.ros_args = ros_args
         if not a.topics and not a.all and not a.suite:
             print("record: give topics, --suite or -a", file=sys.stderr)
             return 2
@@ -162,6 +167,7 @@ def main(argv: list[str]) -> int:
         return record_main(a)
     if name == "play":
         a = _play_parser().parse_args(rest)
+        a.ros_args = ros_args
         from .player import play_main
         return play_main(a)
     if name == "info":
@@ -173,6 +179,23 @@ def main(argv: list[str]) -> int:
         return analyze_main(rest)
     print(f"capsule_bag: unknown subcommand {name!r}", file=sys.stderr)
     return 2
+
+
+def record_entry() -> int:
+    """The `recorder` executable (`ros2 run capsule_bag recorder -o DIR --suite --ros-args ...`)."""
+    return _node_entry("record")
+
+
+def play_entry() -> int:
+    """The `player` executable (`ros2 run capsule_bag player BAG --clock 100 --ros-args ...`)."""
+    return _node_entry("play")
+
+
+def _node_entry(name: str) -> int:
+    try:
+        return main([name, *sys.argv[1:]])
+    except KeyboardInterrupt:   # SIGINT during shutdown: the node has stopped
+        return 0
 
 
 if __name__ == "__main__":

@@ -14,6 +14,8 @@ import sys
 from functools import lru_cache
 from pathlib import Path
 
+from capsule_params import repo_root
+
 SEPARATOR = "=" * 80
 
 # Same patterns as rosbag2_storage_mcap's message_definition_cache.cpp, so that the dependency
@@ -23,19 +25,6 @@ _FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
 PRIMITIVES = frozenset({"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16",
                         "uint16", "int32", "uint32", "int64", "uint64", "string", "wstring"})
 
-def repo_root() -> Path:
-    """The suite's tree: $CAPSULE_ROOT (tools/env.sh exports it for ./capsule and make test),
-    else the tree this file is in (a symlink install resolves to the source). The same rule as
-    capsule_model.presets.repo_root and capsule_control.params.repo_root (packages that may not import each other; tests/test_one_definition.py
-    holds the three equal)."""
-    env = os.environ.get("CAPSULE_ROOT")
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve()
-    for p in here.parents:
-        if (p / "tools" / "capsule_cli.py").is_file():
-            return p
-    return here.parents[2]
 
 
 REPO_ROOT = repo_root()

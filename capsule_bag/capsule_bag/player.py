@@ -31,22 +31,13 @@ import time
 
 import rclpy
 from rclpy.duration import Duration
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+
+from capsule_graph.qos import adapted as adapted_qos
 
 from .reader import BagError, BagReader
 from .recorder import message_class, realtime_scheduling
 from . import rosbag2_format as fmt
-
-
-def offer_qos(offers: list[dict]) -> QoSProfile:
-    """QoS to publish with: what the recorded publishers offered, lossless when reliable."""
-    reliable = bool(offers) and all(q.get("reliability") == "reliable" for q in offers) \
-        or not offers
-    latched = bool(offers) and all(q.get("durability") == "transient_local" for q in offers)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST, depth=1000,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 class Clock:
@@ -211,7 +202,8 @@ class Player:
                 print(f"play: skipping {name}: type {info['type']} not importable ({e})",
                       file=sys.stderr)
                 continue
-            qos = offer_qos(fmt.load_qos(info["metadata"].get("offered_qos_profiles", "")))
+            qos = adapted_qos(fmt.load_qos(info["metadata"].get("offered_qos_profiles", "")),
+                              history="keep_all_if_reliable")
             self.pubs[name] = node.create_publisher(cls, self.remap.get(name, name), qos)
         self.clock_pub = None
         if clock_hz:
@@ -317,9 +309,9 @@ class Player:
 
     def wait_for_subscribers(self, timeout: float, count: int = 1) -> list[str]:
         """Wait (bounded) until each publisher has `count` subscriptions; the unmatched.
-        (capsule_bag.bringup's helper: it also lets the subscribers' side of discovery
+        (capsule_graph.handshake's helper: it also lets the subscribers' side of discovery
         finish, or the first messages reach them late, by a reliable resend.)"""
-        from .bringup import wait_for_subscribers
+        from capsule_graph.handshake import wait_for_subscribers
         return wait_for_subscribers(self.pubs.values(), count, timeout, stop=self.stop)
 
     def _publish_clock(self) -> None:
@@ -534,7 +526,8 @@ def play_main(args) -> int:
     # is due
     sys.setswitchinterval(0.0005)
     # args: none of ours are ROS arguments (a --remap A:=B must not become a global remap)
-    rclpy.init(args=[sys.argv[0]], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    rclpy.init(args=[sys.argv[0], *getattr(args, "ros_args", [])],
+               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node("capsule_player")
     try:
         try:
@@ -552,7 +545,7 @@ def play_main(args) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):   # stop cleanly: finish, ack, exit 0
             signal.signal(sig, lambda *_: player.stop.set())
         if args.wait_for_recorder:
-            from .bringup import wait_for_recorder
+            from capsule_graph.handshake import wait_for_recorder
             short = wait_for_recorder(node, list(player.pubs.values()), args.wait_for_recorder,
                                       timeout=args.recorder_timeout, stop=player.stop)
             if short and not player.stop.is_set():

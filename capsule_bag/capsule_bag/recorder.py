@@ -7,7 +7,7 @@ every publisher is best effort) so that back-pressure, not loss, is what a slow 
 
 Bring-up contract: once a subscription exists for every requested topic the recorder prints
 `READY` on stdout; producers then wait for their publishers' subscription count before
-publishing (see capsule_bag.bringup).
+publishing (see capsule_graph.handshake).
 """
 from __future__ import annotations
 
@@ -26,36 +26,23 @@ from pathlib import Path
 
 import rclpy
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
 
 from . import rosbag2_format as fmt
-from .msgdefs import REPO_ROOT
+from capsule_graph import qos
+from capsule_graph.log import logger
+from capsule_graph.handshake import conflict_text, second_publishers
+from capsule_graph.topics import SUITE_TOPICS, UNIQUE_TOPICS
+from capsule_params import repo_root
 from .writer import BagWriter, WriteFailed
 
 
-# The suite's topics (docs/ros-graph.md): requested by name, they are subscribed at once,
+# The suite's topics (capsule_graph.topics): requested by name, they are subscribed at once,
 # before any publisher exists, which is what bring-up needs. "Every topic the suite publishes":
-# these; each capsule_msgs type carries a sequence number from 0 (the loss check), /clock is
-# rosgraph_msgs (none). ROS's own /rosout and /parameter_events are not the suite's (add them
+# SUITE_TOPICS; each capsule_msgs type carries a sequence number from 0 (the loss check), /clock
+# is rosgraph_msgs (none). ROS's own /rosout and /parameter_events are not the suite's (add them
 # by name or with -a); the nodes' parameters are stored as the capsule_parameters record
-# (--node-params).
-SUITE_TOPICS = {
-    "/clock": "rosgraph_msgs/msg/Clock",
-    "/capsule/state": "capsule_msgs/msg/CapsuleState",
-    "/capsule/state_batch": "capsule_msgs/msg/CapsuleStateBatch",
-    "/capsule/events": "capsule_msgs/msg/HybridEventArray",
-    "/coil/command": "capsule_msgs/msg/ExcitationCommand",
-    "/coil/status": "capsule_msgs/msg/CoilDriverStatus",
-    "/coil/applied": "capsule_msgs/msg/CoilApplied",
-    "/controller/status": "capsule_msgs/msg/ControllerStatus",
-}
-
-
-# suite topics with one publisher in a run: a second one is a second simulator, driver or
-# controller on the domain, whose messages would mix with this run's (CONFLICT). Not /clock
-# and /coil/command, which a test probe or an operator may publish too.
-UNIQUE_TOPICS = ("/capsule/state", "/capsule/state_batch", "/capsule/events", "/coil/status",
-                 "/coil/applied", "/controller/status")
+# (--node-params). A UNIQUE_TOPICS topic with a second publisher is a CONFLICT.
 
 
 def message_class(type_name: str):
@@ -80,7 +67,7 @@ def software_version() -> dict[str, str]:
     out = {"python": platform.python_version(), "host": platform.node()}
     try:
         out["git"] = subprocess.run(
-            ["git", "-C", str(REPO_ROOT), "describe", "--always", "--dirty", "--tags"],
+            ["git", "-C", str(repo_root()), "describe", "--always", "--dirty", "--tags"],
             capture_output=True, text=True, timeout=5).stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         out["git"] = "unknown"
@@ -91,18 +78,6 @@ def software_version() -> dict[str, str]:
         except PackageNotFoundError:
             pass
     return out
-
-
-def request_qos(offers: list) -> QoSProfile:
-    """What to subscribe with: lossless unless the publishers cannot offer it (rosbag2's
-    adaptation: reliable only if every publisher is, transient-local only if every one is)."""
-    reliable = all(o.reliability != ReliabilityPolicy.BEST_EFFORT for o in offers)
-    latched = bool(offers) and all(o.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                                   for o in offers)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_ALL, depth=1000,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 @dataclass
@@ -152,11 +127,10 @@ class Recorder:
         except (ImportError, AttributeError, ValueError) as e:
             if topic not in self._failed:
                 self._failed.add(topic)
-                print(f"record: cannot record {topic}: type {type_name} not importable ({e})",
-                      file=sys.stderr)
+                self.node.get_logger().error(f"cannot record {topic}: type {type_name} not importable ({e})")
             return
         offers = [i.qos_profile for i in self.node.get_publishers_info_by_topic(topic)]
-        sub = self.node.create_subscription(cls, topic, lambda _m: None, request_qos(offers),
+        sub = self.node.create_subscription(cls, topic, lambda _m: None, qos.adapted(offers),
                                             raw=True)
         self.subs[topic] = _Sub(topic, type_name, cls, sub)
         self._ws = None
@@ -198,14 +172,10 @@ class Recorder:
         for topic in UNIQUE_TOPICS:
             if topic not in self.subs or topic in self.conflicts:
                 continue
-            if self.node.count_publishers(topic) < 2:
-                continue
-            pubs = self.node.get_publishers_info_by_topic(topic)
-            if len(pubs) > 1:
-                who = ", ".join(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in pubs)
-                msg = (f"record: CONFLICT: {len(pubs)} publishers of {topic} on ROS_DOMAIN_ID="
-                       f"{os.environ.get('ROS_DOMAIN_ID', '0')} ({who}): two runs mix on this domain; "
-                       "this recording is not a valid run")
+            found = second_publishers(self.node, [topic])
+            if found:
+                msg = "record: " + conflict_text(topic, found[1], "two runs mix on this domain; this "
+                                                 "recording is not a valid run")
                 self.conflicts[topic] = msg
                 print(msg, file=self.out, flush=True)      # with READY: a status line, at once
 
@@ -391,12 +361,14 @@ def record_main(args) -> int:
         print(f"record: {e}", file=sys.stderr)
         return 2
 
+    log = logger(args.node_name)   # the node's logger (console; /rosout while the node exists)
     if args.realtime:
         why = realtime_scheduling(args.rt_priority)
         if why:
-            print(f"record: --realtime not applied ({why})", file=sys.stderr)
+            log.warning(f"--realtime not applied ({why})")
     # args: none of ours are ROS arguments (a --remap A:=B must not become a global remap)
-    rclpy.init(args=[sys.argv[0]], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    rclpy.init(args=[sys.argv[0], *getattr(args, "ros_args", [])],
+               signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node(args.node_name)
     rec = Recorder(node, writer, topics, all_topics=args.all, exclude=args.exclude,
                    include_hidden=args.include_hidden)
@@ -433,20 +405,19 @@ def record_main(args) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
     if failed is not None:
-        print(f"record: {failed}", file=sys.stderr)
+        log.error(str(failed))
         return 1
     seq = writer.seq.summary()
     gaps = {t: s["gaps"] for t, s in seq.items() if s["gaps"]}
     counts = ", ".join(f"{t} {x.info.count}" for t, x in writer.topics.items())
     span = rec.last_take - rec.first_take
     rate = f" (taken in {span:.3f} s: {(rec.received - 1) / span:.0f} msg/s)" if span > 0 else ""
-    print(f"record: {rec.received} messages{rate} into {writer.path} "
-          f"({len(writer.files)} file{'s' if len(writer.files) > 1 else ''}): {counts}; "
-          f"sequence check: {'GAPS ' + repr(gaps) if gaps else 'complete'}; "
-          f"{'log times never decrease' if not writer.out_of_order else f'{writer.out_of_order} messages out of log-time order (older than the reorder window)'}",
-          file=sys.stderr)
+    log.info(f"{rec.received} messages{rate} into {writer.path} "
+             f"({len(writer.files)} file{'s' if len(writer.files) > 1 else ''}): {counts}; "
+             f"sequence check: {'GAPS ' + repr(gaps) if gaps else 'complete'}; "
+             f"{'log times never decrease' if not writer.out_of_order else f'{writer.out_of_order} messages out of log-time order (older than the reorder window)'}")
     if rec.conflicts:
-        print(f"record: run INVALID: CONFLICT on {', '.join(sorted(rec.conflicts))} (a second publisher "
-              "on the domain)", file=sys.stderr)
+        log.error(f"run INVALID: CONFLICT on {', '.join(sorted(rec.conflicts))} (a second publisher "
+                  "on the domain)")
         return 1
     return 0

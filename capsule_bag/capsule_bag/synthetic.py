@@ -23,12 +23,15 @@ import sys
 import time
 
 import numpy as np
+from capsule_graph import exits
+from capsule_graph import topics as T
+from capsule_graph.ros_time import set_stamp
 
 DT = 1e-4                 # sample spacing [s]
 FOLD = (0.5, 0.8)         # fold contact interval of model time [s]
 PHASES = [(0.0, 1, "cruise"), (0.5, 2, "engaged"), (0.6, 3, "crossing"), (0.8, 4, "crossed")]
-TOPICS = ("/capsule/state", "/capsule/state_batch", "/capsule/events", "/controller/status",
-          "/coil/command")
+# the suite topics a synthetic run publishes (no driver: no /coil/status, /coil/applied; no /clock)
+TOPICS = tuple(t.name for t in (T.STATE, T.STATE_BATCH, T.EVENTS, T.CONTROLLER_STATUS, T.COIL_COMMAND))
 FIELDS = ("x_m", "v_m", "x_c", "v_c", "x_r", "v_r", "f_e", "f_i", "f_b", "f_f",
           "amplitude", "frequency", "phase")
 
@@ -61,15 +64,10 @@ def phase_at(t: float) -> tuple[int, str]:
 
 
 def _stamp(msg_header, t: float) -> None:
-    ns = int(round(t * 1e9))
-    msg_header.stamp.sec, msg_header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
+    set_stamp(msg_header.stamp, t)
 
 
-TYPES = {"/capsule/state": "capsule_msgs/msg/CapsuleState",
-         "/capsule/state_batch": "capsule_msgs/msg/CapsuleStateBatch",
-         "/capsule/events": "capsule_msgs/msg/HybridEventArray",
-         "/controller/status": "capsule_msgs/msg/ControllerStatus",
-         "/coil/command": "capsule_msgs/msg/ExcitationCommand"}
+TYPES = {t: T.SUITE_TOPICS[t] for t in TOPICS}
 
 
 def cdr_messages(duration: float, batch: int = 100, decimate: int = 10,
@@ -176,19 +174,17 @@ def main(argv: list[str] | None = None) -> int:
 
     import rclpy
     from rclpy.duration import Duration
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from capsule_graph import qos as profiles
     from capsule_msgs.msg import (CapsuleState, CapsuleStateBatch, ControllerStatus,
                                   ExcitationCommand, HybridEvent, HybridEventArray)
 
-    from .bringup import wait_for_subscribers
+    from capsule_graph.handshake import wait_for_subscribers
 
-    types = {"/capsule/state": CapsuleState, "/capsule/state_batch": CapsuleStateBatch,
-             "/capsule/events": HybridEventArray, "/controller/status": ControllerStatus,
-             "/coil/command": ExcitationCommand}
+    from .recorder import message_class
+    types = {t: message_class(TYPES[t]) for t in TOPICS}
     rclpy.init()
     node = rclpy.create_node("synthetic_producer")
-    qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000,
-                     reliability=ReliabilityPolicy.RELIABLE)
+    qos = profiles.LOSSLESS
     pubs = {t: node.create_publisher(types[t], t, qos) for t in a.topics}
     # an executor for the node's services (parameters), as any node has; publishing is ours
     from rclpy.executors import SingleThreadedExecutor
@@ -202,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         if missing:
             print(f"synthetic: no subscriber on {missing} within {a.wait_timeout} s",
                   file=sys.stderr, flush=True)
-            return 3
+            return exits.FAILED
         print("PRODUCING", flush=True)
         n_total = int(round(a.duration / DT))
         counts = dict.fromkeys(pubs, 0)

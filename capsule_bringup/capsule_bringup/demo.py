@@ -21,18 +21,17 @@ import sys
 import time
 from pathlib import Path
 
-from capsule_control.params import repo_root
+from capsule_graph import topics as T
+from capsule_graph.topics import required_topics
+from capsule_params import repo_root
 
 from .domains import allocate_domain_id
 from .supervisor import Child, Supervisor, describe_exit
 
 CLI = str(repo_root() / "tools" / "capsule_cli.py")
-# every topic the suite publishes (capsule_bag.recorder.SUITE_TOPICS, `record --suite`), and the
+# every topic the suite publishes (capsule_graph.topics.SUITE_TOPICS, `record --suite`), and the
 # controller's parameters (the configuration `./capsule replay-controller` replays with)
 RECORD_ARGS = ["--suite", "--node-params", "capsule_controller", "--node-params", "capsule_sim"]
-# the topics a demo's bag must hold, each complete from its first message
-REQUIRED_TOPICS = ["/capsule/state", "/capsule/state_batch", "/capsule/events", "/coil/command",
-                   "/coil/status", "/controller/status"]
 
 
 def fold_extents(fold: str, train: str | None, sim_params: dict) -> list[tuple[float, float]]:
@@ -48,7 +47,7 @@ def outcome(bag: Path, far_ends: list[float], fold_starts: list[float] | None = 
     from capsule_bag.loader import load
     from capsule_model.analysis import crossed
 
-    run = load(bag, topics=["/capsule/state_batch", "/controller/status"])
+    run = load(bag, topics=[T.STATE_BATCH.name, T.CONTROLLER_STATUS.name])
     st = run.get("/capsule/state_batch")
     if st is None or "x_c" not in st or len(st["x_c"]) < 2:
         raise RuntimeError(f"{bag}: no recorded state")
@@ -211,8 +210,7 @@ def demo_main(argv: list[str]) -> int:
         res["sequence_gaps"] = {t: len(g) for t, g in info.gaps.items()}
         # a simulator told state_rate 0 publishes no per-sample /capsule/state (the batches hold
         # every sample): then it is not a topic of the run
-        required = [t for t in REQUIRED_TOPICS + ["/coil/applied"]
-                    if not (t == "/capsule/state" and a.sim_params.get("state_rate", 1.0) == 0)]
+        required = required_topics(per_sample_state=a.sim_params.get("state_rate", 1.0) != 0)
         res["lossless"], res["lossless_problems"] = info.lossless(required)
         res["late_start"] = sorted(info.late_starts)     # topics the recorder joined late
         res["sequence_checked"] = sorted(info.seq)

@@ -37,8 +37,8 @@ from .contract import LIMIT_PARAMETERS, CoilLimits, CommandResult, DriverState, 
     TransitionResult
 from .node import APPLIED_QOS, msg_pieces
 from .registry import driver_class
-from .ros import CONTROL_QOS, stamp
-from .ros_time import to_seconds
+from capsule_graph import qos
+from capsule_graph.ros_time import to_seconds, to_time
 
 POLL = 0.002   # [s] wall: how often the harness looks at what arrived
 
@@ -59,8 +59,8 @@ class NodeDriver:
         self.statuses: list[CoilDriverStatus] = []
         self.sent = 0
         self._base: int | None = None   # accepted + refused before our first command
-        self.pub = self.node.create_publisher(ExcitationCommand, "command", CONTROL_QOS)
-        self.node.create_subscription(CoilDriverStatus, "status", self._on_status, CONTROL_QOS)
+        self.pub = self.node.create_publisher(ExcitationCommand, "command", qos.CONTROL)
+        self.node.create_subscription(CoilDriverStatus, "status", self._on_status, qos.CONTROL)
         self.node.create_subscription(CoilApplied, "applied", self._on_applied, APPLIED_QOS)
         self.cli = self.node.create_client(DriverTransition, "transition")
         self.params = self.node.create_client(GetParameters, "driver/get_parameters")
@@ -176,7 +176,7 @@ class NodeDriver:
     def publish(self, amplitude: float, frequency: float, ramp_time: float, start_phase: float = -1.0,
                 burst_time: float = 0.0) -> None:
         m = ExcitationCommand()
-        m.header.stamp = stamp(max(0.0, self.t))
+        m.header.stamp = to_time(max(0.0, self.t))
         m.seq = self.sent
         m.amplitude, m.frequency, m.ramp_time = float(amplitude), float(frequency), float(ramp_time)
         m.start_phase, m.burst_time = float(start_phase), float(burst_time)

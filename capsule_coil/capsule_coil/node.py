@@ -38,7 +38,6 @@ in-process) is said at once (CONFLICT) and the node exits 1 a second later.
 """
 from __future__ import annotations
 
-import os
 import signal
 import sys
 import time
@@ -56,12 +55,16 @@ from capsule_params import ParameterError, Spec, check_table, declare, overrides
 
 from .contract import LIMIT_PARAMETERS, DriverState, Piece, Transition, send
 from .registry import driver_specs, drivers, limits_and_settings, make_driver, parameter_table
-from .ros import CLOCK_QOS, COMMAND_QOS, LOSSLESS_QOS, command_from_msg, stamp, status_to_msg, wait_acked
-from .ros_time import to_seconds
+from capsule_graph import qos
+from capsule_graph.log import NodeLog
+from capsule_graph.handshake import conflict_text, second_publishers, wait_acked, wait_for_recorder
+
+from .ros import command_from_msg, status_to_msg
+from capsule_graph.ros_time import to_seconds, to_time
 
 NODE_NAME = "driver"
 NAMESPACE = "/coil"
-APPLIED_QOS = LOSSLESS_QOS   # every piece the driver applied, to every reader
+APPLIED_QOS = qos.LOSSLESS   # every piece the driver applied, to every reader
 # the node's own settings (beside coil.* of the registry and `driver`)
 NODE_PARAMETERS = {
     "update_rate": Spec(100.0, 1.0, 1e4, "Hz", "driver updates per wall second on the monotonic clock"),
@@ -70,13 +73,13 @@ NODE_PARAMETERS = {
 OK, FAIL, ERROR = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE, TransitionCallbackReturn.ERROR
 
 
-def log(msg: str) -> None:
-    print(f"coil driver node: {msg}", flush=True)
+LOG = NodeLog(NODE_NAME)
+log = LOG.info      # the node's lines go through rclpy: console, /rosout, --log-level
 
 
 def pieces_msg(pieces: list[Piece], seq: int, driver: str, state: DriverState) -> CoilApplied:
     m = CoilApplied()
-    m.header.stamp = stamp(pieces[-1].t1)
+    m.header.stamp = to_time(pieces[-1].t1)
     m.seq, m.driver, m.state = seq, driver, int(state)
     m.pieces = [ExcitationPiece(t0=p.t0, t1=p.t1, amplitude0=p.amplitude0, amplitude1=p.amplitude1,
                                 frequency0=p.frequency0, frequency1=p.frequency1, phase0=p.phase0) for p in pieces]
@@ -117,6 +120,7 @@ def node_table(name: str) -> dict[str, Spec]:
 class CoilDriverNode(LifecycleNode):
     def __init__(self, namespace: str = NAMESPACE) -> None:
         super().__init__(NODE_NAME, namespace=namespace)
+        LOG.bind(self)
         self.driver_name, values = check_settings(node_overrides(self))
         limits, settings = limits_and_settings(self.driver_name, values)
         self.driver = make_driver(self.driver_name, limits, settings)
@@ -127,14 +131,14 @@ class CoilDriverNode(LifecycleNode):
         self.applied_seq = 0
         self.status_seq = 0
         self._message = ""   # the driver's answer to the last transition
-        self.status_pub = self.create_publisher(CoilDriverStatus, "status", LOSSLESS_QOS)
+        self.status_pub = self.create_publisher(CoilDriverStatus, "status", qos.LOSSLESS)
         self.applied_pub = self.create_publisher(CoilApplied, "applied", APPLIED_QOS)
-        self.create_subscription(ExcitationCommand, "command", self._on_command, COMMAND_QOS)
+        self.create_subscription(ExcitationCommand, "command", self._on_command, qos.COMMAND)
         self.create_service(DriverTransition, "transition", self._on_transition)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / values["status_rate"], self.publish_status, clock=steady)
         if self.sim_time:
-            self.create_subscription(ClockMsg, "/clock", self._on_clock, CLOCK_QOS)
+            self.create_subscription(ClockMsg, "/clock", self._on_clock, qos.CLOCK)
         else:
             self.create_timer(1.0 / values["update_rate"], lambda: self.update(), clock=steady)
 
@@ -271,17 +275,11 @@ def conflict(node: CoilDriverNode) -> bool:
     """Another publisher of this node's /coil/status or /coil/applied on the domain (a second
     driver node, or a simulator with its coil in-process): two coils would answer one
     controller and the simulator would integrate both. Says so (CONFLICT) and returns True."""
-    for pub in (node.status_pub, node.applied_pub):
-        n = node.count_publishers(pub.topic_name)
-        if n > 1:
-            others = [f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                      for i in node.get_publishers_info_by_topic(pub.topic_name)]
-            log(f"CONFLICT: {n} publishers of {pub.topic_name} on ROS_DOMAIN_ID="
-                f"{os.environ.get('ROS_DOMAIN_ID', '0')} ({', '.join(others)}): another coil driver "
-                "serves this domain and the runs would mix; stopping (run FAILED). Use another "
-                "ROS_DOMAIN_ID (./capsule demo picks a free one).")
-            return True
-    return False
+    found = second_publishers(node, [node.status_pub.topic_name, node.applied_pub.topic_name])
+    if found:
+        LOG.error(conflict_text(*found, "another coil driver serves this domain and the runs would mix; stopping "
+                          "(run FAILED). Use another ROS_DOMAIN_ID (./capsule demo picks a free one)."))
+    return found is not None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -324,7 +322,6 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
         if recorder:
-            from capsule_bag.bringup import wait_for_recorder   # only for a recorded run
             short = wait_for_recorder(node, [node.status_pub, node.applied_pub], recorder, timeout=60.0)
             if short:
                 print(f"coil driver node: gave up after 60 s waiting for the recorder {recorder} on "

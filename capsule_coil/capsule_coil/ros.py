@@ -15,47 +15,14 @@ import time
 from collections import deque
 from typing import Any, Callable
 
-from builtin_interfaces.msg import Time
 from capsule_msgs.msg import CoilDriverStatus, ExcitationCommand
 from capsule_msgs.srv import DriverTransition
-from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from capsule_graph import qos
+from capsule_graph.ros_time import to_seconds, to_time
 
 from .contract import CoilDriver, Command, DriverStatus, Transition, send
-from .ros_time import to_seconds, to_time
-
-CONTROL_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
-# Publishers of recorded topics: a KEEP_LAST writer overwrites samples a slow (recording)
-# reader has not acknowledged yet, which lost /coil/status messages in fast mode; KEEP_ALL
-# keeps them until every reliable reader has them. Subscribers may stay CONTROL_QOS.
-LOSSLESS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL)
-# Readers of /coil/command: every command counts (accepted/refused counters, its seq, the
-# watchdog), so none may be overwritten while the driver's owner is busy: a KEEP_LAST 10 reader
-# drops the oldest of a burst of more than 10 commands not yet taken by its executor (a fast-mode
-# simulator's executor thread lags behind its simulation thread under load).
-COMMAND_QOS = LOSSLESS_QOS
-# /clock: the newest time is what a reader needs (the simulator publishes, a driver node on
-# sim time reads it)
-CLOCK_QOS = CONTROL_QOS
-
-
-def wait_acked(pubs, timeout: float) -> list[str]:
-    """Wait until every matched subscriber has acknowledged every message of each publisher in
-    `pubs` (RELIABLE KEEP_ALL), within one deadline of `timeout` s for all of them (a dead
-    subscriber costs it once); the names of the topics not acknowledged in time. A process
-    that exits with samples in flight loses them, a tail no sequence gap shows."""
-    end = time.monotonic() + timeout
-    late = []
-    for pub in pubs:
-        left = max(0.0, end - time.monotonic())
-        if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=left)):
-            late.append(pub.topic_name)
-    return late
-
-
-def stamp(t: float) -> Time:
-    return to_time(t)
 
 
 def command_from_msg(msg: ExcitationCommand) -> Command:
@@ -74,7 +41,7 @@ def command_to_msg(cmd: Command, t: float, seq: int) -> ExcitationCommand:
 
 def status_to_msg(s: DriverStatus, t: float) -> CoilDriverStatus:
     m = CoilDriverStatus()
-    m.header.stamp = stamp(t)
+    m.header.stamp = to_time(t)
     m.state = int(s.state)
     m.state_label = s.state.label
     m.driver = s.driver
@@ -111,9 +78,9 @@ class CoilEndpoint:
         # commanding client has got, for a simulator that must not run away from it
         self.client_time = -math.inf
         self.client_wall = -math.inf
-        self.status_pub = node.create_publisher(CoilDriverStatus, f"{namespace}/status", LOSSLESS_QOS)
+        self.status_pub = node.create_publisher(CoilDriverStatus, f"{namespace}/status", qos.LOSSLESS)
         self.status_seq = 0
-        self.sub = node.create_subscription(ExcitationCommand, f"{namespace}/command", self._on_command, COMMAND_QOS)
+        self.sub = node.create_subscription(ExcitationCommand, f"{namespace}/command", self._on_command, qos.COMMAND)
         self.srv = node.create_service(DriverTransition, f"{namespace}/transition", self._on_transition)
 
     def _on_command(self, msg: ExcitationCommand) -> None:

@@ -41,8 +41,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from capsule_coil.ros_time import split, to_seconds, to_time
-from capsule_coil.ros import CONTROL_QOS, LOSSLESS_QOS, command_to_msg
+from capsule_coil.ros import command_to_msg
+from capsule_graph import qos
+from capsule_graph.args import parameters as ros_parameters
+from capsule_graph.args import split as split_ros_args
+from capsule_graph.log import NodeLog
+from capsule_graph.handshake import wait_for_recorder
+from capsule_graph.ros_time import split, to_seconds, to_time
 
 from .crossing_map import CrossingMap, load_probability_map, staleness
 from .logic import ControllerConfig, DriverInfo, FoldCrossingController, Phase
@@ -51,8 +56,8 @@ from .params import (NODE_NAME, PARAMETERS, ParameterError, check, load_file, re
 
 
 
-def log(msg: str) -> None:
-    print(f"{NODE_NAME}: {msg}", flush=True)
+LOG = NodeLog(NODE_NAME)
+log = LOG.info      # the node's lines go through rclpy: console, /rosout, --log-level
 
 
 def to_stamp(t: float) -> Time:
@@ -132,13 +137,14 @@ def build_controller(values: dict[str, Any]) -> FoldCrossingController:
 class ControllerNode(Node):
     def __init__(self, values: dict[str, Any]) -> None:
         super().__init__(NODE_NAME, parameter_overrides=[Parameter("use_sim_time", value=True)])
+        LOG.bind(self)
         self.values = dict(values)
         declare(self, PARAMETERS, self.values)
         self.add_on_set_parameters_callback(self._on_set)
         self.ctrl = build_controller(self.values)
         c = self.ctrl.cfg
-        self.pub_cmd = self.create_publisher(ExcitationCommand, "coil/command", LOSSLESS_QOS)
-        self.pub_status = self.create_publisher(ControllerStatus, "controller/status", LOSSLESS_QOS)
+        self.pub_cmd = self.create_publisher(ExcitationCommand, "coil/command", qos.LOSSLESS)
+        self.pub_status = self.create_publisher(ControllerStatus, "controller/status", qos.LOSSLESS)
         self.sub_status = None          # subscriptions: listen()
         self._gate = DriverStatusGate(lambda info: self.ctrl.on_driver_status(info))
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -165,10 +171,10 @@ class ControllerNode(Node):
         subscriptions then starts only when the controller takes what it publishes, and no
         driver status is pushed out of the reader's short history in the meantime."""
         if self.values["state_input"] == "state_batch":
-            self.create_subscription(CapsuleStateBatch, "capsule/state_batch", self._on_batch, LOSSLESS_QOS)
+            self.create_subscription(CapsuleStateBatch, "capsule/state_batch", self._on_batch, qos.LOSSLESS)
         else:
-            self.create_subscription(CapsuleState, "capsule/state", self._on_state, LOSSLESS_QOS)
-        self.sub_status = self.create_subscription(CoilDriverStatus, "coil/status", self._on_driver, CONTROL_QOS)
+            self.create_subscription(CapsuleState, "capsule/state", self._on_state, qos.LOSSLESS)
+        self.sub_status = self.create_subscription(CoilDriverStatus, "coil/status", self._on_driver, qos.CONTROL)
 
     # --- parameters ----------------------------------------------------------------------
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
@@ -298,10 +304,14 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
                          "is matched on /coil/command and /controller/status: the bag then holds the first status")
     ap.add_argument("--recorder-timeout", type=float, default=30.0, metavar="S",
                     help="with --wait-for-recorder: give up (exit 1) after S s of wall time")
-    if "--ros-args" in argv:
-        i = argv.index("--ros-args")
-        return ap.parse_args(argv[:i]), argv[i:]
-    return ap.parse_args(argv), []
+    own, ros_args = split_ros_args(argv)
+    args = ap.parse_args(own)
+    # `ros2 run capsule_control controller_node --ros-args -p NAME:=VALUE --params-file FILE`:
+    # the same configuration as --params / -p, checked as a whole before anything starts
+    files, items = ros_parameters(ros_args)
+    args.params += files
+    args.param += [f"{name}:={value}" for name, value in items]
+    return args, ros_args
 
 
 def load_values(args: argparse.Namespace) -> dict[str, Any]:
@@ -351,7 +361,6 @@ def main(argv: list[str] | None = None) -> int:
         if args.wait_for_recorder:
             # the recorder is matched before the first message (idle status, first command),
             # or that message would never reach it: the bag would start mid-run
-            from capsule_bag.bringup import wait_for_recorder
             short = wait_for_recorder(node, [node.pub_cmd, node.pub_status], args.wait_for_recorder,
                                       timeout=args.recorder_timeout, stop=stop)
             if stop.is_set():

@@ -18,12 +18,12 @@ Default limits, chosen from the paper's regimes (Sections 3-4) and the simulated
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any, Mapping
 
 import yaml
 from capsule_params import ParameterError
+from capsule_params import repo_root
 from capsule_params import Spec as ParamSpec
 from capsule_params import check as check_value
 
@@ -189,19 +189,6 @@ def load_file(path: str | Path) -> dict[str, Any]:
     return validate(data)
 
 
-def repo_root() -> Path:
-    """The suite's tree: $CAPSULE_ROOT (tools/env.sh exports it for ./capsule and make test),
-    else the tree this file is in (a symlink install resolves to the source). The same rule as
-    capsule_model.presets.repo_root and capsule_bag.msgdefs.repo_root (packages that may not import each other; tests/test_one_definition.py
-    holds the three equal)."""
-    env = os.environ.get("CAPSULE_ROOT")
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve()
-    for p in here.parents:
-        if (p / "tools" / "capsule_cli.py").is_file():
-            return p
-    return here.parents[2]
 
 
 def resolve(path: str) -> Path:

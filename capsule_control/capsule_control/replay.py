@@ -26,8 +26,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from capsule_graph import topics as T
+
 COMMAND_FIELDS = ("amplitude", "frequency", "ramp_time", "start_phase", "burst_time")
-INPUTS = ("/capsule/state", "/capsule/state_batch", "/coil/status", "/controller/status")
+INPUTS = tuple(t.name for t in (T.STATE, T.STATE_BATCH, T.COIL_STATUS, T.CONTROLLER_STATUS))
 
 
 class ReplayError(Exception):
@@ -65,7 +67,7 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
     from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, ControllerStatus, CoilDriverStatus, ExcitationCommand
     from rclpy.serialization import deserialize_message
 
-    from capsule_coil.ros_time import to_seconds
+    from capsule_graph.ros_time import to_seconds
 
     from .logic import Phase
     from .node import DriverStatusGate, batch_samples, build_controller, command_due, driver_info, to_stamp
@@ -88,8 +90,8 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
     period = ctrl.cfg.command_period
     state_topic = "/capsule/state_batch" if ctrl.cfg.state_input == "state_batch" else "/capsule/state"
     types = {state_topic: CapsuleStateBatch if state_topic.endswith("batch") else CapsuleState,
-             "/coil/status": CoilDriverStatus,
-             "/controller/status": ControllerStatus, "/coil/command": ExcitationCommand}
+             T.COIL_STATUS.name: CoilDriverStatus,
+             T.CONTROLLER_STATUS.name: ControllerStatus, T.COIL_COMMAND.name: ExcitationCommand}
     recorded: list = []
     replayed: list = []
     n_in = {t: 0 for t in INPUTS}

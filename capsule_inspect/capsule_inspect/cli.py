@@ -237,20 +237,6 @@ def build(cls: type, data: dict, now: Callable[[], Any] | None = None) -> Any:
 
 # --- QoS helpers -------------------------------------------------------------------------------
 
-def adapted_qos(infos: list, depth: int):
-    """A subscription QoS every publisher in `infos` can serve (what ros2cli's echo does):
-    RELIABLE if all are reliable, TRANSIENT_LOCAL if all are; KEEP_LAST depth."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    rel = ReliabilityPolicy.RELIABLE
-    dur = DurabilityPolicy.VOLATILE
-    if infos:
-        if any(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos):
-            rel = ReliabilityPolicy.BEST_EFFORT
-        if all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos):
-            dur = DurabilityPolicy.TRANSIENT_LOCAL
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=rel, durability=dur)
-
-
 def hash_str(h: Any) -> str:
     """RIHS01_<hex>, as ros2cli prints a type hash."""
     value = getattr(h, "value", h)
@@ -334,7 +320,8 @@ def _subscribe_target(ros: Ros, a, depth: int, observer: bool = False):
         types = ros.find_topic(name, a.timeout)
         cls = check_type(None, types, "topic", name)
     infos = ros.wait_for(lambda: ros.node.get_publishers_info_by_topic(name), 0.5) or []
-    qos = adapted_qos(infos, depth)
+    from capsule_graph.qos import adapted
+    qos = adapted([i.qos_profile for i in infos], history="keep_last", depth=depth)
     if observer:
         from rclpy.qos import ReliabilityPolicy
         qos.reliability = ReliabilityPolicy.BEST_EFFORT
@@ -481,7 +468,7 @@ def topic_echo(ros: Ros, a) -> int:
 
 def topic_pub(ros: Ros, a) -> int:
     from rclpy.duration import Duration
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from capsule_graph.qos import serving
     name = absolute(a.topic)
     cls = lookup(a.type, "msg")
     data = yaml_arg(a.values, "message")
@@ -489,10 +476,7 @@ def topic_pub(ros: Ros, a) -> int:
     types = ros.wait_for(lambda: ros.topics().get(name), min(a.timeout, 1.0)) or []
     check_type(a.type, types, "topic", name)
     subs = ros.node.get_subscriptions_info_by_topic(name)
-    dur = (DurabilityPolicy.TRANSIENT_LOCAL
-           if any(s.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for s in subs)
-           else DurabilityPolicy.VOLATILE)
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=dur)
+    qos = serving([s.qos_profile for s in subs], depth=10)
     pub = ros.node.create_publisher(cls, name, qos)
     times = 1 if a.once else a.times
     wait_n = a.wait_matching_subscriptions if a.wait_matching_subscriptions is not None else (1 if times else 0)

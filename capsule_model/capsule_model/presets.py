@@ -7,11 +7,12 @@ fold given by its geometry (fitted on the fly) or by its F_b parameters.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any, Iterable
 
 import yaml
+
+from capsule_params import repo_root
 
 from .contact import fit_fold_force, tabulate_resistance
 from .params import FOLD_CASES, PAPER_FIG2_FIT, CapsuleParams, Fold, FoldFit, ParameterError
@@ -19,19 +20,6 @@ from .params import FOLD_CASES, PAPER_FIG2_FIT, CapsuleParams, Fold, FoldFit, Pa
 FOLD_NAMES = ("none", "case1", "case2", "case3", "case4", "case5", "paper-fig2")
 
 
-def repo_root() -> Path:
-    """The suite's tree: $CAPSULE_ROOT (tools/env.sh exports it for ./capsule and make test),
-    else the tree this file is in (a symlink install resolves to the source). The same rule as
-    capsule_control.params.repo_root and capsule_bag.msgdefs.repo_root (packages that may not import each other; tests/test_one_definition.py
-    holds the three equal)."""
-    env = os.environ.get("CAPSULE_ROOT")
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve()
-    for p in here.parents:
-        if (p / "tools" / "capsule_cli.py").is_file():
-            return p
-    return here.parents[2]
 
 
 def presets_path() -> Path:

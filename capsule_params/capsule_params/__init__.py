@@ -1,7 +1,8 @@
 """The suite's one parameter system: `Spec` (one parameter: default, range, unit, meaning),
 `ParameterError` (the one refusal: names the parameter, the value and what is allowed),
 `check` / `check_table` (the one checker) and `declare` (the one function that declares a
-table on a ROS node, with descriptors and ranges).
+table on a ROS node, with descriptors and ranges); and `repo_root`, where the suite's
+configuration files live (every package resolves config/ paths against it).
 
 Pure Python: no ROS at import (`declare` imports rclpy's messages when called), no other
 suite package, so the model, the coil, the simulator and the controller can all build on it.
@@ -10,7 +11,9 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Mapping
 
 KINDS = (bool, int, float, str, list)
@@ -184,4 +187,17 @@ def declare(node: Any, table: Mapping[str, Spec], values: Mapping[str, Any] | No
     return checked
 
 
-__all__ = ["ParameterError", "Spec", "check", "check_table", "declare", "descriptor", "overrides"]
+def repo_root() -> Path:
+    """The suite's tree: $CAPSULE_ROOT (tools/env.sh exports it for ./capsule and make test),
+    else the tree this file is in (a symlink install resolves to the source)."""
+    env = os.environ.get("CAPSULE_ROOT")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve()
+    for p in here.parents:
+        if (p / "tools" / "capsule_cli.py").is_file():
+            return p
+    return here.parents[2]
+
+
+__all__ = ["repo_root", "ParameterError", "Spec", "check", "check_table", "declare", "descriptor", "overrides"]

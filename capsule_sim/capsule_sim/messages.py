@@ -7,8 +7,7 @@ import array
 import numpy as np
 from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, HybridEvent, HybridEventArray
 
-from capsule_coil.ros import stamp
-from capsule_coil.ros_time import set_stamp
+from capsule_graph.ros_time import set_stamp, to_time as stamp
 from .sim_runner import Chunk
 
 FRAME_ID = "intestine"

@@ -19,6 +19,7 @@ from capsule_coil.registry import drivers, make_driver, parameter_table
 from capsule_model import CapsuleParams, FoldFit, Model
 from capsule_model.params import CAPSULE_PARAMETERS
 from capsule_model.presets import FOLD_NAMES, fold_from_spec, repo_root
+from capsule_graph import topics
 from capsule_params import ParameterError, Spec, check
 
 
@@ -26,7 +27,8 @@ EXTERNAL = "external"   # coil.driver: the driver runs as its own node (capsule_
 
 # what `required_topics` may name: every topic the simulator publishes (a recorder of the whole
 # run needs all of them matched before the first message)
-REQUIRABLE_TOPICS = ("capsule/state", "capsule/state_batch", "capsule/events", "coil/status", "clock")
+REQUIRABLE_TOPICS = tuple(t.relative for t in (topics.STATE, topics.STATE_BATCH, topics.EVENTS,
+                                                 topics.COIL_STATUS, topics.CLOCK))
 
 RUN: dict[str, Spec] = {
     "real_time_factor": Spec(1.0, 1e-3, 1e3, "", "model seconds per wall second in real-time mode", dynamic=True),
@@ -38,7 +40,7 @@ RUN: dict[str, Spec] = {
                               "whose command stamps have not advanced for this wall time"),
     "start_paused": Spec(False, meaning="start paused (use /sim/step or /sim/pause false)"),
     "required_subscribers": Spec(0, 0, 1000, "", "wait until every lossless topic has this many subscribers"),
-    "required_topics": Spec(["capsule/state", "capsule/state_batch", "capsule/events"],
+    "required_topics": Spec([t.relative for t in (topics.STATE, topics.STATE_BATCH, topics.EVENTS)],
                             meaning="the topics required_subscribers applies to (any of capsule/state, "
                                     "capsule/state_batch, capsule/events, coil/status, clock)",
                             choices=REQUIRABLE_TOPICS),

@@ -14,7 +14,6 @@ chunk and every per-sample state lies in a published batch.
 from __future__ import annotations
 
 import math
-import os
 import signal
 import sys
 import threading
@@ -36,10 +35,13 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool
 
 from capsule_coil.contract import Piece, piece_from
-from capsule_coil.ros_time import set_stamp, to_seconds
+from capsule_graph import exits, qos
+from capsule_graph.log import NodeLog
+from capsule_graph import topics as T
+from capsule_graph.handshake import conflict_text, second_publishers, wait_acked, wait_for_recorder
+from capsule_graph.ros_time import set_stamp, to_seconds
 from capsule_coil.node import msg_pieces, pieces_msg
 from capsule_coil.ros import CoilEndpoint
-from capsule_coil.ros import CLOCK_QOS, COMMAND_QOS, LOSSLESS_QOS, wait_acked
 from capsule_msgs.msg import CoilApplied, ExcitationCommand
 from capsule_params import ParameterError, declare, overrides
 from .messages import StateWriter, batch_msg, events_msg
@@ -50,8 +52,8 @@ from .sim_runner import Chunk, SimRunner
 NODE_NAME = "capsule_sim"
 
 
-def log(msg: str) -> None:
-    print(f"{NODE_NAME}: {msg}", flush=True)
+LOG = NodeLog(NODE_NAME)
+log = LOG.info      # the node's lines go through rclpy: console, /rosout, --log-level
 
 
 class _Request:
@@ -126,15 +128,16 @@ class _NoEndpoint:
 class SimNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
+        LOG.bind(self)
         self.config = declare_parameters(self)
         c = self.config
         self.dt = c["sample_period"]
         self.runner = SimRunner(c)
         self.runner.warm_up()
-        self.state_pub = self.create_publisher(CapsuleState, "capsule/state", LOSSLESS_QOS)
-        self.batch_pub = self.create_publisher(CapsuleStateBatch, "capsule/state_batch", LOSSLESS_QOS)
-        self.events_pub = self.create_publisher(HybridEventArray, "capsule/events", LOSSLESS_QOS)
-        self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK_QOS)
+        self.state_pub = self.create_publisher(CapsuleState, "capsule/state", qos.LOSSLESS)
+        self.batch_pub = self.create_publisher(CapsuleStateBatch, "capsule/state_batch", qos.LOSSLESS)
+        self.events_pub = self.create_publisher(HybridEventArray, "capsule/events", qos.LOSSLESS)
+        self.clock_pub = self.create_publisher(Clock, "/clock", qos.CLOCK)
         self.writer = StateWriter()
         self.external = c.external
         self._pieces: list[Piece] = []   # external: received from /coil/applied, not yet integrated
@@ -142,14 +145,14 @@ class SimNode(Node):
         self.applied_seq = 0
         if self.external:
             self.coil = _NoEndpoint()
-            self._applied_sub = self.create_subscription(CoilApplied, "/coil/applied", self._on_applied, LOSSLESS_QOS)
+            self._applied_sub = self.create_subscription(CoilApplied, "/coil/applied", self._on_applied, qos.LOSSLESS)
             # only to see how far a commanding client has got (fast_max_lead), as CoilEndpoint does
             self._command_sub = self.create_subscription(ExcitationCommand, "/coil/command",
-                                                         self._on_command_seen, COMMAND_QOS)
+                                                         self._on_command_seen, qos.COMMAND)
         else:
             self.coil = CoilEndpoint(self)
             self._command_sub = self.coil.sub
-            self.applied_pub = self.create_publisher(CoilApplied, "/coil/applied", LOSSLESS_QOS)
+            self.applied_pub = self.create_publisher(CoilApplied, "/coil/applied", qos.LOSSLESS)
         # the sim/* services wait for the simulation thread: coroutines (see _Request) in a group
         # of their own, so that one request at a time is handed over and the subscriptions are
         # served meanwhile (a /sim/step with an external coil waits for the driver's /coil/applied)
@@ -324,7 +327,7 @@ class SimNode(Node):
                 return True
             if timeout and time.monotonic() - start > timeout:
                 log(f"gave up after {timeout:g} s waiting for a coil driver node")
-                self.exit_code = 3
+                self.exit_code = exits.FAILED
                 return False
             time.sleep(0.01)
         return False
@@ -341,7 +344,6 @@ class SimNode(Node):
     def _wait_for_subscribers(self) -> bool:
         rec = self.config["wait_for_recorder"]
         if rec:
-            from capsule_bag.bringup import wait_for_recorder
             pubs = [self.state_pub, self.batch_pub, self.events_pub, self.clock_pub,
                 # coil.driver external: /coil/status and /coil/applied are the driver node's
                 *([] if self.external else [self.coil.status_pub, self.applied_pub])]
@@ -352,14 +354,14 @@ class SimNode(Node):
                 return False
             if short:
                 log(f"gave up after {timeout:g} s waiting for the recorder {rec} on {', '.join(short)}")
-                self.exit_code = 3
+                self.exit_code = exits.FAILED
                 return False
         n = self.config["required_subscribers"]
         if n <= 0:
             return True
-        by_topic = {"capsule/state": self.state_pub, "capsule/state_batch": self.batch_pub,
-                    "capsule/events": self.events_pub, "coil/status": getattr(self.coil, "status_pub", None),
-                    "clock": self.clock_pub}
+        by_topic = {T.STATE.relative: self.state_pub, T.STATE_BATCH.relative: self.batch_pub,
+                    T.EVENTS.relative: self.events_pub, T.COIL_STATUS.relative: getattr(self.coil, "status_pub", None),
+                    T.CLOCK.relative: self.clock_pub}
         pubs = [p for p in (by_topic[t.lstrip("/")] for t in self.config["required_topics"]) if p is not None]
         timeout = self.config["subscriber_timeout"]
         log(f"waiting for {n} subscriber(s) on " + ", ".join(p.topic_name for p in pubs))
@@ -377,7 +379,7 @@ class SimNode(Node):
                 return True
             if timeout and time.monotonic() - start > timeout:
                 log(f"gave up after {timeout:g} s waiting for subscribers on {', '.join(short)}")
-                self.exit_code = 3
+                self.exit_code = exits.FAILED
                 return False
             time.sleep(0.01)
         return False
@@ -529,18 +531,13 @@ class SimNode(Node):
         if not self.config["exclusive"] or now < self._next_conflict_check:
             return False
         self._next_conflict_check = now + 0.5
-        for pub in (self.state_pub, self.batch_pub, self.events_pub):
-            n = self.count_publishers(pub.topic_name)
-            if n > 1:
-                others = [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in
-                          self.get_publishers_info_by_topic(pub.topic_name)]
-                log(f"CONFLICT: {n} publishers of {pub.topic_name} on ROS_DOMAIN_ID="
-                    f"{os.environ.get('ROS_DOMAIN_ID', '0')} ({', '.join(others)}): another "
-                    "simulator runs on this domain and the runs would mix; stopping (run FAILED). "
-                    "Use another ROS_DOMAIN_ID (./capsule demo picks a free one).")
-                self.exit_code = 1
-                self._conflict_stop_at = now + 1.0
-                return False
+        found = second_publishers(self, [p.topic_name for p in (self.state_pub, self.batch_pub, self.events_pub)])
+        if found:
+            LOG.error(conflict_text(*found, "another simulator runs on this domain and the runs would mix; "
+                              "stopping (run FAILED). Use another ROS_DOMAIN_ID (./capsule demo picks a free one)."))
+            self.exit_code = 1
+            self._conflict_stop_at = now + 1.0
+            return False
         return False
 
     def _handle_requests(self) -> None:

@@ -9,6 +9,9 @@ then import the layout config/foxglove/capsule.json. Exit codes: 0 stopped by SI
 """
 from __future__ import annotations
 
+from capsule_graph import topics as T
+from capsule_graph.args import split as split_ros_args
+
 import argparse
 import signal
 import sys
@@ -94,7 +97,7 @@ def bag_main(a) -> int:
         import warnings
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            run = load(path, topics=["/capsule/state_batch", "/controller/status"])
+            run = load(path, topics=[T.STATE_BATCH.name, T.CONTROLLER_STATUS.name])
         for w in caught:
             print(f"{PREFIX}: warning: {w.message}", file=sys.stderr)
     except BagError as exc:
@@ -138,7 +141,7 @@ def live_main(a) -> int:
     from .server import LiveBridge, PortInUse
 
     geom = _geometry_from_args(a)
-    rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    rclpy.init(args=[sys.argv[0], *a.ros_args], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     bridge = None
     stop = threading.Event()
     try:
@@ -186,7 +189,9 @@ def live_main(a) -> int:
 
 
 def main(argv: list[str]) -> int:
-    a = _parser().parse_args(argv[1:])
+    own, ros_args = split_ros_args(argv[1:])
+    a = _parser().parse_args(own)
+    a.ros_args = ros_args
     if a.live and a.bag:
         return _fail("give either BAG or --live, not both")
     if not a.live and not a.bag:
@@ -202,6 +207,14 @@ def main(argv: list[str]) -> int:
         return live_main(a) if a.live else bag_main(a)
     except SystemExit as exc:
         return int(exc.code or 0)
+
+
+def entry() -> int:
+    """The `view` executable (`ros2 run capsule_view view --live --port 8765 --ros-args ...`)."""
+    try:
+        return main(["view", *sys.argv[1:]])
+    except KeyboardInterrupt:
+        return 0
 
 
 if __name__ == "__main__":

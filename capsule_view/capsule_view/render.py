@@ -3,6 +3,8 @@ sends, with matplotlib: `python -m capsule_view.render BAG T OUT.png [--fold SPE
 Used for the README screenshot, where the Foxglove app itself cannot run."""
 from __future__ import annotations
 
+from capsule_graph import topics as T
+
 import sys
 
 import numpy as np
@@ -61,7 +63,7 @@ def main(argv: list[str]) -> int:
     from . import scene as sc
     bag, t, out = argv[0], float(argv[1]), argv[2]
     fold = argv[argv.index("--fold") + 1] if "--fold" in argv else "case3"
-    b = capsule_bag.load(bag, topics=["/capsule/state_batch", "/controller/status"])
+    b = capsule_bag.load(bag, topics=[T.STATE_BATCH.name, T.CONTROLLER_STATUS.name])
     st = b["/capsule/state_batch"]
     i = int(np.searchsorted(st["t"], t))
     sample = {k: st[k][i].item() for k in ("t", "x_c", "v_c", "x_r", "f_e", "f_b", "mode", "fold_contact")}

@@ -24,16 +24,14 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from capsule_bag.analyze import mode_label  # noqa: F401  (Table 3 labels, from CapsuleState.msg: one table)
+from capsule_graph.ros_time import NS_PER_S, split
 from capsule_model.params import CapsuleParams
 
 from .folds import FoldShape
 
 FRAME = "intestine"
 CAPSULE_FRAME = "capsule"
-
-SIGMA = ("Nck", "Ck1", "Ck2")
-DELTA = ("Vc0", "Vcp", "Vcn")
-THETA = ("Ncb", "Cb")
 
 MAGNET_LENGTH = 6.0e-3        # drawn size of the inner magnet [m] (not a model parameter)
 MAGNET_DIAMETER = 5.0e-3
@@ -58,22 +56,14 @@ FB_COLOR = {"r": 0.85, "g": 0.2, "b": 0.6, "a": 1.0}
 TEXT = {"r": 0.1, "g": 0.1, "b": 0.1, "a": 1.0}
 
 
-def mode_label(mode: int) -> str:
-    """Table 3 name of a mode index 6 sigma + 2 delta + theta, e.g. 9 -> 'Ck1-Vcp-Cb'."""
-    m = int(mode)
-    if not 0 <= m < 18:
-        return f"mode {m}?"
-    return f"{SIGMA[m // 6]}-{DELTA[(m % 6) // 2]}-{THETA[m % 2]}"
-
-
 def stamp(t: float) -> dict[str, int]:
-    """Model time [s] -> {sec, nsec} (nearest nanosecond)."""
-    ns = int(round(float(t) * 1e9))
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+    """Model time [s] -> {sec, nsec} (nearest nanosecond; Foxglove's field names)."""
+    sec, nsec = split(float(t))
+    return {"sec": sec, "nsec": nsec}
 
 
 def stamp_ns(st: Mapping[str, int]) -> int:
-    return int(st["sec"]) * 1_000_000_000 + int(st["nsec"])
+    return int(st["sec"]) * NS_PER_S + int(st["nsec"])
 
 
 def _v(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> dict[str, float]:

@@ -24,6 +24,7 @@ from typing import Callable
 
 import numpy as np
 
+from capsule_graph import topics as T
 from capsule_model.params import CapsuleParams
 
 from . import scene as sc
@@ -281,15 +282,10 @@ class BagPlayer:
 
 # --- live: the bridge to the running suite ------------------------------------------------
 
-LIVE_TOPICS = {
-    "/capsule/state_batch": "capsule_msgs/msg/CapsuleStateBatch",
-    "/capsule/state": "capsule_msgs/msg/CapsuleState",
-    "/capsule/events": "capsule_msgs/msg/HybridEventArray",
-    "/controller/status": "capsule_msgs/msg/ControllerStatus",
-    "/coil/status": "capsule_msgs/msg/CoilDriverStatus",
-    "/coil/command": "capsule_msgs/msg/ExcitationCommand",
-}
-FORWARDED = ("/capsule/state", "/capsule/events", "/controller/status", "/coil/status", "/coil/command")
+# what the view takes from the suite (capsule_graph.topics), and which of them it forwards as CDR
+LIVE_TOPICS = {t.name: t.type for t in (T.STATE_BATCH, T.STATE, T.EVENTS, T.CONTROLLER_STATUS, T.COIL_STATUS,
+                                        T.COIL_COMMAND)}
+FORWARDED = tuple(t.name for t in (T.STATE, T.EVENTS, T.CONTROLLER_STATUS, T.COIL_STATUS, T.COIL_COMMAND))
 
 
 class LiveBridge:
@@ -300,7 +296,7 @@ class LiveBridge:
                  plot_rate: float = 500.0, sim_node: str = "/capsule_sim", log=print) -> None:
         import rclpy
         from rclpy.node import Node
-        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from capsule_graph.qos import OBSERVER
 
         self.log = log
         self.geom = geom or Geometry()
@@ -322,11 +318,10 @@ class LiveBridge:
         self.fwd = {t: self.ch.cdr_channel(t, LIVE_TOPICS[t]) for t in FORWARDED}
         self.node = Node("capsule_view")
         self.param_node = Node("capsule_view_params")
-        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT,
-                         history=HistoryPolicy.KEEP_LAST)
+        qos = OBSERVER
         from capsule_msgs.msg import (CapsuleState, CapsuleStateBatch, ControllerStatus)
-        self._types = {"/capsule/state_batch": CapsuleStateBatch, "/capsule/state": CapsuleState,
-                       "/controller/status": ControllerStatus}
+        self._types = {T.STATE_BATCH.name: CapsuleStateBatch, T.STATE.name: CapsuleState,
+                       T.CONTROLLER_STATUS.name: ControllerStatus}
         self._qos = qos
         self.subs: dict[str, object] = {}
         # Subscribe to a topic only once its publisher exists: a bring-up starts the recorder

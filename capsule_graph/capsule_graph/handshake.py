@@ -1,20 +1,22 @@
-"""Bring-up helpers: start the recorder first, start producers only once it listens.
+"""How the suite's nodes meet and part on the graph: producers start once the recorder is
+matched, drain their lossless topics before they exit, and notice a second publisher of a topic
+that should have one (two runs mixing on one domain).
 
 Discovery must have matched a subscriber before a publisher's first message, or that message
-never reaches it. The recorder prints `READY ...` once it has a subscription on every
-requested topic; a producer then waits until each of its publishers counts the recorder
-among its subscriptions (`wait_for_subscribers`), and before exiting, until everything it
-published is acknowledged (`Publisher.wait_for_all_acked`).
+never reaches it. The recorder prints `READY ...` once it has a subscription on every requested
+topic; a producer then waits until each of its publishers counts the recorder among its
+subscriptions (`wait_for_recorder`), and before exiting, until everything it published is
+acknowledged (`wait_acked`).
 """
 from __future__ import annotations
 
-import subprocess
-import sys
+import os
 import time
-from pathlib import Path
 from typing import Iterable
 
-from .msgdefs import REPO_ROOT
+from rclpy.duration import Duration
+
+RECORDER_NODE = "capsule_recorder"    # the recorder's default node name (`record --node-name`)
 
 
 def wait_for_subscribers(publishers: Iterable, count: int = 1,
@@ -23,11 +25,7 @@ def wait_for_subscribers(publishers: Iterable, count: int = 1,
     (or until the `stop` threading.Event is set). Returns the topics still short of that
     (empty: all matched). Once matched, waits `settle` s more: the publisher's side of
     discovery may finish before the subscriber's, and a subscriber drops samples from a
-    writer it does not know yet.
-
-    Every producer of the suite (simulator, controller, driver node, player) calls this with
-    its publishers before its first message when told that a run is recorded
-    (`--required-subscribers N`), so that the recorder's file starts at sequence number 0."""
+    writer it does not know yet."""
     pubs = list(publishers)
     end = time.monotonic() + timeout
     while True:
@@ -41,9 +39,6 @@ def wait_for_subscribers(publishers: Iterable, count: int = 1,
         time.sleep(0.005)
 
 
-RECORDER_NODE = "capsule_recorder"    # the recorder's default node name (`record --node-name`)
-
-
 def wait_for_recorder(node, publishers: Iterable, recorder: str = RECORDER_NODE,
                       timeout: float = 30.0, stop=None, settle: float = 0.2) -> list[str]:
     """Wait until the node named `recorder` subscribes to every one of `publishers` and is
@@ -54,8 +49,7 @@ def wait_for_recorder(node, publishers: Iterable, recorder: str = RECORDER_NODE,
     controller and the simulator subscribe to each other's topics too): here the recorder
     must be in the graph's list of the topic's subscriptions, and the publisher matched to
     at least as many subscriptions as that list holds. Used by every producer of the suite
-    when a run is recorded (controller `--wait-for-recorder`, simulator `wait_for_recorder`,
-    player `--wait-for-recorder`); a driver node does the same with its publishers."""
+    when a run is recorded (simulator, controller, driver node, player)."""
     pubs = list(publishers)
     end = time.monotonic() + timeout
 
@@ -79,21 +73,35 @@ def wait_for_recorder(node, publishers: Iterable, recorder: str = RECORDER_NODE,
         time.sleep(0.01)
 
 
-def start_recorder(topics: list[str], output: str | Path, *extra: str,
-                   timeout: float = 30.0, **popen) -> subprocess.Popen:
-    """Start `./capsule record` (TOPIC:TYPE entries subscribe before publishers exist) and
-    return once it printed READY. The caller stops it with SIGINT (file closed cleanly)."""
-    argv = [sys.executable, str(REPO_ROOT / "tools" / "capsule_cli.py"), "record",
-            "-o", str(output), *extra, *topics]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True, **popen)
+def wait_acked(pubs, timeout: float) -> list[str]:
+    """Wait until every matched subscriber has acknowledged every message of each publisher in
+    `pubs` (RELIABLE KEEP_ALL), within one deadline of `timeout` s for all of them (a dead
+    subscriber costs it once); the names of the topics not acknowledged in time. A process
+    that exits with samples in flight loses them, a tail no sequence gap shows."""
     end = time.monotonic() + timeout
-    assert proc.stdout is not None
-    while time.monotonic() < end:
-        line = proc.stdout.readline()
-        if line.startswith("READY"):
-            return proc
-        if not line and proc.poll() is not None:
-            break
-    proc.kill()
-    proc.wait()
-    raise RuntimeError(f"recorder did not become ready within {timeout} s: {argv}")
+    late = []
+    for pub in pubs:
+        left = max(0.0, end - time.monotonic())
+        if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=left)):
+            late.append(pub.topic_name)
+    return late
+
+
+def second_publishers(node, topics: Iterable[str]) -> tuple[str, list[str]] | None:
+    """The first of `topics` that has more than one publisher on the graph, with the publishing
+    nodes' names; None when each has at most one. Such a topic should have one publisher per
+    run, so a second one is another run on the same domain whose messages would mix with ours."""
+    for topic in topics:
+        if node.count_publishers(topic) < 2:
+            continue
+        infos = node.get_publishers_info_by_topic(topic)
+        if len(infos) > 1:
+            return topic, [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
+    return None
+
+
+def conflict_text(topic: str, publishers: list[str], what: str) -> str:
+    """The one CONFLICT line (simulator, driver node, recorder): the topic, its publishers and
+    the domain, and what follows (`what`)."""
+    return (f"CONFLICT: {len(publishers)} publishers of {topic} on ROS_DOMAIN_ID="
+            f"{os.environ.get('ROS_DOMAIN_ID', '0')} ({', '.join(publishers)}): {what}")

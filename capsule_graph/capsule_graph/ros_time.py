@@ -3,8 +3,7 @@ rosgraph_msgs/Clock): the one place the nanosecond split is written.
 
 Stamps are duck-typed (anything with integer `sec` and `nanosec`), so this module imports no
 rclpy; `to_time` imports builtin_interfaces only when called. Seconds go to the nearest
-nanosecond. The packages that depend on capsule_coil (the simulator, the controller, the coil
-node) use it; capsule_bag and capsule_view, which do not, keep their own split (see there).
+nanosecond. Every package of the suite takes its stamps from here.
 """
 from __future__ import annotations
 
