@@ -93,3 +93,58 @@ def test_drivers_come_from_the_entry_point_group():
     assert set(registry.drivers()) >= {"sim", "rl_coil"}
     with pytest.raises(ValueError, match="coil.driver"):
         registry.make_driver("no_such_driver", registry.CoilLimits())
+
+
+# Which suite package each package may import (at the top or inside a function): the layering
+# of docs/ros-graph.md. capsule_graph and capsule_params are the base; the node packages build on
+# them; the analyses use only the simulator's pure modules; bring-up may use everything.
+MAY_IMPORT = {
+    "capsule_params": set(),
+    "capsule_graph": set(),
+    "capsule_model": {"capsule_params"},
+    "capsule_coil": {"capsule_params", "capsule_graph", "capsule_msgs"},
+    "capsule_bag": {"capsule_params", "capsule_graph", "capsule_msgs"},
+    "capsule_inspect": {"capsule_params", "capsule_graph", "capsule_msgs"},
+    "capsule_sim": {"capsule_params", "capsule_graph", "capsule_msgs", "capsule_model", "capsule_coil"},
+    "capsule_control": {"capsule_params", "capsule_graph", "capsule_msgs", "capsule_coil", "capsule_bag"},
+    "capsule_analysis": {"capsule_params", "capsule_model", "capsule_coil", "capsule_sim", "capsule_control"},
+    "capsule_view": {"capsule_params", "capsule_graph", "capsule_msgs", "capsule_model", "capsule_bag"},
+    "capsule_bringup": {"capsule_params", "capsule_graph", "capsule_msgs", "capsule_model", "capsule_coil",
+                        "capsule_sim", "capsule_control", "capsule_bag", "capsule_analysis", "capsule_view",
+                        "capsule_inspect"},
+}
+# modules of a node package that ROS-free packages (the analyses) may import: no rclpy behind them
+PURE_MODULES = {"capsule_sim": {"capsule_sim.sim_runner", "capsule_sim.sim_config"},
+                "capsule_control": {"capsule_control.logic", "capsule_control.params", "capsule_control.crossing_map"},
+                "capsule_coil": {"capsule_coil.contract", "capsule_coil.registry"}}
+
+
+def _imports(pkg: str) -> dict[str, set[str]]:
+    import ast
+    out: dict[str, set[str]] = {}
+    for f in (REPO_ROOT / pkg / pkg).rglob("*.py"):
+        for n in ast.walk(ast.parse(f.read_text())):
+            mods = [a.name for a in n.names] if isinstance(n, ast.Import) else \
+                [n.module] if isinstance(n, ast.ImportFrom) and n.level == 0 and n.module else []
+            for m in mods:
+                if m.startswith("capsule_") and m.split(".")[0] != pkg:
+                    out.setdefault(m, set()).add(f.name)
+    return out
+
+
+@pytest.mark.parametrize("pkg", sorted(MAY_IMPORT))
+def test_each_package_imports_only_the_layers_below_it(pkg):
+    bad = {m: sorted(files) for m, files in _imports(pkg).items() if m.split(".")[0] not in MAY_IMPORT[pkg]}
+    assert not bad, f"{pkg} imports {bad}"
+
+
+def test_the_analyses_use_only_the_pure_modules_of_node_packages():
+    """capsule_analysis (no ROS) takes the simulator's runner and configuration, the controller's
+    logic and the coil contract, never a node module."""
+    bad = {m: sorted(f) for m, f in _imports("capsule_analysis").items()
+           if m.split(".")[0] in PURE_MODULES and m not in PURE_MODULES[m.split(".")[0]]}
+    assert not bad, bad
+    res = _run("import sys, capsule_analysis.closed_loop, capsule_analysis.mapgen, capsule_analysis.probability; "
+               "print(sorted(m for m in sys.modules if m.endswith(('_node', '.node')) or m.startswith('rclpy')))")
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "[]"

@@ -35,7 +35,8 @@ from rclpy.node import Node
 from .conformance import FAULTS_SEEN, RESEND, Harness, Row
 from .contract import LIMIT_PARAMETERS, CoilLimits, CommandResult, DriverState, DriverStatus, Transition, \
     TransitionResult
-from .node import APPLIED_QOS, msg_pieces
+from .node import APPLIED_QOS
+from .ros import msg_pieces
 from .registry import driver_class
 from capsule_graph import qos
 from capsule_graph.ros_time import to_seconds, to_time

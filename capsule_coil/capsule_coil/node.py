@@ -43,7 +43,7 @@ import sys
 import time
 
 import rclpy
-from capsule_msgs.msg import CoilApplied, CoilDriverStatus, ExcitationCommand, ExcitationPiece
+from capsule_msgs.msg import CoilApplied, CoilDriverStatus, ExcitationCommand
 from capsule_msgs.srv import DriverTransition
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -53,14 +53,14 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from capsule_params import ParameterError, Spec, check_table, declare, overrides as node_overrides
 
-from .contract import LIMIT_PARAMETERS, DriverState, Piece, Transition, send
+from .contract import LIMIT_PARAMETERS, DriverState, Transition, send
 from .registry import driver_specs, drivers, limits_and_settings, make_driver, parameter_table
 from capsule_graph import qos
 from capsule_graph.log import NodeLog
 from capsule_graph.handshake import conflict_text, second_publishers, wait_acked, wait_for_recorder
 
-from .ros import command_from_msg, status_to_msg
-from capsule_graph.ros_time import to_seconds, to_time
+from .ros import command_from_msg, pieces_msg, status_to_msg
+from capsule_graph.ros_time import to_seconds
 
 NODE_NAME = "driver"
 NAMESPACE = "/coil"
@@ -75,19 +75,6 @@ OK, FAIL, ERROR = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAI
 
 LOG = NodeLog(NODE_NAME)
 log = LOG.info      # the node's lines go through rclpy: console, /rosout, --log-level
-
-
-def pieces_msg(pieces: list[Piece], seq: int, driver: str, state: DriverState) -> CoilApplied:
-    m = CoilApplied()
-    m.header.stamp = to_time(pieces[-1].t1)
-    m.seq, m.driver, m.state = seq, driver, int(state)
-    m.pieces = [ExcitationPiece(t0=p.t0, t1=p.t1, amplitude0=p.amplitude0, amplitude1=p.amplitude1,
-                                frequency0=p.frequency0, frequency1=p.frequency1, phase0=p.phase0) for p in pieces]
-    return m
-
-
-def msg_pieces(m: CoilApplied) -> list[Piece]:
-    return [Piece(p.t0, p.t1, p.amplitude0, p.frequency0, p.amplitude1, p.frequency1, p.phase0) for p in m.pieces]
 
 
 def check_settings(overrides: dict) -> tuple[str, dict]:

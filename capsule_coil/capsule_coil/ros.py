@@ -15,14 +15,27 @@ import time
 from collections import deque
 from typing import Any, Callable
 
-from capsule_msgs.msg import CoilDriverStatus, ExcitationCommand
+from capsule_msgs.msg import CoilApplied, CoilDriverStatus, ExcitationCommand, ExcitationPiece
 from capsule_msgs.srv import DriverTransition
 from rclpy.node import Node
 
 from capsule_graph import qos
 from capsule_graph.ros_time import to_seconds, to_time
 
-from .contract import CoilDriver, Command, DriverStatus, Transition, send
+from .contract import CoilDriver, Command, DriverState, DriverStatus, Piece, Transition, send
+
+
+def pieces_msg(pieces: list[Piece], seq: int, driver: str, state: DriverState) -> CoilApplied:
+    m = CoilApplied()
+    m.header.stamp = to_time(pieces[-1].t1)
+    m.seq, m.driver, m.state = seq, driver, int(state)
+    m.pieces = [ExcitationPiece(t0=p.t0, t1=p.t1, amplitude0=p.amplitude0, amplitude1=p.amplitude1,
+                                frequency0=p.frequency0, frequency1=p.frequency1, phase0=p.phase0) for p in pieces]
+    return m
+
+
+def msg_pieces(m: CoilApplied) -> list[Piece]:
+    return [Piece(p.t0, p.t1, p.amplitude0, p.frequency0, p.amplitude1, p.frequency1, p.phase0) for p in m.pieces]
 
 
 def command_from_msg(msg: ExcitationCommand) -> Command:

@@ -40,8 +40,7 @@ from capsule_graph.log import NodeLog
 from capsule_graph import topics as T
 from capsule_graph.handshake import conflict_text, second_publishers, wait_acked, wait_for_recorder
 from capsule_graph.ros_time import set_stamp, to_seconds
-from capsule_coil.node import msg_pieces, pieces_msg
-from capsule_coil.ros import CoilEndpoint
+from capsule_coil.ros import CoilEndpoint, msg_pieces, pieces_msg
 from capsule_msgs.msg import CoilApplied, ExcitationCommand
 from capsule_params import ParameterError, declare, overrides
 from .messages import StateWriter, batch_msg, events_msg
