@@ -92,7 +92,8 @@ def test_record_onto_full_disk_exits_1_with_one_line_and_a_readable_bag(ros_proc
     out = rec.output()
     assert "Traceback" not in out, out
     errors = [ln for ln in rec.lines if "No space left on device" in ln]
-    assert len(errors) == 1 and errors[0].startswith(f"record: {bag / 'run_0.mcap'}: "), out
+    # the recorder's error, logged under its node name (rclpy: console, /rosout)
+    assert len(errors) == 1 and f"[capsule_recorder]: {bag / 'run_0.mcap'}: " in errors[0], out
     got = mcap_messages(bag / "run_0.mcap")
     assert got
     info = bag_info(bag)

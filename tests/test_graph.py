@@ -68,3 +68,38 @@ def test_exit_codes_follow_the_convention():
     assert (exits.OK, exits.FAILED, exits.BAD_INPUT) == (0, 1, 2)
     assert exits.INTERRUPTED == 128 + signal.SIGINT == 130
     assert exits.TERMINATED == 128 + signal.SIGTERM == 143
+
+
+def test_a_request_keeps_its_first_answer_and_wakes_its_waiter():
+    from capsule_graph.request import Request
+    woken = []
+    r = Request("step", duration=0.5)
+    r.wake = lambda: woken.append(1)
+    assert r.args == {"duration": 0.5} and not r.wait(0.0)
+    assert r.finish("stepped") and not r.finish("again")
+    assert r.result == "stepped" and r.wait(0.0) and woken == [1]
+
+
+def test_an_awaited_request_not_taken_in_time_is_answered_busy():
+    """The coroutine form: each resumption is one executor wake-up; past the timeout a request
+    the owner has not taken (withdraw -> True) gets the busy answer, one it took is waited for."""
+    from capsule_graph.request import Request
+    r = Request("pause")
+    r.timeout, r.busy = 0.0, "busy"
+    it = r.__await__()
+    try:
+        next(it)
+    except StopIteration as stop:
+        assert stop.value is r
+    assert r.result == "busy"
+    taken = Request("pause")
+    taken.timeout, taken.withdraw = 0.0, lambda _r: False       # the owner has it
+    it = taken.__await__()
+    next(it)
+    next(it)                                                     # still waiting, not busy
+    taken.finish("done")
+    try:
+        next(it)
+    except StopIteration:
+        pass
+    assert taken.result == "done"

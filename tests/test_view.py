@@ -418,5 +418,5 @@ def test_sim_view_serves_the_scene_of_the_running_simulator_and_stops_with_it(ro
     assert got.error is None, got.error
     assert len(got.scenes) >= 20 and "/view/intestine" in got.channels
     assert sim.wait(timeout=60) == 0, sim.output(tail=30)
-    assert "view: stopped" in sim.output()
+    assert "[capsule_view]: stopped" in sim.output()     # its closing log line, under its node name
     assert not sim.survivors()

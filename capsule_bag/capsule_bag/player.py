@@ -33,11 +33,16 @@ import rclpy
 from rclpy.duration import Duration
 
 
+from capsule_graph.log import NodeLog
 from capsule_graph.qos import adapted as adapted_qos
+from capsule_graph.request import Request
 
 from .reader import BagError, BagReader
 from .recorder import message_class, realtime_scheduling
 from . import rosbag2_format as fmt
+
+
+LOG = NodeLog("capsule_player")   # through rclpy: console, /rosout while the node exists
 
 
 class Clock:
@@ -94,15 +99,6 @@ class Clock:
 
 
 END = object()          # end of one pass through the bag (read-ahead queue sentinel)
-
-
-class _Request:
-    """A service's request to the play loop (seek, play_next, burst), answered by it."""
-
-    def __init__(self, kind: str, arg=None) -> None:
-        self.kind, self.arg = kind, arg
-        self.done = threading.Event()
-        self.result = None
 
 
 def bag_summary(path) -> tuple[dict, int | None, int | None] | None:
@@ -199,8 +195,7 @@ class Player:
             try:
                 cls = message_class(info["type"])
             except (ImportError, AttributeError, ValueError) as e:
-                print(f"play: skipping {name}: type {info['type']} not importable ({e})",
-                      file=sys.stderr)
+                LOG.warning(f"skipping {name}: type {info['type']} not importable ({e})")
                 continue
             qos = adapted_qos(fmt.load_qos(info["metadata"].get("offered_qos_profiles", "")),
                               history="keep_all_if_reliable")
@@ -210,7 +205,7 @@ class Player:
             from rosgraph_msgs.msg import Clock as ClockMsg
             self._clock_msg = ClockMsg
             self.clock_pub = node.create_publisher(ClockMsg, "/clock", 10)
-        self._requests: list[_Request] = []
+        self._requests: list[Request] = []
         self._queue: queue.Queue | None = None
         self._gen = 0                       # reader generation: a seek starts a new one
         self._reader_thread: threading.Thread | None = None
@@ -219,11 +214,11 @@ class Player:
 
     # -- services ---------------------------------------------------------------------------
     def _ask(self, kind: str, arg=None, timeout: float = 5.0):
-        r = _Request(kind, arg)
+        r = Request(kind, arg=arg)
         with self.clock.cond:
             self._requests.append(r)
             self.clock.cond.notify_all()
-        return r.result if r.done.wait(timeout) else None
+        return r.result if r.wait(timeout) else None
 
     def _services(self) -> None:
         from std_srvs.srv import SetBool, Trigger
@@ -286,13 +281,11 @@ class Player:
                 resp.success, resp.message = True, state()
             return resp
         if SetRate is None:
-            print("play: capsule_msgs not importable: no ~/set_rate, ~/seek, ~/burst",
-                  file=sys.stderr)
+            LOG.warning("capsule_msgs not importable: no ~/set_rate, ~/seek, ~/burst")
             return
         n.create_service(SetRate, "~/set_rate", set_rate)
         if Seek is None:
-            print("play: capsule_msgs has no Seek/Burst (run `make setup`): no ~/seek, ~/burst",
-                  file=sys.stderr)
+            LOG.warning("capsule_msgs has no Seek/Burst (run `make setup`): no ~/seek, ~/burst")
             return
 
         def seek(req, resp):        # rosbag2's Seek: builtin_interfaces/Time -> bool success
@@ -361,7 +354,7 @@ class Player:
                         except queue.Full:
                             continue
             except Exception as e:      # a damaged file mid-read: play what was read
-                print(f"play: WARNING: reading {self.path}: {e}", file=sys.stderr)
+                LOG.warning(f"reading {self.path}: {e}")
             while not (self.stop.is_set() or self._gen != gen):
                 try:
                     q.put(END, timeout=0.1)
@@ -440,16 +433,15 @@ class Player:
             reqs, self._requests = self._requests, []
         for r in reqs:
             if r.kind == "seek":
-                target = max(int(r.arg), self.contents.start or 0)
+                target = max(int(r.args["arg"]), self.contents.start or 0)
                 q = self._start_reader(target)
                 self.clock.reset(target - self.first)
                 item = None
-                r.result = True
+                r.finish(True)
             elif r.kind in ("next", "burst"):
-                n = 1 if r.kind == "next" else max(0, int(r.arg))
+                n = 1 if r.kind == "next" else max(0, int(r.args["arg"]))
                 if not self.clock.paused:
-                    r.result = False if r.kind == "next" else 0
-                    r.done.set()
+                    r.finish(False if r.kind == "next" else 0)
                     continue
                 done = 0
                 while done < n:
@@ -464,8 +456,7 @@ class Player:
                     self.clock.reset(lt - self.first)
                     self.clock.set(paused=True)
                     item = None
-                r.result = bool(done) if r.kind == "next" else done
-            r.done.set()
+                r.finish(bool(done) if r.kind == "next" else done)
         return item, q
 
     def _play(self) -> None:
@@ -500,8 +491,7 @@ class Player:
         with self.clock.cond:
             reqs, self._requests = self._requests, []
         for r in reqs:
-            r.result = False if r.kind != "burst" else 0
-            r.done.set()
+            r.finish(False if r.kind != "burst" else 0)
 
 
 def play_main(args) -> int:
@@ -520,8 +510,7 @@ def play_main(args) -> int:
         # before rclpy.init: the middleware's threads inherit the policy
         why = realtime_scheduling(args.rt_priority)
         if why:
-            print(f"play: --realtime not applied ({why}); timing may suffer under load",
-                  file=sys.stderr)
+            LOG.warning(f"--realtime not applied ({why}); timing may suffer under load")
     # the reader thread must not hold the interpreter for the default 5 ms while a message
     # is due
     sys.setswitchinterval(0.0005)
@@ -529,6 +518,7 @@ def play_main(args) -> int:
     rclpy.init(args=[sys.argv[0], *getattr(args, "ros_args", [])],
                signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node("capsule_player")
+    LOG.bind(node)
     try:
         try:
             player = Player(node, args.bag, rate=args.rate, loop=args.loop,
@@ -541,7 +531,7 @@ def play_main(args) -> int:
             print(f"play: {e}", file=sys.stderr)
             return 2
         for p in player.contents.problems:
-            print(f"play: WARNING: {p}; playing what is readable", file=sys.stderr)
+            LOG.warning(f"{p}; playing what is readable")
         for sig in (signal.SIGINT, signal.SIGTERM):   # stop cleanly: finish, ack, exit 0
             signal.signal(sig, lambda *_: player.stop.set())
         if args.wait_for_recorder:
@@ -568,9 +558,8 @@ def play_main(args) -> int:
         player.run()
         ex.shutdown(timeout_sec=1)
         spinner.join(timeout=2)
-        print(f"play: published {player.published} messages from {args.bag} "
-              f"(read-ahead queue {args.read_ahead_queue_size}, at most {player.max_queued} "
-              f"waiting)", file=sys.stderr)
+        LOG.info(f"published {player.published} messages from {args.bag} "
+                 f"(read-ahead queue {args.read_ahead_queue_size}, at most {player.max_queued} waiting)")
         problems = player.contents.problems or player.reader.contents.problems
         if problems:
             print(f"play: {args.bag} is damaged: " + "; ".join(problems), file=sys.stderr)

@@ -13,13 +13,14 @@ import math
 import threading
 import time
 from collections import deque
-from typing import Any, Callable
+from typing import Callable
 
 from capsule_msgs.msg import CoilApplied, CoilDriverStatus, ExcitationCommand, ExcitationPiece
 from capsule_msgs.srv import DriverTransition
 from rclpy.node import Node
 
 from capsule_graph import qos
+from capsule_graph.request import Request
 from capsule_graph.ros_time import to_seconds, to_time
 
 from .contract import CoilDriver, Command, DriverState, DriverStatus, Piece, Transition, send
@@ -70,20 +71,13 @@ def status_to_msg(s: DriverStatus, t: float) -> CoilDriverStatus:
     return m
 
 
-class _Request:
-    def __init__(self, transition: int) -> None:
-        self.transition = transition
-        self.done = threading.Event()
-        self.result: Any = None
-
-
 class CoilEndpoint:
     """Subscribes /coil/command, serves /coil/transition, publishes /coil/status for one driver."""
 
     def __init__(self, node: Node, namespace: str = "coil", service_timeout: float = 5.0) -> None:
         self.node = node
         self._commands: deque[Command] = deque()
-        self._transitions: deque[_Request] = deque()
+        self._transitions: deque[Request] = deque()
         self._lock = threading.Lock()
         self.service_timeout = service_timeout
         self.on_request: Callable[[], None] = lambda: None  # wakes the owner's loop
@@ -105,11 +99,11 @@ class CoilEndpoint:
         self.on_request()
 
     def _on_transition(self, req: DriverTransition.Request, resp: DriverTransition.Response):
-        r = _Request(req.transition)
+        r = Request("transition", transition=req.transition)
         with self._lock:
             self._transitions.append(r)
         self.on_request()
-        if r.done.wait(self.service_timeout):
+        if r.wait(self.service_timeout):
             resp.success, resp.message, state = r.result
             resp.state = int(state)
         else:
@@ -128,13 +122,12 @@ class CoilEndpoint:
             transitions, self._transitions = list(self._transitions), deque()
         for r in transitions:
             try:
-                tr = Transition(r.transition)
+                tr = Transition(r.args["transition"])
             except ValueError:
-                r.result = (False, f"unknown transition {r.transition}", driver.state)
+                r.finish((False, f"unknown transition {r.args['transition']}", driver.state))
             else:
                 res = driver.transition(tr)
-                r.result = (res.success, res.message, res.state)
-            r.done.set()
+                r.finish((res.success, res.message, res.state))
         for cmd in commands:
             send(driver, cmd)
         return bool(transitions)
@@ -143,11 +136,30 @@ class CoilEndpoint:
         with self._lock:
             transitions, self._transitions = list(self._transitions), deque()
         for r in transitions:
-            r.result = (False, why, driver.state)
-            r.done.set()
+            r.finish((False, why, driver.state))
 
     def publish_status(self, driver: CoilDriver, t: float) -> None:
         m = status_to_msg(driver.status(), t)
         m.seq = self.status_seq     # 0, 1, 2, ...: a recording's loss check covers /coil/status
         self.status_pub.publish(m)
         self.status_seq += 1
+
+
+class NoEndpoint:
+    """The endpoint of a simulator whose driver runs as its own node (coil.driver external): the
+    driver node serves /coil/*, the simulator nothing of it; it only keeps how far a commanding
+    client has got."""
+    client_time = client_wall = -math.inf
+    on_request: Callable[[], None] = staticmethod(lambda: None)
+
+    def apply_pending(self, driver) -> bool:
+        return False
+
+    def pending(self) -> bool:
+        return False
+
+    def cancel_pending(self, why: str, driver) -> None:
+        pass
+
+    def publish_status(self, driver, t: float) -> None:
+        pass

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from capsule_graph import topics as T
 from capsule_graph.args import split as split_ros_args
+from capsule_graph.log import NodeLog
 
 import argparse
 import signal
@@ -134,6 +135,9 @@ def bag_main(a) -> int:
     return 0
 
 
+LOG = NodeLog("capsule_view")   # the live bridge logs through rclpy (console, /rosout)
+
+
 def live_main(a) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -148,9 +152,10 @@ def live_main(a) -> int:
         try:
             bridge = LiveBridge(geom, port=a.port, scene_rate=a.scene_rate, plot_rate=a.plot_rate,
                                 sim_node=a.sim_node,
-                                log=lambda s: print(s, file=sys.stderr, flush=True))
+                                log=lambda s: LOG.info(s))
         except PortInUse as exc:
             return _fail(f"{exc}: another view or bridge runs there; pick another with --port")
+        LOG.bind(bridge.node)
         ex = SingleThreadedExecutor()
         ex.add_node(bridge.node)
 
@@ -168,16 +173,16 @@ def live_main(a) -> int:
         th = threading.Thread(target=spin, name="view-spin", daemon=True)
         th.start()
         bridge.start()
-        print(f"{PREFIX}: live bridge of the suite (ROS_DOMAIN_ID from the environment), "
-              f"scene <= {a.scene_rate:g} Hz, plots {a.plot_rate:g} Hz of model time", flush=True)
+        LOG.info(f"live bridge of the suite (ROS_DOMAIN_ID from the environment), "
+                 f"scene <= {a.scene_rate:g} Hz, plots {a.plot_rate:g} Hz of model time")
         print(_hint(bridge.port), flush=True)
         print(f"{PREFIX}: READY {_address(bridge.port)}", flush=True)
         _wait_for_signal(stop)
         stop.set()
         th.join(timeout=2)
         n = bridge.ch.counts
-        print(f"{PREFIX}: stopped; sent {n.get('/view/scene', 0)} scenes, "
-              f"{n.get('/view/state', 0)} plot samples from {bridge.batches} batches", flush=True)
+        LOG.info(f"stopped; sent {n.get('/view/scene', 0)} scenes, "
+                 f"{n.get('/view/state', 0)} plot samples from {bridge.batches} batches")
         return 0
     finally:
         stop.set()
