@@ -27,16 +27,23 @@ def wait_for_subscribers(publishers: Iterable, count: int = 1,
     discovery may finish before the subscriber's, and a subscriber drops samples from a
     writer it does not know yet."""
     pubs = list(publishers)
+    return _poll(lambda: [p.topic_name for p in pubs if p.get_subscription_count() < count],
+                 timeout, stop, settle, 0.005)
+
+
+def _poll(short_of, timeout: float, stop, settle: float, period: float) -> list[str]:
+    """Call `short_of` every `period` s until it returns nothing (then wait `settle` s), the
+    `timeout` passes or `stop` is set; its last answer."""
     end = time.monotonic() + timeout
     while True:
-        short = [p.topic_name for p in pubs if p.get_subscription_count() < count]
+        short = short_of()
         if not short:
             if settle > 0:
                 time.sleep(settle)
             return short
         if time.monotonic() >= end or (stop is not None and stop.is_set()):
             return short
-        time.sleep(0.005)
+        time.sleep(period)
 
 
 def wait_for_recorder(node, publishers: Iterable, recorder: str = RECORDER_NODE,
@@ -51,7 +58,6 @@ def wait_for_recorder(node, publishers: Iterable, recorder: str = RECORDER_NODE,
     at least as many subscriptions as that list holds. Used by every producer of the suite
     when a run is recorded (simulator, controller, driver node, player)."""
     pubs = list(publishers)
-    end = time.monotonic() + timeout
 
     def short_of() -> list[str]:
         out = []
@@ -62,15 +68,7 @@ def wait_for_recorder(node, publishers: Iterable, recorder: str = RECORDER_NODE,
                 out.append(p.topic_name)
         return out
 
-    while True:
-        short = short_of()
-        if not short:
-            if settle > 0:
-                time.sleep(settle)
-            return short
-        if time.monotonic() >= end or (stop is not None and stop.is_set()):
-            return short
-        time.sleep(0.01)
+    return _poll(short_of, timeout, stop, settle, 0.01)
 
 
 def wait_acked(pubs, timeout: float) -> list[str]:
