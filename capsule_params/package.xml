@@ -7,6 +7,7 @@
   <maintainer email="capsule-suite@example.com">Capsule suite team</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>python3-yaml</exec_depend>  <!-- cli.load_yaml, imported when called -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

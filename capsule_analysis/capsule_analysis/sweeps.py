@@ -63,9 +63,10 @@ def _parse_value(p: str, name: str, unit: str) -> Decimal:
     p = p.strip()
     scale = Decimal(1)
     low = p.lower()
-    if unit == "N" and low.endswith("mn"):
+    # a unit suffix only after a number: "nan" does not end in the unit N ("'na' is not a number")
+    if unit == "N" and low.endswith("mn") and (low[:-2][-1:].isdigit() or low[:-2].endswith(".")):
         p, scale = p[:-2], Decimal("0.001")
-    elif low.endswith(unit.lower()):
+    elif unit and low.endswith(unit.lower()) and (low[:-len(unit)][-1:].isdigit() or low[:-len(unit)].endswith(".")):
         p = p[:-len(unit)]
     try:
         v = Decimal(p.strip()) * scale

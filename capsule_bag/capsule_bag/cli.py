@@ -10,10 +10,18 @@ import argparse
 import sys
 
 from capsule_graph.args import split as split_ros_args
+from capsule_params import Spec
+from capsule_params.cli import Parser, option
+
+
+def _num(flag: str, lo: float | None, hi: float | None = None, unit: str = "s", *, lo_open: bool = False,
+         integer: bool = False):
+    """The argparse type of a numeric option: finite, in [lo, hi] (lo_open: (lo, hi])."""
+    return option(Spec(int(lo or 0) if integer else float(lo or 0.0), lo, hi, unit, lo_open=lo_open), flag)
 
 
 def _record_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="capsule record", description=(
+    p = Parser(prog="capsule record", description=(
         "Record topics into a rosbag2-layout MCAP bag (bags/NAME/NAME_0.mcap + metadata.yaml)."
         " Prints READY on stdout once subscribed to every requested topic."))
     p.add_argument("topics", nargs="*", metavar="TOPIC[:TYPE]",
@@ -25,19 +33,21 @@ def _record_parser() -> argparse.ArgumentParser:
     p.add_argument("-e", "--exclude", metavar="REGEX", help="with -a: topics not to record")
     p.add_argument("--include-hidden", action="store_true", help="with -a: also hidden topics")
     p.add_argument("-o", "--output", metavar="bags/NAME", help="bag directory to create")
-    p.add_argument("--max-duration", type=float, default=0, metavar="S",
+    p.add_argument("--max-duration", type=_num("--max-duration", 0.0), default=0, metavar="S",
                    help="start a new file every S seconds of recording")
-    p.add_argument("--max-size", type=int, default=0, metavar="BYTES",
+    p.add_argument("--max-size", type=_num("--max-size", 0, unit="bytes", integer=True), default=0, metavar="BYTES",
                    help="start a new file once the current one reaches BYTES")
-    p.add_argument("--chunk-size", type=int, default=1 << 20, metavar="BYTES",
+    p.add_argument("--chunk-size", type=_num("--chunk-size", 1, unit="bytes", integer=True), default=1 << 20,
+                   metavar="BYTES",
                    help="uncompressed chunk size (zstd per chunk); default 1 MiB")
-    p.add_argument("--flush-interval", type=float, default=1.0, metavar="S",
+    p.add_argument("--flush-interval", type=_num("--flush-interval", 0.0, 3600.0, lo_open=True), default=1.0,
+                   metavar="S",
                    help="close the open chunk at least every S seconds: at most that much "
                         "is lost if the recorder is killed (default 1)")
-    p.add_argument("--reorder-window", type=float, default=0.05, metavar="S",
+    p.add_argument("--reorder-window", type=_num("--reorder-window", 0.0, 10.0), default=0.05, metavar="S",
                    help="write in log-time order across topics, holding messages this long past "
                         "the take loop's watermark (default 0.05); 0: in arrival order, as rosbag2")
-    p.add_argument("--stop-after", type=float, default=None, metavar="S",
+    p.add_argument("--stop-after", type=_num("--stop-after", 0.0, lo_open=True), default=None, metavar="S",
                    help="stop recording after S seconds (default: until SIGINT/SIGTERM)")
     p.add_argument("--param-file", action="append", metavar="YAML",
                    help="store this parameter file in the bag (repeatable)")
@@ -48,23 +58,26 @@ def _record_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true",
                    help="SCHED_FIFO for the recorder (receive stamps stay exact when other "
                         "processes load every core); needs the privilege, else a warning")
-    p.add_argument("--rt-priority", type=int, default=10, metavar="PRIO")
+    p.add_argument("--rt-priority", type=_num("--rt-priority", 1, 99, unit="", integer=True), default=10,
+                   metavar="PRIO")
     p.add_argument("--node-name", default="capsule_recorder")
     return p
 
 
 def _play_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="capsule play", description=(
+    p = Parser(prog="capsule play", description=(
         "Republish a bag with its recorded timing, streaming (bounded read-ahead). Services on "
         "/capsule_player: pause, resume, toggle_paused, is_paused, get_rate, play_next "
         "(std_srvs/Trigger), set_paused (std_srvs/SetBool), set_rate (capsule_msgs/srv/SetRate), "
         "seek (capsule_msgs/srv/Seek), burst (capsule_msgs/srv/Burst)."))
     p.add_argument("bag", help=".mcap file or bag directory")
-    p.add_argument("-r", "--rate", type=float, default=1.0, help="playback rate factor")
+    p.add_argument("-r", "--rate", type=_num("--rate", 0.0, 1000.0, unit="", lo_open=True), default=1.0,
+                   help="playback rate factor")
     p.add_argument("-l", "--loop", action="store_true", help="play again from the start")
-    p.add_argument("--clock", type=float, nargs="?", const=40.0, default=None, metavar="HZ",
+    p.add_argument("--clock", type=_num("--clock", 0.0, 1e4, unit="Hz", lo_open=True), nargs="?", const=40.0,
+                   default=None, metavar="HZ",
                    help="publish /clock with bag time at HZ (default 40)")
-    p.add_argument("--start-offset", type=float, default=0.0, metavar="S",
+    p.add_argument("--start-offset", type=_num("--start-offset", 0.0), default=0.0, metavar="S",
                    help="start S seconds into the bag")
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
     p.add_argument("--remap", action="append", metavar="FROM:=TO", help="rename a topic")
@@ -72,27 +85,31 @@ def _play_parser() -> argparse.ArgumentParser:
     p.add_argument("-e", "--regex", metavar="REGEX",
                    help="also play the topics matching REGEX (with --topics: either)")
     p.add_argument("-x", "--exclude", metavar="REGEX", help="do not play topics matching REGEX")
-    p.add_argument("--read-ahead-queue-size", type=int, default=1000, metavar="N",
+    p.add_argument("--read-ahead-queue-size", type=_num("--read-ahead-queue-size", 1, unit="", integer=True),
+                   default=1000, metavar="N",
                    help="messages read ahead of playback (memory bound; default 1000)")
-    p.add_argument("-d", "--delay", type=float, default=0.0, metavar="S",
+    p.add_argument("-d", "--delay", type=_num("--delay", 0.0), default=0.0, metavar="S",
                    help="wait S s (wall) before playing")
-    p.add_argument("--playback-duration", type=float, default=0.0, metavar="S",
+    p.add_argument("--playback-duration", type=_num("--playback-duration", 0.0), default=0.0, metavar="S",
                    help="play only S s of the bag from the start (offset); 0: all")
-    p.add_argument("--playback-until", type=float, default=None, metavar="T",
+    p.add_argument("--playback-until", type=_num("--playback-until", None), default=None, metavar="T",
                    help="stop at log time T [s since the epoch, as recorded], like "
                         "`ros2 bag play --playback-until-sec`")
     p.add_argument("--wait-for-recorder", nargs="?", const="capsule_recorder", default=None,
                    metavar="NODE", help="publish nothing until the recorder node (default "
                    "capsule_recorder) is matched on every played topic")
-    p.add_argument("--recorder-timeout", type=float, default=30.0, metavar="S")
-    p.add_argument("--wait-for-subscribers", type=float, default=2.0, metavar="S",
+    p.add_argument("--recorder-timeout", type=_num("--recorder-timeout", 0.0, lo_open=True), default=30.0,
+                   metavar="S")
+    p.add_argument("--wait-for-subscribers", type=_num("--wait-for-subscribers", 0.0), default=2.0, metavar="S",
                    help="before playing, wait up to S s for every topic to have a subscriber "
                         "(0: do not wait; default 2)")
-    p.add_argument("--min-subscribers", type=int, default=1, metavar="N")
+    p.add_argument("--min-subscribers", type=_num("--min-subscribers", 0, unit="", integer=True), default=1,
+                   metavar="N")
     p.add_argument("--realtime", action="store_true",
                    help="SCHED_FIFO for the player (timing within tens of microseconds when "
                         "other processes load every core); needs the privilege, else a warning")
-    p.add_argument("--rt-priority", type=int, default=10, metavar="PRIO")
+    p.add_argument("--rt-priority", type=_num("--rt-priority", 1, 99, unit="", integer=True), default=10,
+                   metavar="PRIO")
     return p
 
 

@@ -5,11 +5,14 @@ can also be done with `coil_node --ros-args ...` (the console script).
 """
 from __future__ import annotations
 
-import argparse
+import sys
+from pathlib import Path
+
+from capsule_params.cli import Parser
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog=f"./capsule {argv[0]}", description=__doc__.splitlines()[0])
+    ap = Parser(prog=f"./capsule {argv[0]}", description=__doc__.splitlines()[0])
     ap.add_argument("--driver", default="sim", help="driver name from the registry (entry points "
                     "`capsule_coil.drivers`): sim, rl_coil, ...")
     ap.add_argument("--params", action="append", default=[], metavar="FILE",
@@ -25,6 +28,10 @@ def main(argv: list[str]) -> int:
     a = ap.parse_args(argv[1:])
     ros = ["--ros-args", "-p", f"driver:={a.driver}"]
     for f in a.params:
+        if not Path(f).is_file():   # before rcl, whose refusal is a parser location, not a reason
+            why = "a directory, not a parameter file" if Path(f).is_dir() else "no such file"
+            print(f"coil: --params {f}: {why}", file=sys.stderr, flush=True)
+            return 2
         ros += ["--params-file", f]
     if a.use_sim_time:
         ros += ["-p", "use_sim_time:=true"]

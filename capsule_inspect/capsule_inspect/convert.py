@@ -24,6 +24,7 @@ import math
 from typing import Any, Callable, Iterable
 
 import yaml
+from capsule_params.cli import load_yaml
 from rosidl_parser.definition import (AbstractNestedType, AbstractSequence, AbstractString,
                                       AbstractWString, Array, BasicType, BoundedSequence,
                                       NamespacedType)
@@ -289,9 +290,10 @@ def to_yaml(data: Any, flow: bool = False) -> str:
 
 
 def parse_yaml(text: str, what: str = "value") -> Any:
-    """yaml.safe_load with a one-line error."""
+    """yaml.safe_load (with YAML 1.2 numbers: `1e9` is a number, capsule_params.cli) with a
+    one-line error."""
     try:
-        return yaml.safe_load(text)
+        return load_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1} column {mark.column + 1}" if mark else ""

@@ -23,6 +23,8 @@ class ParameterError(ValueError):
     """A parameter is unknown, of the wrong type or outside its allowed range."""
 
     def __init__(self, name: str, value: Any, allowed: str):
+        if type(value).__module__ == "numpy" and hasattr(value, "item"):
+            value = value.item()   # numpy's scalars read as Python's: 1e9, not np.float64(1000000000.0)
         self.name, self.value, self.allowed = name, value, allowed
         super().__init__(f"invalid parameter {name} = {value!r}: allowed {allowed}")
 

@@ -5,7 +5,6 @@ here can also be done with `python -m capsule_sim.sim_node --ros-args ...`.
 """
 from __future__ import annotations
 
-import argparse
 import subprocess
 import threading
 import sys
@@ -14,6 +13,10 @@ from pathlib import Path
 import yaml
 
 from capsule_model.presets import repo_root
+from capsule_params import Spec
+from capsule_params.cli import Parser, option
+
+from .sim_config import PARAMETERS
 
 
 def resolve_params(path: str) -> Path:
@@ -22,7 +25,9 @@ def resolve_params(path: str) -> Path:
     for cand in (p, repo_root() / "config" / "sim" / p, repo_root() / "config" / "sim" / f"{p}.yaml"):
         if cand.is_file():
             return cand
-    raise SystemExit(f"sim: parameter file {path} not found (also looked in config/sim/)")
+    if p.is_dir():
+        raise _refuse(f"sim: --params {path}: a directory, not a parameter file")
+    raise _refuse(f"sim: --params {path}: no such file (also looked in config/sim/)")
 
 
 def _refuse(msg: str) -> SystemExit:
@@ -52,23 +57,27 @@ def check_params_file(path: Path) -> None:
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog=f"./capsule {argv[0]}", description=__doc__.splitlines()[0])
+    ap = Parser(prog=f"./capsule {argv[0]}", description=__doc__.splitlines()[0])
     ap.add_argument("--params", action="append", default=[], metavar="FILE",
                     help="ROS parameter file (repeatable; later files win); names under config/sim/ work too")
     ap.add_argument("--fold", help="fold preset (none, case1..case5, paper-fig2), preset@x_b, or a fold YAML file")
     mode = ap.add_mutually_exclusive_group()
-    mode.add_argument("--rtf", type=float, help="real-time factor (model s per wall s)")
+    mode.add_argument("--rtf", type=option(PARAMETERS["real_time_factor"], "--rtf"),
+                      help="real-time factor (model s per wall s)")
     mode.add_argument("--fast", action="store_true", help="as fast as lossless subscribers allow")
-    ap.add_argument("--duration", type=float, help="model time to run [s], then exit (default: until Ctrl-C)")
+    ap.add_argument("--duration", type=option(PARAMETERS["duration"], "--duration"),
+                    help="model time to run [s], then exit (default: until Ctrl-C)")
     ap.add_argument("--driver", help="coil driver: sim (ideal) or rl_coil")
-    ap.add_argument("--required-subscribers", type=int, metavar="N",
+    ap.add_argument("--required-subscribers", type=option(PARAMETERS["required_subscribers"], "--required-subscribers"),
+                    metavar="N",
                     help="wait for N subscribers on the lossless topics before integrating")
     ap.add_argument("--paused", action="store_true", help="start paused")
     ap.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                     help="any parameter, ROS syntax (repeatable)")
     ap.add_argument("--view", action="store_true", help="also start the live Foxglove view "
                     "(./capsule view --live) and print the address to open")
-    ap.add_argument("--view-port", type=int, default=8765, metavar="N", help="port of --view (default 8765)")
+    ap.add_argument("--view-port", type=option(Spec(8765, 1, 65535), "--view-port"), default=8765, metavar="N",
+                    help="port of --view (default 8765)")
     a = ap.parse_args(argv[1:])
     ros = ["--ros-args"]
     for f in a.params:
@@ -83,7 +92,7 @@ def main(argv: list[str]) -> int:
             ros += ["-p", f"{name}:={v}"]
     for p in a.param:
         if ":=" not in p:
-            raise SystemExit(f"sim: -p {p}: expected NAME:=VALUE")
+            raise _refuse(f"sim: -p {p}: expected NAME:=VALUE")
         ros += ["-p", p]
     from .sim_node import main as node_main  # ROS imports only when running
     if not a.view:
