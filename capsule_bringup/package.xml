@@ -15,6 +15,10 @@
   <exec_depend>capsule_coil</exec_depend>
   <exec_depend>capsule_model</exec_depend>
   <exec_depend>capsule_msgs</exec_depend>  <!-- demo: reads /coil/applied (CoilApplied) from the bag -->
+  <exec_depend>capsule_params</exec_depend>  <!-- demo: the numeric options checked as Specs -->
+  <exec_depend>rclpy</exec_depend>  <!-- liveness: the supervisor listens to ~/alive -->
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>  <!-- liveliness: ~/alive is std_msgs/Empty -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -32,6 +32,7 @@ from . import rosbag2_format as fmt
 from capsule_graph import qos
 from capsule_graph.log import logger
 from capsule_graph.handshake import conflict_text, second_publishers
+from capsule_graph.liveliness import Heartbeat
 from capsule_graph.topics import SUITE_TOPICS, UNIQUE_TOPICS
 from capsule_params import repo_root
 from .writer import BagWriter, WriteFailed
@@ -201,6 +202,7 @@ class Recorder:
 
     DRAIN_LIMIT = 100_000
     reorder_window_ns = 50_000_000     # see spin(); 14.8 ms was the worst disorder measured
+    heartbeat: Heartbeat | None = None
 
     def drain(self, limit: int = DRAIN_LIMIT) -> int:
         """Take every message waiting on every subscription (up to `limit` in all)."""
@@ -259,6 +261,8 @@ class Recorder:
         t_end = None if stop_after is None else time.monotonic() + stop_after
         next_graph = 0.0
         while not self.stop:
+            if self.heartbeat is not None:
+                self.heartbeat.beat()   # from this loop: a stuck take or write lapses it too
             now = time.monotonic()
             if t_end is not None and now >= t_end:
                 break
@@ -373,6 +377,7 @@ def record_main(args) -> int:
     rec = Recorder(node, writer, topics, all_topics=args.all, exclude=args.exclude,
                    include_hidden=args.include_hidden)
     rec.reorder_window_ns = int(args.reorder_window * 1e9)
+    rec.heartbeat = Heartbeat(node)   # ~/alive (capsule_graph.liveliness): a supervisor finds a frozen recorder by it
 
     def on_signal(signum, _frame):
         rec.stop = True
@@ -388,7 +393,12 @@ def record_main(args) -> int:
         rec.spin(stop_after=args.stop_after)
         if pnode is not None:      # final values of the nodes still running
             rec._watcher.join(timeout=10)
-            got = fetch_parameters(pnode, args.node_params, timeout=1.0)
+            # only those on the graph (one that has left would cost the whole timeout), and a short
+            # timeout: their values are on record from the first fetch, and a node killed a moment
+            # ago stays on the graph while it cannot answer (a frozen part the demo killed)
+            present = {(ns.rstrip("/") + "/" + name) for name, ns in pnode.get_node_names_and_namespaces()}
+            got = fetch_parameters(pnode, [n for n in args.node_params
+                                           if (n if n.startswith("/") else "/" + n) in present], timeout=0.5)
             rec.parameters.update({k: v for k, v in got.items()
                                    if not v.startswith("#") or k not in rec.parameters})
             writer.add_metadata(fmt.PARAMS_RECORD, {**params, **rec.parameters})

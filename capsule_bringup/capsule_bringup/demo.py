@@ -23,7 +23,8 @@ from pathlib import Path
 
 from capsule_graph import topics as T
 from capsule_graph.topics import required_topics
-from capsule_params import repo_root
+from capsule_params import Spec, repo_root
+from capsule_params.cli import Parser, load_yaml, option
 
 from .domains import allocate_domain_id
 from .supervisor import Child, Supervisor, describe_exit
@@ -32,6 +33,11 @@ CLI = str(repo_root() / "tools" / "capsule_cli.py")
 # every topic the suite publishes (capsule_graph.topics.SUITE_TOPICS, `record --suite`), and the
 # controller's parameters (the configuration `./capsule replay-controller` replays with)
 RECORD_ARGS = ["--suite", "--node-params", "capsule_controller", "--node-params", "capsule_sim"]
+# the demo's numeric options, checked before anything starts (the duration's upper end is the
+# simulator's `duration` parameter's; ROS_DOMAIN_ID 0..232 as rmw allows on one machine)
+DURATION = Spec(12.5, 0.0, 1e7, "s", lo_open=True)
+PORT = Spec(8765, 1, 65535)
+DOMAIN_ID = Spec(0, 0, 232)
 
 
 def fold_extents(fold: str, train: str | None, sim_params: dict) -> list[tuple[float, float]]:
@@ -71,7 +77,7 @@ def outcome(bag: Path, far_ends: list[float], fold_starts: list[float] | None = 
 
 
 def demo_main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="./capsule demo", description=__doc__.split("\n\n")[0])
+    ap = Parser(prog="./capsule demo", description=__doc__.split("\n\n")[0])
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--fold", default="case3", help="fold preset (case2..case5, paper-fig2, preset@x_b)")
     g.add_argument("--fold-train", metavar="FILE", help="fold YAML file (`folds: [...]`), e.g. config/sim/fold_train.yaml")
@@ -83,7 +89,8 @@ def demo_main(argv: list[str]) -> int:
     ap.add_argument("--amplifier-sim", action="store_true", help="with --external-coil serial_coil: start the "
                     "simulated amplifier (capsule_coil.amplifier_sim) as a child and point coil.port at its pty")
     ap.add_argument("--json", action="store_true", help="last line: the outcome as one JSON object")
-    ap.add_argument("--duration", type=float, help="model time budget [s] (default 2.5 + 10 per fold)")
+    ap.add_argument("--duration", type=option(DURATION, "--duration"),
+                    help="model time budget [s] (default 2.5 + 10 per fold)")
     ap.add_argument("-o", "--output", help="bag directory (default bags/demo-<time>)")
     ap.add_argument("--sim-param", action="append", default=[], metavar="NAME:=VALUE",
                     help="simulator parameter (repeatable), e.g. capsule.mu:=0.25")
@@ -93,13 +100,17 @@ def demo_main(argv: list[str]) -> int:
     ap.add_argument("--verbose", action="store_true", help="echo the children's output on stderr")
     ap.add_argument("--view", action="store_true", help="also start the live Foxglove view "
                     "(./capsule view --live) and print the address to open")
-    ap.add_argument("--view-port", type=int, default=8765, metavar="N", help="port of --view (default 8765)")
-    ap.add_argument("--domain-id", type=int, metavar="N",
+    ap.add_argument("--view-port", type=option(PORT, "--view-port"), default=8765, metavar="N",
+                    help="port of --view (default 8765)")
+    ap.add_argument("--domain-id", type=option(DOMAIN_ID, "--domain-id"), metavar="N",
                     help="ROS_DOMAIN_ID of the run (default: a free one, held by a lock file, whatever "
                          "ROS_DOMAIN_ID says, so two runs never mix)")
     a = ap.parse_args(argv[1:])
-
-    import yaml
+    if a.external_coil is not None:
+        from capsule_coil.registry import drivers
+        if a.external_coil not in drivers():
+            print(f"demo: --external-coil {a.external_coil!r}: allowed one of {', '.join(drivers())}", file=sys.stderr)
+            return 2
 
     sim_params = {}
     for item in a.sim_param:
@@ -107,7 +118,7 @@ def demo_main(argv: list[str]) -> int:
         if not sep:
             print(f"demo: --sim-param {item!r}: expected NAME:=VALUE", file=sys.stderr)
             return 2
-        sim_params[k] = yaml.safe_load(v)
+        sim_params[k] = load_yaml(v)
     try:
         extents = fold_extents(a.fold, a.fold_train, sim_params)
     except Exception as exc:  # noqa: BLE001 - refuse before starting anything
@@ -134,9 +145,6 @@ def demo_main(argv: list[str]) -> int:
     from capsule_control.params import state_topic
     a.control_state_topic = state_topic(load_values(control_args(ctl_args)[0]))   # checked just above
     duration = a.duration or 2.5 + 10.0 * max(1, len(far_ends))
-    if a.domain_id is not None and not 0 <= a.domain_id <= 232:
-        print(f"demo: --domain-id {a.domain_id}: allowed 0..232", file=sys.stderr)
-        return 2
     if a.output:
         bag = Path(a.output)
         if not bag.is_absolute():
@@ -168,12 +176,22 @@ def demo_main(argv: list[str]) -> int:
     sup.install_signals()
     error: str | None = None
     ctl: Child | None = None
+    from .liveness import LivenessWatch
+    # the required parts that show they are alive (~/alive): a frozen one ends the run at once
+    parts = {"record": "/capsule_recorder", "control": "/capsule_controller",
+             **({"coil": "/coil/driver"} if a.external_coil else {})}
+    watch = LivenessWatch(domain, parts, sup.mark_frozen)
     try:
         error = _run(sup, a, py, ctl_args, bag, duration, far_ends, say)
     finally:
         sup.stop_all()
+        watch.close()
+        if sup.frozen:   # the frozen part first, whatever else followed from it
+            first = sup.frozen[0][1]
+            error = first + (f"; then: {error}" if error and error != first else "")
         if error is None and sup.interrupted is None:
-            late = [c for c in sup.children if c.returncode not in (0, None) and c.name != "sim"]
+            late = [c for c in sup.children if c.returncode not in (0, None) and c.name != "sim"
+                    and c not in sup.observers_ended()]
             if late:  # a child that failed while being stopped (e.g. the recorder could not close)
                 error = "; ".join(f"{c.exit_text()} when stopped" for c in late)
         if lock is not None:
@@ -240,6 +258,15 @@ def demo_main(argv: list[str]) -> int:
         if error is None and end is not None and (res["applied_until"] is None or res["applied_until"] < end - 1e-9):
             error = (f"/coil/applied on record ends at t = {res['applied_until']} s, the run at {end:g} s: "
                      "the driver's last pieces are not in the bag")
+    driver = next((c for c in sup.children if c.name == ("coil" if a.external_coil else "sim")), None)
+    lines = driver.lines if driver is not None else []
+    res["intruders"] = sorted({m.group(1) for ln in lines if (m := re.search(r"INTRUDER: (\S+) publishes", ln))})
+    m = next((m for ln in lines if (m := re.search(r"(\d+) command\(s\) refused as not the commander's", ln))), None)
+    res["commands_refused_not_commander"] = int(m.group(1)) if m else None
+    # an observer (the view) that died is told, not fatal: the run went on without it
+    res["observers_ended"] = [c.exit_text() for c in sup.observers_ended()]
+    for text in res["observers_ended"]:
+        say(f"demo: observer {text}; the run went on without it")
     res["domain_id"] = domain
     res["children"] = {c.name: {"pid": c.pid, "exit": describe_exit(c.returncode), "returncode": c.returncode}
                        for c in sup.children}
@@ -283,7 +310,8 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
     say(f"demo: recorder ready -> {bag}")
     if a.view:   # an observer: BEST_EFFORT, subscribes only to topics that have a publisher
         view = sup.start("view", [py, CLI, "view", "--live", "--port", str(a.view_port),
-                                  *(["--fold-train", a.fold_train] if a.fold_train else ["--fold", a.fold])])
+                                  *(["--fold-train", a.fold_train] if a.fold_train else ["--fold", a.fold])],
+                         role="observer")
         line = view.wait_for("READY", 60)
         if line is None:
             if sup.interrupted is not None:
@@ -336,12 +364,14 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
     c = sup.wait_event(wall_budget)
     if sup.interrupted is not None:
         return None
+    if sup.frozen:
+        return sup.frozen[0][1]
     if c is None:
         return f"simulator still running after {wall_budget:.0f} s wall"
     if sup.unexpected(c):
         return died(c)
     # the simulator ran its duration: a controller or recorder that died meanwhile still fails the run
-    others = [o for o in sup.children if o is not c and o.t_exit is not None]
+    others = [o for o in sup.children if o is not c and o.t_exit is not None and o.role != "observer"]
     if others:
         return died(others[0])
     # a second simulator, coil driver or suite publisher on the domain (simulator, driver node,
@@ -349,6 +379,11 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
     conflict = [ln for c in sup.children if c.name in ("sim", "record", "coil") for ln in c.lines if "CONFLICT" in ln]
     if conflict:
         return conflict[0]
+    # another process commanded the coil: refused by the driver (capsule_coil.commander), but the
+    # run was not the controller's alone, and the bag's /coil/command holds the intruder's messages
+    intruder = next((ln for c in sup.children if c.name in ("sim", "coil") for ln in c.lines if "INTRUDER:" in ln), None)
+    if intruder is not None:
+        return "a second commander on /coil/command: " + intruder.split("INTRUDER:", 1)[1].strip()
     return None
 
 

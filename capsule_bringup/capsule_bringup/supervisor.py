@@ -10,7 +10,11 @@ ends, stopped in order (producers first, the recorder last, so the bag closes wh
 - SIGINT and SIGTERM to the supervisor do not kill it: `install_signals` turns them into an
   event the bring-up's loop sees, so it stops the children in order and reports.
 
-Children with `role="recorder"` are stopped last; all others in reverse start order before them.
+A child found frozen (`mark_frozen`, from liveness.py) ends the run too; it is killed first
+(SIGKILL: a stopped process takes no other signal), so that nobody waits on it. Children with
+`role="recorder"` are stopped last; all others in reverse start order before them.
+Children with `role="observer"` (the live view) may end without ending the run: `ended` does not
+return them, `observers_ended` does, so the bring-up can say so and go on.
 """
 from __future__ import annotations
 
@@ -57,6 +61,7 @@ class Child:
         self.t_start = time.monotonic()
         self.t_exit: float | None = None
         self.stopping = False  # set when the supervisor asked it to stop
+        self.unasked = False   # it ended without being asked to
         self.p = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                   start_new_session=True, env=env, cwd=cwd, bufsize=1,
                                   preexec_fn=_pdeathsig_sigterm)
@@ -86,6 +91,7 @@ class Child:
 
     def _reap(self) -> None:
         self.p.wait()
+        self.unasked = not self.stopping   # ended on its own (stop() may be called on it later)
         self.t_exit = time.monotonic()
         with self.cond:
             self.cond.notify_all()
@@ -103,7 +109,7 @@ class Child:
                         return self.lines[i]
                     i += 1
                 if self.t_exit is not None or time.monotonic() >= end or self.sup.ended() is not None \
-                        or self.sup.interrupted is not None:
+                        or self.sup.interrupted is not None or self.sup.frozen:
                     return None
                 self.cond.wait(0.1)
 
@@ -115,10 +121,13 @@ class Child:
         when = f" {self.t_exit - self.sup.t0:.1f} s after the start" if self.t_exit is not None else ""
         return f"{self.name} (pid {self.pid}) {describe_exit(self.returncode)}{when}"
 
-    def stop(self, sigint_timeout: float = 10.0) -> int:
-        """SIGINT to its process group, then SIGTERM, then SIGKILL; returns the exit code."""
+    def stop(self, sigint_timeout: float = 10.0, kill: bool = False) -> int:
+        """SIGINT to its process group, then SIGTERM, then SIGKILL (`kill`: SIGKILL at once, for
+        a frozen child, which would take no other signal); returns the exit code."""
         self.stopping = True
-        for sig, t in ((signal.SIGINT, sigint_timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+        steps = ((signal.SIGKILL, 3.0),) if kill else \
+            ((signal.SIGINT, sigint_timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0))
+        for sig, t in steps:
             if self.p.poll() is not None:
                 break
             try:
@@ -144,6 +153,7 @@ class Supervisor:
         self.children: list[Child] = []
         self.t0 = time.monotonic()
         self.interrupted: int | None = None  # the signal number that asked the run to end
+        self.frozen: list[tuple[str, str]] = []   # (child name, why): alive by pid, not by what it does
         self._cond = threading.Condition()
         self._expected: set[str] = set()
 
@@ -174,8 +184,27 @@ class Supervisor:
 
     def ended(self) -> Child | None:
         """The first child (by exit time) that ended without being asked to."""
-        done = [c for c in self.children if c.t_exit is not None and not c.stopping]
+        done = [c for c in self.children if c.t_exit is not None and not c.stopping and c.role != "observer"]
         return min(done, key=lambda c: c.t_exit) if done else None  # type: ignore[arg-type,return-value]
+
+    def mark_frozen(self, name: str, why: str) -> None:
+        """A running child stopped showing it is alive (its liveliness lapsed: SIGSTOP, a stuck
+        loop): the run ends as failed, that child first. Ignored for a child that has ended or
+        is being stopped (its heartbeat may lapse on the way out)."""
+        c = next((c for c in self.children if c.name == name), None)
+        if c is None or c.stopping or c.t_exit is not None:
+            return
+        with self._cond:
+            self.frozen.append((name, why))
+            self._cond.notify_all()
+        for ch in self.children:
+            with ch.cond:
+                ch.cond.notify_all()
+
+    def observers_ended(self) -> list[Child]:
+        """Observers that ended without being asked to, by exit time."""
+        return sorted((c for c in self.children if c.role == "observer" and c.t_exit is not None and c.unasked),
+                      key=lambda c: c.t_exit)  # type: ignore[arg-type,return-value]
 
     def wait_event(self, timeout: float) -> Child | None:
         """Block until a child ends on its own, the supervisor is signalled, or `timeout`
@@ -184,7 +213,7 @@ class Supervisor:
         with self._cond:
             while True:
                 c = self.ended()
-                if c is not None or self.interrupted is not None:
+                if c is not None or self.interrupted is not None or self.frozen:
                     return c
                 left = end - time.monotonic()
                 if left <= 0:
@@ -197,9 +226,15 @@ class Supervisor:
     def stop_all(self) -> dict[str, int]:
         """Stop every child still running: producers in reverse start order, then recorders.
         Returns each child's exit code."""
-        order = [c for c in reversed(self.children) if c.role != "recorder"] + \
-                [c for c in self.children if c.role == "recorder"]
-        return {c.name: c.stop() for c in order}
+        frozen = {n for n, _ in self.frozen}
+        order = [c for c in self.children if c.name in frozen] + \
+                [c for c in reversed(self.children) if c.role != "recorder" and c.name not in frozen] + \
+                [c for c in self.children if c.role == "recorder" and c.name not in frozen]
+        # after a freeze the others get 0.5 s from SIGINT to SIGTERM: a producer's drain waits for
+        # the killed part's acknowledgements until its second signal (capsule_coil.ros.wait_acked);
+        # a live recorder acknowledges within milliseconds
+        grace = 0.5 if frozen else 10.0
+        return {c.name: c.stop(sigint_timeout=grace, kill=c.name in frozen) for c in order}
 
     def pgids(self) -> list[int]:
         return [c.pid for c in self.children]

@@ -50,9 +50,11 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
+from std_srvs.srv import Trigger
 
 from capsule_params import ParameterError, Spec, check_table, declare, overrides as node_overrides
 
+from .commander import CommandAdmission, refuse, take_over_message
 from .contract import LIMIT_PARAMETERS, DriverState, Transition, send
 from .registry import driver_specs, drivers, limits_and_settings, make_driver, parameter_table
 from capsule_graph import qos
@@ -120,8 +122,13 @@ class CoilDriverNode(LifecycleNode):
         self._message = ""   # the driver's answer to the last transition
         self.status_pub = self.create_publisher(CoilDriverStatus, "status", qos.LOSSLESS)
         self.applied_pub = self.create_publisher(CoilApplied, "applied", APPLIED_QOS)
-        self.create_subscription(ExcitationCommand, "command", self._on_command, qos.COMMAND)
+        cmd_sub = self.create_subscription(ExcitationCommand, "command", self._on_command, qos.COMMAND)
         self.create_service(DriverTransition, "transition", self._on_transition)
+        # one commander (capsule_coil.commander); <ns>/take_over hands the coil to the next one
+        self.admission = CommandAdmission(self, cmd_sub, log)
+        self.create_service(Trigger, "take_over", self._on_take_over)
+        from capsule_graph.liveliness import Heartbeat
+        self._alive = Heartbeat.on_timer(self)   # ~/alive: a supervisor finds a frozen driver node by it
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / values["status_rate"], self.publish_status, clock=steady)
         if self.sim_time:
@@ -164,9 +171,18 @@ class CoilDriverNode(LifecycleNode):
         return self._state_machine.current_state[1]
 
     # --- inputs ------------------------------------------------------------------------------
-    def _on_command(self, msg: ExcitationCommand) -> None:
+    def _on_command(self, msg: ExcitationCommand, info) -> None:
         self.update()   # the command takes effect at the driver's present, not at its last tick
-        send(self.driver, command_from_msg(msg))
+        refusal = self.admission.check(info, msg.seq, time.monotonic())
+        if refusal is not None:
+            refuse(self.driver, refusal)
+        else:
+            send(self.driver, command_from_msg(msg))
+
+    def _on_take_over(self, req: Trigger.Request, resp: Trigger.Response):
+        resp.success, resp.message = True, take_over_message(self.admission.take_over())
+        log(f"take over: {resp.message}")
+        return resp
 
     def _on_transition(self, req: DriverTransition.Request, resp: DriverTransition.Response):
         self.update()
@@ -247,12 +263,12 @@ class CoilDriverNode(LifecycleNode):
         self.status_pub.publish(m)
 
 
-def drain(node: CoilDriverNode, timeout: float = 10.0) -> bool:
+def drain(node: CoilDriverNode, timeout: float = 10.0, abort=None) -> bool:
     """Before the node goes: wait until every subscriber has acknowledged every /coil/applied
     and /coil/status message (RELIABLE KEEP_ALL), as the simulator drains its own topics. A
     process that exits with samples in flight loses them: a demo's bag lacked the last 132 of
     250 /coil/applied messages, the tail that no sequence gap shows. False if one did not."""
-    late = wait_acked((node.applied_pub, node.status_pub), timeout)
+    late = wait_acked((node.applied_pub, node.status_pub), timeout, abort)
     for topic in late:
         log(f"{topic}: subscribers did not acknowledge everything within {timeout:g} s")
     return not late
@@ -340,9 +356,9 @@ def main(argv: list[str] | None = None) -> int:
                 node.trigger_shutdown()
                 return 1
         node.trigger_shutdown()
-        drained = drain(node)
+        drained = drain(node, abort=lambda: len(stop) > 1)   # a second signal: no more waiting
         log(f"stopped by {signal.Signals(stop[0]).name}: {node.applied_seq} applied messages, "
-            f"{node.status_seq} status, driver {node.driver.state.label}"
+            f"{node.status_seq} status, driver {node.driver.state.label}; {node.admission.summary()}"
             + ("" if drained else "; NOT every message acknowledged by its subscribers (exit 1)"))
         return 0 if drained else 1
     except (KeyboardInterrupt, ExternalShutdownException):

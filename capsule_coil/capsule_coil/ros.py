@@ -18,11 +18,13 @@ from typing import Callable
 from capsule_msgs.msg import CoilApplied, CoilDriverStatus, ExcitationCommand, ExcitationPiece
 from capsule_msgs.srv import DriverTransition
 from rclpy.node import Node
+from std_srvs.srv import Trigger
 
 from capsule_graph import qos
 from capsule_graph.request import Request
 from capsule_graph.ros_time import to_seconds, to_time
 
+from .commander import CommandAdmission, refuse, take_over_message
 from .contract import CoilDriver, Command, DriverState, DriverStatus, Piece, Transition, send
 
 
@@ -76,7 +78,7 @@ class CoilEndpoint:
 
     def __init__(self, node: Node, namespace: str = "coil", service_timeout: float = 5.0) -> None:
         self.node = node
-        self._commands: deque[Command] = deque()
+        self._commands: deque[Command | str] = deque()   # a str: a refusal (not the commander's)
         self._transitions: deque[Request] = deque()
         self._lock = threading.Lock()
         self.service_timeout = service_timeout
@@ -89,10 +91,20 @@ class CoilEndpoint:
         self.status_seq = 0
         self.sub = node.create_subscription(ExcitationCommand, f"{namespace}/command", self._on_command, qos.COMMAND)
         self.srv = node.create_service(DriverTransition, f"{namespace}/transition", self._on_transition)
+        # one commander (capsule_coil.commander): others' commands reach the driver as refusals
+        self.admission = CommandAdmission(node, self.sub, node.get_logger().warning)
+        self.take_over_srv = node.create_service(Trigger, f"{namespace}/take_over", self._on_take_over)
 
-    def _on_command(self, msg: ExcitationCommand) -> None:
+    def _on_take_over(self, req: Trigger.Request, resp: Trigger.Response):
+        resp.success, resp.message = True, take_over_message(self.admission.take_over())
+        return resp
+
+    def _on_command(self, msg: ExcitationCommand, info) -> None:
+        refusal = self.admission.check(info, msg.seq, time.monotonic())
         with self._lock:
-            self._commands.append(command_from_msg(msg))
+            self._commands.append(refusal if refusal is not None else command_from_msg(msg))
+            if refusal is not None:
+                return
             t = to_seconds(msg.header.stamp)
             if t > self.client_time:
                 self.client_time, self.client_wall = t, time.monotonic()
@@ -129,7 +141,10 @@ class CoilEndpoint:
                 res = driver.transition(tr)
                 r.finish((res.success, res.message, res.state))
         for cmd in commands:
-            send(driver, cmd)
+            if isinstance(cmd, str):
+                refuse(driver, cmd)
+            else:
+                send(driver, cmd)
         return bool(transitions)
 
     def cancel_pending(self, why: str, driver: CoilDriver) -> None:

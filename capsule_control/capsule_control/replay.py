@@ -14,6 +14,11 @@ the logic's input is the same sequence. The configuration is the controller's pa
 unless overridden with -p NAME:=VALUE; a bag without them is replayed with
 config/controller.yaml and says so.
 
+Only what the controller is known to have seen is compared: replayed commands stamped after its
+last recorded command or status (a run cut short stops the controller before the simulator,
+whose last states then reach the bag only) are counted, not compared, and the report says
+where the recording ends for the controller.
+
 Exit 0: every replayed command equals the recorded one (stamp and every field, exactly) and
 there are as many; 1: the first divergence is reported; 2: bad input (no bag, no state in it,
 a bad parameter).
@@ -97,6 +102,7 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
     n_in = {t: 0 for t in INPUTS}
     last_sent, t_cmd = None, -float("inf")
     stale_applied = 0
+    last_status_ns = None   # the newest model time a /controller/status says the controller saw
     reader = BagReader(bag)
     gate = DriverStatusGate(ctrl.on_driver_status)
     # the recorder writes in log-time order; older bags (arrival order) are reordered
@@ -111,6 +117,7 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
             if ctrl.phase == Phase.STALE:
                 gate.flush()
         elif raw.topic == "/controller/status":
+            last_status_ns = max(_stamp_ns(m), last_status_ns or 0)
             if m.phase == Phase.STALE and ctrl.phase != Phase.STALE:
                 gate.flush()
                 ctrl.on_stale(m.message)       # the node's wall-clock input, as it fired
@@ -136,6 +143,13 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
     if not n_in[state_topic]:
         raise ReplayError(f"{bag}: no {state_topic} recorded (the controller's input, state_input "
                           f"{ctrl.cfg.state_input}): record it (`record --suite`)")
+    # the recording ends for the controller at its last command or status: a run cut short stops
+    # the controller before the simulator, whose last states no controller saw (issue 23: the
+    # view killed mid-demo, then "divergence at command 158, recorded 158, replayed 177")
+    ends = [x for x in (_stamp_ns(recorded[-1]) if recorded else None, last_status_ns) if x is not None]
+    end_ns = max(ends) if ends else None
+    after = [r for r in replayed if end_ns is not None and r[0] > end_ns]
+    replayed = replayed[:len(replayed) - len(after)]
     divergence = None
     for i in range(max(len(recorded), len(replayed))):
         rec = recorded[i] if i < len(recorded) else None
@@ -156,11 +170,12 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
     return {"bag": str(bag), "configuration": source, "overrides": dict(overrides or {}),
             "inputs": {t.lstrip("/"): n for t, n in n_in.items()}, "stale_applied": stale_applied,
             "recorded_commands": len(recorded), "replayed_commands": len(replayed),
+            "controller_end": end_ns * 1e-9 if end_ns is not None else None, "not_compared_after_end": len(after),
             "divergence": divergence, "identical": divergence is None}
 
 
 def main(argv: list[str]) -> int:
-    import yaml
+    from capsule_params.cli import load_yaml
 
     ap = argparse.ArgumentParser(prog="./capsule replay-controller", description=__doc__.split("\n\n")[0])
     ap.add_argument("bag", help="bag directory or .mcap file")
@@ -174,7 +189,7 @@ def main(argv: list[str]) -> int:
         if not sep:
             print(f"replay-controller: -p {item!r}: expected NAME:=VALUE", file=sys.stderr)
             return 2
-        overrides[name] = yaml.safe_load(text)
+        overrides[name] = load_yaml(text)
     try:
         rep = replay(a.bag, overrides)
     except ReplayError as exc:
@@ -191,6 +206,10 @@ def main(argv: list[str]) -> int:
               f"{rep['inputs']['coil/status']} driver statuses through the controller "
               f"(configuration {rep['configuration']}"
               + (f", overridden: {rep['overrides']}" if rep["overrides"] else "") + ")")
+        if rep["controller_end"] is not None:
+            print(f"replay-controller: the recording ends for the controller at t = {rep['controller_end']:.6f} s "
+                  f"(its last command or status); {rep['not_compared_after_end']} replayed command(s) after it "
+                  "not compared")
         d = rep["divergence"]
         if d is None:
             print(f"replay-controller: no divergence: {rep['replayed_commands']} commands, each equal to the recorded one")

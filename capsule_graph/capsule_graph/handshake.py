@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 import time
-from typing import Iterable
+from typing import Callable, Iterable
 
 from rclpy.duration import Duration
 
@@ -71,17 +71,23 @@ def wait_for_recorder(node, publishers: Iterable, recorder: str = RECORDER_NODE,
     return _poll(short_of, timeout, stop, settle, 0.01)
 
 
-def wait_acked(pubs, timeout: float) -> list[str]:
+def wait_acked(pubs, timeout: float, abort: Callable[[], bool] | None = None) -> list[str]:
     """Wait until every matched subscriber has acknowledged every message of each publisher in
     `pubs` (RELIABLE KEEP_ALL), within one deadline of `timeout` s for all of them (a dead
     subscriber costs it once); the names of the topics not acknowledged in time. A process
-    that exits with samples in flight loses them, a tail no sequence gap shows."""
+    that exits with samples in flight loses them, a tail no sequence gap shows. `abort`
+    (checked every 0.1 s) gives up at once: a SIGKILLed reader stays matched until Fast DDS's
+    participant lease runs out (a frozen controller killed by the demo cost the whole 10 s)."""
     end = time.monotonic() + timeout
     late = []
     for pub in pubs:
-        left = max(0.0, end - time.monotonic())
-        if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=left)):
-            late.append(pub.topic_name)
+        while pub.get_subscription_count():
+            left = max(0.0, end - time.monotonic())
+            if pub.wait_for_all_acked(Duration(seconds=min(left, 0.1) if abort is not None else left)):
+                break
+            if left <= 0.0 or (abort is not None and abort()):
+                late.append(pub.topic_name)
+                break
     return late
 
 

@@ -11,12 +11,15 @@
 - CLOCK: /clock, the newest time is what a reader needs.
 - OBSERVER: the view's and the inspectors' readers: BEST_EFFORT never back-pressures a
   lossless producer (ros2cli's `qos_profile_sensor_data` for hz/bw).
+- LIVELINESS: a required part's `~/alive` and its watcher (liveliness.py): MANUAL_BY_TOPIC with
+  a lease of LIVELINESS_LEASE, the issue-23 bound "a frozen part found within about a second".
 """
 from __future__ import annotations
 
 from typing import Any, Iterable
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
 from .topics import Topic
 
@@ -25,6 +28,10 @@ COMMAND = LOSSLESS
 CONTROL = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 CLOCK = CONTROL
 OBSERVER = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=50)
+LIVELINESS_LEASE = 0.5   # [s] a frozen part is "not alive" this long after its last assertion
+LIVELINESS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+                        liveliness=LivelinessPolicy.MANUAL_BY_TOPIC,
+                        liveliness_lease_duration=Duration(seconds=LIVELINESS_LEASE))
 
 PROFILES: dict[str, QoSProfile] = {"lossless": LOSSLESS, "command": COMMAND, "control": CONTROL,
                                    "clock": CLOCK, "observer": OBSERVER}

@@ -127,6 +127,9 @@ def build_parser(cmd: str) -> argparse.ArgumentParser:
                        help="print every N-th published message (0: none)")
         p.add_argument("--keep-alive", type=_nonneg, default=0.1, metavar="S",
                        help="stay on the graph this long after the last message (default 0.1 s)")
+        p.add_argument("--take-over", action="store_true",
+                       help="a coil driver's command topic that another process commands: take the coil "
+                            "over (<ns>/take_over; the driver then refuses the former commander)")
     elif cmd == "node":
         p = verb("list", node_list, "nodes on the graph")
         p.add_argument("-a", "--all", action="store_true", help="also hidden nodes (names starting with _)")

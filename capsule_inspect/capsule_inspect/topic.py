@@ -9,8 +9,8 @@ from collections import deque
 from typing import Any
 
 from .convert import ConversionError, get_field, to_csv, to_dict, to_yaml, type_name
-from .graph import (BadInput, Ros, absolute, build, check_type, hash_str, hidden, lookup, qos_lines,
-                    scalar_text, yaml_arg)
+from .graph import (BadInput, Refused, Ros, absolute, build, check_type, full_node_name, hash_str, hidden, lookup,
+                    qos_lines, scalar_text, yaml_arg)
 
 # --- topic -------------------------------------------------------------------------------------
 
@@ -226,12 +226,17 @@ def topic_pub(ros: Ros, a) -> int:
     check_type(a.type, types, "topic", name)
     subs = ros.node.get_subscriptions_info_by_topic(name)
     qos = serving([s.qos_profile for s in subs], depth=10)
+    take_over = _commander_check(ros, name, a.type, a.take_over, a.timeout)
     pub = ros.node.create_publisher(cls, name, qos)
     times = 1 if a.once else a.times
     wait_n = a.wait_matching_subscriptions if a.wait_matching_subscriptions is not None else (1 if times else 0)
     if wait_n and not ros.wait_for(lambda: pub.get_subscription_count() >= wait_n, a.timeout):
         raise BadInput(f"topic {name}: {pub.get_subscription_count()} subscription(s) matched within {a.timeout:g} s, "
                        f"waited for {wait_n} (-w 0 publishes regardless)")
+    if take_over:   # matched first: our first message is the one the driver locks onto
+        from std_srvs.srv import Trigger
+        r = ros.call(Trigger, take_over, Trigger.Request(), a.timeout)
+        print(f"take over: {r.message}", flush=True)
     print("publisher: beginning loop", flush=True)
     period = 1.0 / a.rate if a.rate > 0 else 0.0
     n = 0
@@ -251,3 +256,30 @@ def topic_pub(ros: Ros, a) -> int:
     return 0
 
 
+def _commander_check(ros: Ros, topic: str, msg_type: str, take_over: bool, timeout: float) -> str | None:
+    """A coil driver (it serves <ns>/take_over beside <ns>/command) obeys one commander at a
+    time (capsule_coil.commander): publishing to its command topic while another process does
+    is refused here, before any message, unless the user asks to take over. Returns the
+    take-over service to call, or None."""
+    ns = topic.rsplit("/", 1)[0] or "/"
+    service = f"{ns.rstrip('/')}/take_over"
+    if type_name(lookup(msg_type, "msg")) != "capsule_msgs/msg/ExcitationCommand" \
+            or not ros.wait_for(lambda: ros.node.get_subscriptions_info_by_topic(topic), timeout):
+        return None
+    # a coil's command topic with a reader: discovery shows the driver's services and names a
+    # node after its endpoints, over up to seconds under load (a fixed 2 s missed it)
+    if not ros.wait_for(lambda: service in ros.services(), timeout):
+        return None
+
+    def named() -> list[str] | None:
+        infos = ros.node.get_publishers_info_by_topic(topic)
+        names = [full_node_name(i.node_namespace, i.node_name) for i in infos]
+        return names if names and not any("_NODE_NAME_UNKNOWN_" in n for n in names) else None
+    if not ros.wait_for(lambda: ros.node.get_publishers_info_by_topic(topic), 0.5):
+        return None   # nobody commands it: ours will be the first matched commander
+    others = ros.wait_for(named, timeout) or [full_node_name(i.node_namespace, i.node_name)
+                                              for i in ros.node.get_publishers_info_by_topic(topic)]
+    if not take_over:
+        raise Refused(f"{topic} already has a commander ({', '.join(others)}); its driver obeys one at a "
+                      "time and would refuse these messages: --take-over to command it instead")
+    return service

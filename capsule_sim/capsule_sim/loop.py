@@ -17,10 +17,11 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
-from capsule_coil.contract import Piece, piece_from
+from capsule_coil.contract import Piece
 from capsule_graph.log import summary
 from capsule_graph.request import Request
 
+from .external_coil import ChunkPieces, chunk_pieces, take_pieces
 from .pacing import Pacer
 from .sim_config import PARAMETERS, SimConfig, build_config
 from .sim_runner import Chunk, SimRunner
@@ -248,43 +249,31 @@ class SimLoop:
     def _external_pieces(self, t1: float) -> list[Piece]:
         """The driver node's pieces from now to t1. Its clock is our /clock, so /clock = t1 goes
         out first and the driver answers with what it applied up to t1. Late pieces are waited
-        for (nothing is invented) up to the driver's watchdog horizon of wall time; then the
-        chunk is integrated with zero force, said once in the log and counted. Pieces for
-        times already integrated are dropped; a gap before the driver's first piece is zero force."""
-        t = self.runner.t
+        for (nothing is invented) up to the driver's watchdog horizon of wall time, or until a
+        stop; a chunk that then has none is integrated at zero force, counted (at a stop too)
+        and said once in the log (external_coil.py decides what is integrated)."""
         self.port.clock(t1)
         self.counts["clock"] += 1
         horizon = self.config["coil.watchdog_timeout"] or 0.5
         deadline = time.monotonic() + horizon
-        eps = 1e-9 * self.config.chunk
-        out: list[Piece] = []
-        f = self.runner.driver.limits.frequency_min
+        chunk = ChunkPieces(self.runner.t, t1, 1e-9 * self.config.chunk)
+        phase = self.runner.state.phase
         with self.wake:
             while True:
-                while self._pieces and t < t1 - eps:
-                    p = self._pieces.pop(0)
-                    if p.t1 <= t + eps:
-                        continue
-                    if p.t0 > t + eps:   # the driver's time starts later: no force before it
-                        out.append(Piece(t, p.t0, 0.0, p.frequency0, 0.0, p.frequency0, self.runner.state.phase))
-                    elif p.t0 < t - eps:
-                        p = piece_from(p, t)
-                    out.append(p)
-                    t = p.t1
-                if t >= t1 - eps or self.stop_requested.is_set():
-                    break
-                if time.monotonic() > deadline:
-                    if not out:
-                        out.append(Piece(t, t1, 0.0, f, 0.0, f, self.runner.state.phase))
+                take_pieces(self._pieces, chunk, phase)
+                if chunk.complete or self.stop_requested.is_set() or time.monotonic() > deadline:
                     break
                 self.wake.wait(0.005)
-        if out and all(p.amplitude0 == p.amplitude1 == 0.0 for p in out) and t < t1 - eps:
+        out, zero_force = chunk_pieces(chunk, self.runner.driver.limits.frequency_min, phase)
+        if zero_force:
             self.counts["zero_force"] += 1
             if not self._starved:
-                self.log(f"coil external: no /coil/applied up to t = {t1:.6f} s within {horizon:g} s (the driver's "
-                         "watchdog horizon): integrating with zero force until pieces come back")
+                why = "before a stop" if self.stop_requested.is_set() and time.monotonic() <= deadline \
+                    else f"within {horizon:g} s (the driver's watchdog horizon)"
+                self.log(f"coil external: no /coil/applied up to t = {t1:.6f} s {why}: integrating with "
+                         "zero force until pieces come back")
             self._starved = True
-        elif self._starved and t >= t1 - eps:
+        elif self._starved and chunk.complete:
             self.log(f"coil external: pieces from the driver again at t = {t1:.6f} s")
             self._starved = False
         return out

@@ -34,6 +34,14 @@ def publish(node, pub, msg) -> None:
                 give_up(node, pub, now - t_block)
                 return
 
+def is_required(config, topic: str, subs: str) -> bool:
+    """A topic whose subscriber the run needs: a required topic, or one the recorder
+    (wait_for_recorder) is among the subscribers (`subs`, their names) of."""
+    return (topic.lstrip("/") in [t.lstrip("/") for t in config["required_topics"]]
+            and config["required_subscribers"] > 0) \
+        or bool(config["wait_for_recorder"] and config["wait_for_recorder"] in subs)
+
+
 def give_up(node, pub, stalled: float) -> None:
     """A lossless subscriber has not acknowledged for publish_timeout (dead, stuck): stop
     publishing that topic rather than freeze the model; a required topic fails the run."""
@@ -43,9 +51,7 @@ def give_up(node, pub, stalled: float) -> None:
     node.loop.counts["dropped"] += 1
     subs = ", ".join(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in
                      node.get_subscriptions_info_by_topic(topic)) or "none left"
-    required = (topic.lstrip("/") in [t.lstrip("/") for t in node.config["required_topics"]]
-                and node.config["required_subscribers"] > 0) \
-        or bool(node.config["wait_for_recorder"] and node.config["wait_for_recorder"] in subs)
+    required = is_required(node.config, topic, subs)
     node.get_logger().info(f"{topic}: publish blocked {stalled:.2f} s (publish_timeout {node.config['publish_timeout']:g} s): "
         f"a subscriber is not acknowledging (dead or stuck; subscribers: {subs}); stopped publishing {topic}"
         + ("; it is a required topic: ending the run as FAILED" if required else ""))

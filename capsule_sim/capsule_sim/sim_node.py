@@ -40,7 +40,7 @@ from capsule_params import ParameterError, declare, overrides
 from . import gate
 from .loop import SimLoop, SimRequest
 from .messages import StateWriter, batch_msg, events_msg
-from .publish import publish
+from .publish import is_required, publish
 from .sim_config import PARAMETERS, SimConfig, build_config, check_value
 from .sim_runner import Chunk
 
@@ -222,13 +222,26 @@ class SimNode(Node):
         return False
 
     def finish(self, drain: bool) -> None:
+        if not self.external:
+            log(f"coil: {self.coil.admission.summary()}")   # one commander (capsule_coil.commander)
         if not drain:
             return
         timeout = self.config["drain_timeout"]
         own_coil = [] if self.external else [self.applied_pub, self.coil.status_pub]   # in-process driver's
         pubs = [p for p in (self.state_pub, self.batch_pub, self.events_pub, *own_coil) if p.topic_name not in self.stuck]
-        for topic in wait_acked(pubs, timeout):
-            log(f"{topic}: subscribers did not acknowledge everything within {timeout:g} s")
+        # a second SIGINT/SIGTERM (drain off) ends the wait: how a supervisor stops a simulator
+        # whose subscriber it found frozen and killed
+        for topic in wait_acked(pubs, timeout, abort=lambda: not self.loop.drain):
+            subs = ", ".join(f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in
+                             self.get_subscriptions_info_by_topic(topic))
+            # a required subscriber that did not get the whole run: never exit 0 (issue 23: a frozen
+            # controller, its KEEP_ALL history not full, ran the whole run and exited 0)
+            required = is_required(self.config, topic, subs)
+            why = "drain cut short by a second signal" if not self.loop.drain else f"within {timeout:g} s"
+            log(f"{topic}: subscribers did not acknowledge everything ({why}; subscribers: {subs or 'none left'})"
+                + ("; a required topic: the run FAILED" if required else ""))
+            if required:
+                self.loop.fail()
 
 
 def main(argv: list[str] | None = None) -> int:
