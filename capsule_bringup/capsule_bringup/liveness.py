@@ -1,5 +1,5 @@
 """The supervisor's ears on the run's ROS graph: which required part stopped asserting its
-liveliness (`~/alive`, capsule_bag.bringup.Heartbeat), and the model time the run had reached.
+liveliness (`~/alive`, capsule_graph.liveliness.Heartbeat), and the model time the run had reached.
 
 A node of its own (its own rclpy context on the run's domain, spun by a thread of its own)
 subscribes to each part's `~/alive` with the same lease; rclpy's liveliness-changed event says
@@ -24,9 +24,9 @@ class LivenessWatch:
         from rosgraph_msgs.msg import Clock
         from std_msgs.msg import Empty
 
-        from capsule_bag.bringup import LIVELINESS_LEASE, liveliness_qos
-        from capsule_coil.ros import CLOCK_QOS
-        from capsule_coil.ros_time import to_seconds
+        from capsule_graph import qos
+        from capsule_graph.liveliness import alive_topic
+        from capsule_graph.ros_time import to_seconds
 
         self.model_time: float | None = None
         self._lost: set[str] = set()
@@ -35,20 +35,20 @@ class LivenessWatch:
                    signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self.node = rclpy.create_node("capsule_demo_supervisor", context=self._ctx)
         for name, fqn in parts.items():
-            topic = f"{fqn.rstrip('/')}/alive"
+            topic = alive_topic(fqn)
 
             def changed(info, name=name, topic=topic) -> None:
                 if info.not_alive_count_change > 0 and name not in self._lost:
                     self._lost.add(name)
                     at = f" (model time {self.model_time:.3f} s)" if self.model_time is not None else ""
-                    on_lost(name, f"{name} froze: its liveliness on {topic} (lease {LIVELINESS_LEASE:g} s) "
+                    on_lost(name, f"{name} froze: its liveliness on {topic} (lease {qos.LIVELINESS_LEASE:g} s) "
                                   f"lapsed{at}; stopped, or its loop stuck")
-            self.node.create_subscription(Empty, topic, lambda _m: None, liveliness_qos(),
+            self.node.create_subscription(Empty, topic, lambda _m: None, qos.LIVELINESS,
                                           event_callbacks=SubscriptionEventCallbacks(liveliness=changed))
 
         def clock(m) -> None:
             self.model_time = to_seconds(m.clock)
-        self.node.create_subscription(Clock, "/clock", clock, CLOCK_QOS)
+        self.node.create_subscription(Clock, "/clock", clock, qos.CLOCK)
         self._ex = SingleThreadedExecutor(context=self._ctx)
         self._ex.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name="liveness", daemon=True)
