@@ -223,3 +223,296 @@ def test_bad_input_exits_2_with_one_clear_line(what, argv, tmp_path):
     assert p.returncode == 2, f"{what}: rc {p.returncode}\n{err}"
     assert "Traceback" not in err, err
     assert err.strip(), "refused without saying why"
+
+
+# --- issue 23: every zero-force chunk counted, one commander ---------------------------------
+
+CHUNK = 0.01   # the simulator's real-time chunk (sim_config `chunk`, default): one batch each
+
+
+@pytest.mark.timeout(300)
+def test_driver_node_killed_mid_demo_counts_the_zero_force_chunks_also_at_the_stop(ros_procs, tmp_path):
+    """--external-coil sim, the driver node SIGKILLed while the capsule cruises: the run fails
+    naming it, and the chunks integrated after the driver's last piece are counted. Before issue
+    23 a stop that came while the simulator waited for /coil/applied left that chunk at zero
+    force uncounted (zero_force_chunks 0 with applied_until 2.84 < model_time 2.85)."""
+    import numpy as np
+    from capsule_bag.loader import load
+    demo = ros_procs.start([*DEMO, "--external-coil", "sim", "--duration", "6", "-o", str(tmp_path / "bag")],
+                           name="demo")
+    coil = child_pid(demo, "coil")
+    demo.wait_for_line(r"\[control\] .*phase cruise", timeout=120)
+    os.kill(coil, signal.SIGKILL)
+    rc = demo.wait(timeout=120)
+    res = last_json(demo)
+    assert rc == 1 and "coil" in res["error"] and "SIGKILL" in res["error"], demo.output(tail=40)
+    assert res["zero_force_chunks"] >= 1, res
+    assert res["applied_until"] < res["model_time"], res
+    # each counted chunk is one whole chunk past the last piece on record (the bag may lack the
+    # dead driver's last pieces in flight, never have more): zero force in every sample there
+    past = res["model_time"] - res["applied_until"]
+    assert res["zero_force_chunks"] * CHUNK <= past + 1e-9, res
+    st = load(res["bag"], topics=["/capsule/state_batch"])["/capsule/state_batch"]
+    t, f_e = np.asarray(st["t"]), np.asarray(st["f_e"])
+    tail = t > res["model_time"] - res["zero_force_chunks"] * CHUNK + 1e-9
+    assert tail.any() and np.all(f_e[tail] == 0.0), f_e[tail]
+
+
+@pytest.mark.timeout(300)
+def test_a_second_commander_during_a_demo_is_refused_named_and_the_crossing_unaffected(ros_procs, ros_client,
+                                                                                      tmp_path):
+    """A second /coil/command publisher (this test's node: A = 0.2 N at f = 20 Hz, 50 Hz, from
+    the controller's first cruise line to the end; issue 23 case 8): the simulator's coil obeys
+    the controller alone. No piece on record, no status, ever at the intruder's 20 Hz (the
+    controller cruises at 50 Hz, kicks at 12 Hz); the refusals counted with the intruder's name;
+    the demo's outcome names it; the capsule crosses."""
+    from capsule_graph.qos import CONTROL as CONTROL_QOS
+    from capsule_msgs.msg import ExcitationCommand
+    from mcap_ros2.reader import read_ros2_messages
+    d = ros_procs.start([*DEMO, "--duration", "5", "--domain-id", os.environ["ROS_DOMAIN_ID"],
+                         "-o", str(tmp_path / "bag")], name="demo")
+    d.wait_for_line(r"\[control\] .*phase cruise", timeout=120)
+    pub = ros_client.create_publisher(ExcitationCommand, "/coil/command", CONTROL_QOS)
+    sent = [0]
+
+    def intrude() -> None:
+        pub.publish(ExcitationCommand(amplitude=0.2, frequency=20.0))
+        sent[0] += 1
+    timer = ros_client.create_timer(0.02, intrude)
+    rc = d.wait(timeout=200)
+    timer.cancel()
+    res = last_json(d)
+    print(f"intruder sent {sent[0]}; demo exit {rc}; error: {res.get('error')}; refused "
+          f"{res.get('commands_refused_not_commander')}; crossed {res.get('crossed')} at {res.get('crossing_time')}")
+    assert rc == 1, d.output(tail=40)
+    assert res["intruders"] == ["/capsule_test_client"] and "/capsule_test_client" in res["error"], res
+    assert res["crossed"], res
+    assert 1 <= res["commands_refused_not_commander"] <= sent[0], (res, sent)
+    msgs: dict[str, list] = {"/coil/applied": [], "/coil/status": []}
+    for m in read_ros2_messages(res["bag"], topics=list(msgs)):
+        msgs[m.channel.topic].append(m.ros_msg)
+    pieces = [p for m in msgs["/coil/applied"] for p in m.pieces]
+    assert pieces and not any(20.0 in (p.frequency0, p.frequency1) for p in pieces)
+    st = msgs["/coil/status"]
+    assert not any(20.0 in (s.target_frequency, s.applied_frequency) for s in st)
+    assert st[-1].commands_refused >= 1
+    assert any("/capsule_test_client" in s.last_refusal and "not the commander" in s.last_refusal for s in st)
+
+
+@pytest.mark.timeout(180)
+def test_topic_pub_to_a_commanded_coil_is_refused_unless_it_takes_over(ros_procs, ros_client):
+    """A simulator whose coil this test's node commands (0.1 N at 50 Hz): `./capsule topic pub`
+    to /coil/command is refused before it publishes (exit 1, one line naming the commander and
+    --take-over); with --take-over the coil obeys it (its 0.15 N at 30 Hz becomes the target)
+    and refuses the former commander, which it names."""
+    import subprocess
+    from capsule_graph.qos import CONTROL as CONTROL_QOS
+    from capsule_msgs.msg import CoilDriverStatus, ExcitationCommand
+    from rosproc import wait_until
+    sim = ros_procs.start_python([str(Path(__file__).resolve().parents[1] / "tools" / "capsule_cli.py"), "sim",
+                                  "--fold", "none"], name="sim")
+    sim.wait_for_line("running", timeout=120)
+    status: list = []
+    ros_client.create_subscription(CoilDriverStatus, "/coil/status", status.append, CONTROL_QOS)
+    pub = ros_client.create_publisher(ExcitationCommand, "/coil/command", CONTROL_QOS)
+    timer = ros_client.create_timer(0.02, lambda: pub.publish(ExcitationCommand(amplitude=0.1, frequency=50.0)))
+    wait_until(lambda: status and status[-1].target_frequency == 50.0, 60, "the coil following this test's node")
+    cli = ["./capsule", "topic", "pub", "/coil/command", "capsule_msgs/msg/ExcitationCommand",
+           "{amplitude: 0.15, frequency: 30.0}", "-r", "50", "-t", "100", "-p", "0"]
+    repo = Path(__file__).resolve().parents[1]
+    r = subprocess.run(cli, capture_output=True, text=True, timeout=120, cwd=repo)
+    lines = (r.stdout + r.stderr).strip().splitlines()
+    assert r.returncode == 1 and len(lines) == 1, r.stdout + r.stderr
+    assert "/capsule_test_client" in lines[0] and "--take-over" in lines[0], lines
+    assert all(s.target_frequency != 30.0 for s in status)
+    r = subprocess.run([*cli, "--take-over"], capture_output=True, text=True, timeout=120, cwd=repo)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "take over: the commander /capsule_test_client is refused from now on" in r.stdout, r.stdout
+    timer.cancel()
+    took = [s for s in status if s.target_frequency == 30.0]
+    assert any(s.target_amplitude == 0.15 for s in took)
+    assert any("not the commander" in s.last_refusal and "/capsule_test_client" in s.last_refusal for s in status)
+    assert sim.stop() == 0
+
+
+# --- issue 23: an observer's death is told, not fatal; replay compares what the controller saw
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _replay(bag: str):
+    import subprocess
+    return subprocess.run(["./capsule", "replay-controller", bag], capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).resolve().parents[1])
+
+
+@pytest.mark.timeout(300)
+def test_view_killed_mid_demo_is_noted_and_the_run_goes_to_its_duration_and_crosses(ros_procs, tmp_path):
+    """Issue 23 case 4: the view SIGKILLed 0.5 s into the cruise stopped the run at 3.51 s of 8
+    with exit 1. It is an observer: the run goes on to its duration (5 s of model time), crosses,
+    is lossless, exits 0, and its outcome names the observer's death; the controller's replay of
+    the bag has no divergence."""
+    demo = ros_procs.start([*DEMO, "--duration", "5", "--view", "--view-port", str(_free_port()),
+                            "-o", str(tmp_path / "bag")], name="demo")
+    view = child_pid(demo, "view")
+    demo.wait_for_line(r"\[control\] .*phase cruise", timeout=120)
+    os.kill(view, signal.SIGKILL)
+    rc = demo.wait(timeout=200)
+    res = last_json(demo)
+    assert rc == 0 and "error" not in res, demo.output(tail=40)
+    assert res["model_time"] == pytest.approx(5.0, abs=1e-9) and res["crossed"] and res["lossless"], res
+    assert len(res["observers_ended"]) == 1 and "view" in res["observers_ended"][0] \
+        and "SIGKILL" in res["observers_ended"][0], res
+    assert res["children"]["view"]["returncode"] == -signal.SIGKILL
+    r = _replay(res["bag"])
+    assert r.returncode == 0 and "no divergence" in r.stdout, r.stdout + r.stderr
+
+
+@pytest.mark.timeout(300)
+def test_replay_of_a_run_cut_short_compares_up_to_the_controllers_last_message(ros_procs, tmp_path):
+    """A demo stopped by SIGTERM mid-run: the supervisor stops the controller before the
+    simulator, so the bag ends with states no controller saw. replay-controller compares the
+    commands up to the controller's last command or status, says where that is (before the
+    bag's last state), and finds no divergence."""
+    from capsule_bag.loader import load
+    demo = ros_procs.start([*DEMO, "--duration", "30", "-o", str(tmp_path / "bag")], name="demo")
+    demo.wait_for_line(r"\[control\] .*phase (crossing|crossed)", timeout=120)
+    os.kill(demo.pid, signal.SIGTERM)
+    assert demo.wait(timeout=120) == 143, demo.output(tail=40)
+    res = last_json(demo)
+    r = _replay(res["bag"])
+    print(r.stdout)
+    assert r.returncode == 0 and "no divergence" in r.stdout, r.stdout + r.stderr
+    m = re.search(r"the recording ends for the controller at t = ([0-9.]+) s", r.stdout)
+    assert m, r.stdout
+    t_state = float(load(res["bag"], topics=["/capsule/state_batch"])["/capsule/state_batch"]["t"][-1])
+    assert float(m.group(1)) <= t_state, (m.group(1), t_state)
+
+
+# --- issue 23: a frozen required part is a failed part, found by its liveliness ------------------
+
+FROZEN = [("control", []), ("record", []), ("coil", ["--external-coil", "sim"])]
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("part,extra", FROZEN, ids=[p for p, _ in FROZEN])
+def test_a_required_part_sigstopped_mid_demo_fails_the_run_named_by_its_liveliness(part, extra, ros_procs,
+                                                                                   tmp_path):
+    """Controller, recorder or driver node SIGSTOPped while the capsule cruises (issue 23 cases
+    1-2: a frozen controller was a failed run only 36 s later, named only because its stop
+    escalated to SIGKILL; a frozen recorder was named by the simulator once a queue filled).
+    The demo ends the run as failed with an error that starts with the frozen part and says its
+    liveliness lapsed; the coil is at zero 0.6 s after the last command (watchdog 0.5 s + fault
+    ramp 0.1 s); the bag reads whole (after `bag recover` where the recorder was frozen); no
+    process is left (the fixture proves it). Wall and model times are printed for the note."""
+    import subprocess
+    from mcap_ros2.reader import read_ros2_messages
+    bag = tmp_path / "bag"
+    demo = ros_procs.start([*DEMO, *extra, "--duration", "10", "-o", str(bag)], name="demo")
+    pid = child_pid(demo, part)
+    # after the crossing (~1.3 s of model time): the recorder has flushed a chunk of the run by then
+    demo.wait_for_line(r"\[control\] .*phase crossed", timeout=120)
+    t_stop = time.monotonic()
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        rc = demo.wait(timeout=120)
+        t_exit = time.monotonic()
+    finally:
+        try:
+            os.kill(pid, signal.SIGCONT)
+        except ProcessLookupError:
+            pass
+    res = last_json(demo)
+    print(f"{part} SIGSTOPped: demo exit {rc} {t_exit - t_stop:.2f} s (wall) after the stop; "
+          f"bag model time {res.get('model_time')}; error: {res.get('error')}")
+    assert rc == 1, demo.output(tail=40)
+    assert res["error"].startswith(f"{part} froze: its liveliness"), res["error"]
+    assert res["children"][part]["returncode"] == -signal.SIGKILL
+    mcap = res["bag"]
+    if part == "record":
+        r = subprocess.run(["./capsule", "bag", "recover", str(bag)], capture_output=True, text=True, timeout=120,
+                           cwd=Path(__file__).resolve().parents[1])
+        assert r.returncode in (0, 1), r.stdout + r.stderr
+        mcap = str(sorted(Path(f"{bag}.recovered").glob("*.mcap"))[0])
+    info = subprocess.run(["./capsule", "info", mcap], capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).resolve().parents[1])
+    assert info.returncode == 0, info.stdout + info.stderr   # info exits 1 on any gap or late start
+    counts = read_with_rosbags(mcap)
+    assert counts.get("/capsule/state_batch", 0) > 0
+    msgs: dict[str, list] = {"/coil/applied": [], "/coil/command": []}
+    for m in read_ros2_messages(mcap, topics=list(msgs)):
+        msgs[m.channel.topic].append(m.ros_msg)
+    t_cmd = max(c.header.stamp.sec + c.header.stamp.nanosec * 1e-9 for c in msgs["/coil/command"])
+    # a piece starts at a chunk boundary: one chunk (10 ms) beyond the 0.6 s
+    late = [p for m in msgs["/coil/applied"] for p in m.pieces if p.t0 >= t_cmd + 0.6 + CHUNK - 1e-9]
+    assert all(p.amplitude0 == p.amplitude1 == 0.0 for p in late), late[:3]
+    if part == "coil":
+        assert res["zero_force_chunks"] >= 1, res
+
+
+# --- issue 23: one input check before anything starts: every listed bad value is exit 2 with
+# --- one line naming it, no traceback, no directory left behind
+
+BAD_VALUES = [
+    # (what, argv, a word the line must hold); {out} is a directory that must not appear
+    ("play --rate nan (hung for ever)", ["play", "{bag}", "--rate", "nan"], "--rate"),
+    ("play --start-offset inf (OverflowError)", ["play", "{bag}", "--start-offset", "inf"], "--start-offset"),
+    ("play --start-offset -5", ["play", "{bag}", "--start-offset", "-5"], "--start-offset"),
+    ("play --rate inf", ["play", "{bag}", "--rate", "inf"], "--rate"),
+    ("play --playback-duration nan", ["play", "{bag}", "--playback-duration", "nan"], "--playback-duration"),
+    ("demo --duration -5", ["demo", "--duration", "-5", "-o", "{out}"], "--duration"),
+    ("demo --duration nan", ["demo", "--duration", "nan", "-o", "{out}"], "--duration"),
+    ("demo --duration inf", ["demo", "--duration", "inf", "-o", "{out}"], "--duration"),
+    ("demo --duration 1e9", ["demo", "--duration", "1e9", "-o", "{out}"], "1e+07"),
+    ("demo --external-coil nosuchdriver", ["demo", "--external-coil", "nosuchdriver", "-o", "{out}"], "nosuchdriver"),
+    ("demo --view --view-port 70000", ["demo", "--view", "--view-port", "70000", "-o", "{out}"], "--view-port"),
+    ("record --max-duration -1", ["record", "--suite", "--max-duration", "-1", "-o", "{out}"], "--max-duration"),
+    ("record --flush-interval nan", ["record", "--suite", "--flush-interval", "nan", "-o", "{out}"], "--flush-interval"),
+    ("record --stop-after -5 (exited 0 at once)", ["record", "--suite", "--stop-after", "-5", "-o", "{out}"],
+     "--stop-after"),
+    ("sim --params /nonexistent.yaml (exit 1)", ["sim", "--params", "/nonexistent.yaml"], "no such file"),
+    ("sim --params DIR (exit 1, 'not found')", ["sim", "--params", "{dir}"], "a directory"),
+    ("sim --duration nan", ["sim", "--duration", "nan"], "--duration"),
+    ("coil --params DIR (rcl's parse location)", ["coil", "--params", "{dir}"], "a directory"),
+    ("sweep --amplitude nan ('na' is not a number)",
+     ["sweep", "crossing-probability", "--fold", "case3", "--amplitude", "nan", "--frequency", "45", "--samples", "3"],
+     "'nan'"),
+    ("sweep --amplitude 1e9 (np.float64 in the line)",
+     ["sweep", "crossing-probability", "--fold", "case3", "--amplitude", "1e9", "--frequency", "45", "--samples", "3"],
+     "= 1000000000.0: allowed [0, 10] N"),
+]
+
+
+@pytest.mark.parametrize("what,argv,needle", BAD_VALUES, ids=[w for w, _, _ in BAD_VALUES])
+def test_a_bad_value_is_refused_before_anything_starts_in_one_line(what, argv, needle, tmp_path):
+    import subprocess
+    import sys
+    bag = tmp_path / "run.mcap"
+    bag.write_bytes(b"")   # never opened: the options are refused first
+    (tmp_path / "adir").mkdir()
+    out = tmp_path / "out"
+    argv = [a.format(bag=bag, out=out, dir=tmp_path / "adir") for a in argv]
+    p = subprocess.run([sys.executable, str(Path(__file__).resolve().parent.parent / "tools" / "capsule_cli.py"), *argv],
+                       capture_output=True, text=True, timeout=120)
+    lines = p.stderr.strip().splitlines()
+    print(f"{what}: exit {p.returncode}: {p.stderr.strip()}")
+    assert p.returncode == 2, f"{what}: rc {p.returncode}\n{p.stdout}{p.stderr}"
+    assert len(lines) == 1 and needle in lines[0], (what, lines)
+    assert "Traceback" not in p.stdout + p.stderr
+    assert not out.exists(), f"{what}: left {out} behind"
+
+
+def test_yaml_1_2_numbers_are_numbers_wherever_the_suite_reads_a_users_yaml():
+    """PyYAML (YAML 1.1) reads 1e9 and 1.0e9 as strings: `service call /sim/step '{duration: 1e9}'`
+    said "expected a number" and `param set ... real_time_factor 1.0e9` sent a string."""
+    from capsule_inspect.convert import parse_yaml
+    from capsule_params.cli import load_yaml, number
+    assert load_yaml("{duration: 1e9, a: 1.0e9, b: -2E+3, c: 1e-3, d: 1.5, e: 12, f: .inf, g: abc}") == \
+        {"duration": 1e9, "a": 1e9, "b": -2000.0, "c": 0.001, "d": 1.5, "e": 12, "f": math.inf, "g": "abc"}
+    assert parse_yaml("{duration: 1e9}", "request") == {"duration": 1e9}
+    assert [number(t) for t in ("1e9", "1.0e9", "-5", "abc")] == [1e9, 1e9, -5.0, None]
+    assert math.isnan(number("nan")) and number("inf") == math.inf
