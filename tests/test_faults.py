@@ -391,6 +391,22 @@ def test_replay_of_a_run_cut_short_compares_up_to_the_controllers_last_message(r
     assert m, r.stdout
     t_state = float(load(res["bag"], topics=["/capsule/state_batch"])["/capsule/state_batch"]["t"][-1])
     assert float(m.group(1)) <= t_state, (m.group(1), t_state)
+    # one exit code for one condition (issue 23 case 7): a partly readable bag is exit 1 for
+    # replay-controller as for info and analyze (replay said 2); a bag whose header is all there
+    # is: 2 for each (info said 1 where analyze said unreadable, 2)
+    import subprocess
+    raw = Path(res["bag"]).read_bytes()
+    part, head = tmp_path / "part.mcap", tmp_path / "head.mcap"
+    part.write_bytes(raw[: len(raw) * 7 // 10])
+    assert raw[8] == 0x01   # MCAP: magic, then the Header record (opcode, u64 length, body)
+    head.write_bytes(raw[: 17 + int.from_bytes(raw[9:17], "little")])
+    repo = Path(__file__).resolve().parents[1]
+    for bag, code in ((part, 1), (head, 2)):
+        for cmd in (["replay-controller"], ["info"], ["analyze", "--out", str(tmp_path / "figs")]):
+            r = subprocess.run(["./capsule", cmd[0], str(bag), *cmd[1:]], capture_output=True, text=True, timeout=300,
+                               cwd=repo)
+            assert r.returncode == code, (cmd, bag.name, r.returncode, r.stdout[-500:], r.stderr[-500:])
+            assert "Traceback" not in r.stderr and str(bag) in r.stderr, (cmd, r.stderr)
 
 
 # --- issue 23: a frozen required part is a failed part, found by its liveliness ------------------

@@ -129,6 +129,9 @@ def info_main(argv: list[str]) -> int:
         info = bag_info(a.bag)
     except BagError as e:
         return _bag_error("info", e)
+    if info.problems and not sum(info.contents.counts.values()):   # nothing readable: as analyze says
+        print(f"info: {a.bag}: no message readable: {info.problems[0]}", file=sys.stderr)
+        return 2
     print(format_info(info))
     if info.problems:
         print(f"info: {a.bag} is damaged: {info.problems[0]}", file=sys.stderr)

@@ -20,8 +20,9 @@ whose last states then reach the bag only) are counted, not compared, and the re
 where the recording ends for the controller.
 
 Exit 0: every replayed command equals the recorded one (stamp and every field, exactly) and
-there are as many; 1: the first divergence is reported; 2: bad input (no bag, no state in it,
-a bad parameter).
+there are as many; 1: the first divergence is reported, or the bag is damaged (replayed up to
+the damage, as every command treats a partly readable bag); 2: bad input (no bag, no state in
+it, a bad parameter).
 """
 from __future__ import annotations
 
@@ -138,7 +139,9 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
                     st = to_stamp(t)
                     replayed.append((st.sec * 1_000_000_000 + st.nanosec, cmd))
                     last_sent, t_cmd = cmd, t
-    if reader.contents.problems:
+    # a damaged bag is replayed up to the damage and reported as partly read (exit 1), as the other
+    # commands do; only a bag with nothing to replay is bad input
+    if not n_in[state_topic] and reader.contents.problems:
         raise ReplayError("; ".join(reader.contents.problems[:3]))
     if not n_in[state_topic]:
         raise ReplayError(f"{bag}: no {state_topic} recorded (the controller's input, state_input "
@@ -171,7 +174,8 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
             "inputs": {t.lstrip("/"): n for t, n in n_in.items()}, "stale_applied": stale_applied,
             "recorded_commands": len(recorded), "replayed_commands": len(replayed),
             "controller_end": end_ns * 1e-9 if end_ns is not None else None, "not_compared_after_end": len(after),
-            "divergence": divergence, "identical": divergence is None}
+            "divergence": divergence, "identical": divergence is None,
+            "damaged": list(reader.contents.problems[:3])}
 
 
 def main(argv: list[str]) -> int:
@@ -216,4 +220,8 @@ def main(argv: list[str]) -> int:
         else:
             print(f"replay-controller: first divergence at command {d['index']} (t = {d['time']:.6f} s): "
                   f"{d['field']} recorded {d['recorded']!r}, replayed {d['replayed']!r}")
+    if rep["damaged"]:
+        print(f"replay-controller: {a.bag} is damaged, replayed what is readable: {'; '.join(rep['damaged'])}",
+              file=sys.stderr)
+        return 1
     return 0 if rep["identical"] else 1
