@@ -20,7 +20,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "coil-check": ("capsule_coil.conformance", "conformance suite of a coil driver: --driver NAME|FILE.py:Class [--set KEY=VALUE] [--json]; one row per check, exit 1 if any fails"),
     "amplifier-sim": ("capsule_coil.amplifier_sim", "a simulated serial amplifier on a pseudo-terminal for serial_coil (prints PORT /dev/pts/N)"),
     "control": ("capsule_control.cli", "run the fold-crossing controller node: --params FILE, -p NAME:=VALUE, --check"),
-    "replay-controller": ("capsule_control.replay", "a recorded run's inputs through the controller logic, commands compared with the recorded ones (exit 1 at the first divergence)"),
+    "replay-controller": ("capsule_bringup.replay_ros", "a recorded run's inputs through the controller logic (or, --over-ros, a player into a live controller node), commands compared with the recorded ones (exit 1 at the first divergence)"),
     "demo": ("capsule_bringup.demo", "whole suite: recorder, simulator, controller crossing a fold [--fold caseN|--fold-train FILE] [--fast] [--json]"),
     "crossing-map": ("capsule_analysis.mapgen", "recompute the controller's crossing map from the model (config/crossing_map.yaml)"),
     "record": ("capsule_bag.cli", "record topics into a rosbag2-layout MCAP bag (prints READY)"),

@@ -63,12 +63,13 @@ def _play_parser() -> argparse.ArgumentParser:
     p.add_argument("-r", "--rate", type=float, default=1.0, help="playback rate factor")
     p.add_argument("-l", "--loop", action="store_true", help="play again from the start")
     p.add_argument("--clock", type=float, nargs="?", const=40.0, default=None, metavar="HZ",
-                   help="publish /clock with bag time at HZ (default 40)")
+                   help="publish /clock with bag time (log time) at HZ (default 40); the bag's own "
+                        "/clock is then not played (as rosbag2)")
     p.add_argument("--start-offset", type=float, default=0.0, metavar="S",
                    help="start S seconds into the bag")
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
     p.add_argument("--remap", action="append", metavar="FROM:=TO", help="rename a topic")
-    p.add_argument("--start-paused", action="store_true", help="wait for ~/resume")
+    p.add_argument("-p", "--start-paused", action="store_true", help="wait for ~/resume")
     p.add_argument("-e", "--regex", metavar="REGEX",
                    help="also play the topics matching REGEX (with --topics: either)")
     p.add_argument("-x", "--exclude", metavar="REGEX", help="do not play topics matching REGEX")
@@ -85,10 +86,23 @@ def _play_parser() -> argparse.ArgumentParser:
                    metavar="NODE", help="publish nothing until the recorder node (default "
                    "capsule_recorder) is matched on every played topic")
     p.add_argument("--recorder-timeout", type=float, default=30.0, metavar="S")
+    p.add_argument("--wait-for-node", action="append", default=[], metavar="NODE",
+                   help="publish nothing until node NODE subscribes to every played topic and is "
+                        "matched on it (repeatable; --topics to play only what it takes); exit 1 "
+                        "if not within --node-timeout")
+    p.add_argument("--node-timeout", type=float, default=30.0, metavar="S",
+                   help="with --wait-for-node: give up after S s of wall time (default 30)")
     p.add_argument("--wait-for-subscribers", type=float, default=2.0, metavar="S",
                    help="before playing, wait up to S s for every topic to have a subscriber "
-                        "(0: do not wait; default 2)")
-    p.add_argument("--min-subscribers", type=int, default=1, metavar="N")
+                        "(0: do not wait; default 2); short of a --min-subscribers that was given, "
+                        "exit 1, else play anyway")
+    p.add_argument("--min-subscribers", action="append", default=[], metavar="N|TOPIC:=N",
+                   help="subscribers every played topic (N) or one topic (TOPIC:=N, repeatable) must "
+                        "have before playing (default 1 each, not required)")
+    p.add_argument("--wait-for-all-acked", type=int, default=5000, metavar="TIMEOUT",
+                   help="at the end, wait until every reliable subscriber has acknowledged every "
+                        "message, up to TIMEOUT ms (0: forever; negative: do not wait, rosbag2's "
+                        "default; here 5000); exit 1 if not")
     p.add_argument("--realtime", action="store_true",
                    help="SCHED_FIFO for the player (timing within tens of microseconds when "
                         "other processes load every core); needs the privilege, else a warning")

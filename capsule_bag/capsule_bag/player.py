@@ -10,6 +10,12 @@ microseconds.
 Streaming, as `ros2 bag play`: a reader thread keeps at most `--read-ahead-queue-size`
 messages ahead of the play loop, so memory does not grow with the bag.
 
+Start, so that a bag is never half played into a node still starting: `--wait-for-node NODE`
+(that node subscribed to every played topic and matched), `--wait-for-recorder` (the same for the
+recorder), `--min-subscribers N | TOPIC:=N` (a count per topic), then `--delay`, and with
+`--start-paused` nothing until `~/resume`. rosbag2's `ros2 bag play` has the last two (same names)
+and none of the waits: its first messages reach whoever happens to be matched.
+
 Services (node `capsule_player`), by rosbag2's names: `~/pause`, `~/resume`, `~/toggle_paused`
 (std_srvs/Trigger), `~/set_paused` (std_srvs/SetBool), `~/set_rate` (capsule_msgs/srv/SetRate),
 `~/is_paused` (std_srvs/Trigger: success = paused), `~/get_rate` (std_srvs/Trigger: message =
@@ -43,6 +49,30 @@ from . import rosbag2_format as fmt
 
 
 LOG = NodeLog("capsule_player")   # through rclpy: console, /rosout while the node exists
+
+
+def subscriber_counts(items: list[str], topics: list[str]) -> tuple[dict[str, int], bool]:
+    """The subscribers each played topic must have before playing, from --min-subscribers items
+    (`N`: every topic; `TOPIC:=N`: that one, later items win), and whether any was given (then a
+    shortfall fails the run; else 1 each, waited for but not required). ValueError naming a bad
+    item or a topic that is not played."""
+    counts = {t: 1 for t in topics}
+    for item in items:
+        topic, sep, text = item.rpartition(":=")
+        try:
+            n = int(text)
+        except ValueError:
+            n = -1
+        if n < 0:
+            raise ValueError(f"--min-subscribers {item!r}: expected N or TOPIC:=N with N >= 0")
+        if not sep:
+            counts = {t: n for t in topics}
+        elif topic in counts:
+            counts[topic] = n
+        else:
+            raise ValueError(f"--min-subscribers {item!r}: {topic} is not a played topic "
+                             f"(played: {', '.join(topics) or 'none'})")
+    return counts, bool(items)
 
 
 class Clock:
@@ -192,6 +222,11 @@ class Player:
                 or (inc is not None and inc.search(name) is not None)
             if not chosen or (exc is not None and exc.search(name)):
                 continue
+            if clock_hz and self.remap.get(name, name) == "/clock":
+                # as rosbag2: --clock is the time source; a second /clock publisher would
+                # give subscribers two clocks
+                LOG.info("--clock: the bag's /clock is not played")
+                continue
             try:
                 cls = message_class(info["type"])
             except (ImportError, AttributeError, ValueError) as e:
@@ -300,12 +335,32 @@ class Player:
             return resp
         n.create_service(Burst, "~/burst", burst)
 
-    def wait_for_subscribers(self, timeout: float, count: int = 1) -> list[str]:
-        """Wait (bounded) until each publisher has `count` subscriptions; the unmatched.
-        (capsule_graph.handshake's helper: it also lets the subscribers' side of discovery
-        finish, or the first messages reach them late, by a reliable resend.)"""
-        from capsule_graph.handshake import wait_for_subscribers
-        return wait_for_subscribers(self.pubs.values(), count, timeout, stop=self.stop)
+    def wait_for_subscribers(self, timeout: float, counts: dict[str, int] | int = 1,
+                             settle: float = 0.2) -> list[str]:
+        """Wait (bounded) until each played topic's publisher has its count of subscriptions
+        (`counts` by bag topic name, or one count for all); the (bag) topics still short. Once
+        matched, `settle` s more, as capsule_graph.handshake.wait_for_subscribers (which takes
+        one count for all): the subscribers' side of discovery may finish later, and a
+        subscriber drops samples of a writer it does not know yet."""
+        want = counts if isinstance(counts, dict) else {t: counts for t in self.pubs}
+        end = time.monotonic() + timeout
+        while True:
+            short = [t for t, n in want.items() if self.pubs[t].get_subscription_count() < n]
+            if not short:
+                if settle > 0:
+                    self.stop.wait(settle)
+                return short
+            if time.monotonic() >= end or self.stop.is_set():
+                return short
+            time.sleep(0.005)
+
+    def wait_for_node(self, node_name: str, timeout: float) -> list[str]:
+        """Wait (bounded) until the node `node_name` subscribes to every played topic and is
+        matched on it; the topics still short (capsule_graph.handshake.wait_for_recorder, which
+        does this for any node name)."""
+        from capsule_graph.handshake import wait_for_recorder
+        return wait_for_recorder(self.node, list(self.pubs.values()), node_name, timeout=timeout,
+                                 stop=self.stop)
 
     def _publish_clock(self) -> None:
         ns = self.first + int(self.clock.now())
@@ -384,8 +439,10 @@ class Player:
         return END
 
     # -- playing ----------------------------------------------------------------------------
-    def run(self) -> None:
-        """Play (in the calling thread) until the end of the bag (or forever with loop)."""
+    def run(self, acked_timeout: float | None = 5.0) -> list[str]:
+        """Play (in the calling thread) until the end of the bag (or forever with loop), then
+        wait until every reliable subscriber has acknowledged everything (`acked_timeout` s,
+        0 forever, None not at all); the topics not acknowledged in time."""
         # A full collection can take milliseconds: the objects of the setup are frozen out
         # of it (the loop itself allocates only the messages it passes on).
         gc.collect()
@@ -395,8 +452,16 @@ class Player:
         finally:
             gc.unfreeze()
             self._gen += 1          # the reader thread ends
+        if acked_timeout is None:
+            return []
+        # one deadline for all: a dead subscriber costs it once
+        end = None if acked_timeout == 0 else time.monotonic() + acked_timeout
+        short = []
         for p in self.pubs.values():
-            p.wait_for_all_acked(Duration(seconds=5))
+            left = None if end is None else max(0.0, end - time.monotonic())
+            if not p.wait_for_all_acked(Duration(seconds=-1) if left is None else Duration(seconds=left)):
+                short.append(p.topic_name)
+        return short
 
     def _wait(self, due: int, next_tick: list) -> str:
         """Until playback reaches `due` [ns since first]: 'due', 'request' or 'stop'.
@@ -506,6 +571,9 @@ def play_main(args) -> int:
     if args.delay < 0:
         print(f"play: --delay must be >= 0, got {args.delay}", file=sys.stderr)
         return 2
+    if args.node_timeout <= 0 or args.wait_for_subscribers < 0:
+        print("play: --node-timeout must be > 0 and --wait-for-subscribers >= 0", file=sys.stderr)
+        return 2
     if args.realtime:
         # before rclpy.init: the middleware's threads inherit the policy
         why = realtime_scheduling(args.rt_priority)
@@ -527,6 +595,7 @@ def play_main(args) -> int:
                             read_ahead=args.read_ahead_queue_size, regex=args.regex,
                             exclude=args.exclude, playback_duration=args.playback_duration,
                             playback_until=args.playback_until)
+            counts, counts_required = subscriber_counts(args.min_subscribers, list(player.pubs))
         except (BagError, ValueError) as e:
             print(f"play: {e}", file=sys.stderr)
             return 2
@@ -534,37 +603,65 @@ def play_main(args) -> int:
             LOG.warning(f"{p}; playing what is readable")
         for sig in (signal.SIGINT, signal.SIGTERM):   # stop cleanly: finish, ack, exit 0
             signal.signal(sig, lambda *_: player.stop.set())
-        if args.wait_for_recorder:
-            from capsule_graph.handshake import wait_for_recorder
-            short = wait_for_recorder(node, list(player.pubs.values()), args.wait_for_recorder,
-                                      timeout=args.recorder_timeout, stop=player.stop)
-            if short and not player.stop.is_set():
-                print(f"play: the recorder {args.wait_for_recorder} was not matched within "
-                      f"{args.recorder_timeout:g} s on {', '.join(short)}", file=sys.stderr)
-                return 1
-        if args.wait_for_subscribers > 0:
-            missing = player.wait_for_subscribers(args.wait_for_subscribers,
-                                                  args.min_subscribers)
-            if missing:
-                print(f"play: no subscriber matched within {args.wait_for_subscribers} s on "
-                      f"{', '.join(missing)}; playing anyway", file=sys.stderr)
+        # the services answer from the start, while the waits below run (as rosbag2's player)
         ex = SingleThreadedExecutor()
         ex.add_node(node)
         spinner = threading.Thread(target=ex.spin, daemon=True)
         spinner.start()
-        if args.delay > 0:
-            player.stop.wait(args.delay)
-        print(f"PLAYING {args.bag} ({len(player.pubs)} topics)", flush=True)
-        player.run()
-        ex.shutdown(timeout_sec=1)
-        spinner.join(timeout=2)
-        LOG.info(f"published {player.published} messages from {args.bag} "
-                 f"(read-ahead queue {args.read_ahead_queue_size}, at most {player.max_queued} waiting)")
-        problems = player.contents.problems or player.reader.contents.problems
-        if problems:
-            print(f"play: {args.bag} is damaged: " + "; ".join(problems), file=sys.stderr)
-            return 1
-        return 0
+        try:
+            return _play(args, player, counts, counts_required)
+        finally:
+            ex.shutdown(timeout_sec=1)
+            spinner.join(timeout=2)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _play(args, player: Player, counts: dict[str, int], counts_required: bool) -> int:
+    """The waits before playing, the playing and the exit code (the node spun elsewhere)."""
+    if args.wait_for_recorder:
+        from capsule_graph.handshake import wait_for_recorder
+        short = wait_for_recorder(player.node, list(player.pubs.values()), args.wait_for_recorder,
+                                  timeout=args.recorder_timeout, stop=player.stop)
+        if short and not player.stop.is_set():
+            print(f"play: the recorder {args.wait_for_recorder} was not matched within "
+                  f"{args.recorder_timeout:g} s on {', '.join(short)}", file=sys.stderr)
+            return 1
+    for name in args.wait_for_node:
+        short = player.wait_for_node(name, args.node_timeout)
+        if player.stop.is_set():
+            return 0
+        if short:
+            print(f"play: node {name} was not subscribed and matched within "
+                  f"{args.node_timeout:g} s on {', '.join(short)}; nothing played", file=sys.stderr)
+            return 1
+    if args.wait_for_subscribers > 0 or counts_required:
+        missing = player.wait_for_subscribers(args.wait_for_subscribers, counts)
+        if player.stop.is_set():
+            return 0
+        if missing and counts_required:
+            print("play: " + ", ".join(f"{player.pubs[t].topic_name} has "
+                                       f"{player.pubs[t].get_subscription_count()} of {counts[t]} "
+                                       "subscribers" for t in missing)
+                  + f" after {args.wait_for_subscribers:g} s; nothing played", file=sys.stderr)
+            return 1
+        if missing:
+            LOG.warning(f"no subscriber matched within {args.wait_for_subscribers} s on "
+                        f"{', '.join(player.pubs[t].topic_name for t in missing)}; playing anyway")
+    if args.delay > 0:
+        player.stop.wait(args.delay)
+    print(f"PLAYING {args.bag} ({len(player.pubs)} topics)", flush=True)
+    w = args.wait_for_all_acked
+    unacked = player.run(None if w < 0 else w / 1000.0)
+    LOG.info(f"published {player.published} messages from {args.bag} "
+             f"(read-ahead queue {args.read_ahead_queue_size}, at most {player.max_queued} waiting)")
+    problems = player.contents.problems or player.reader.contents.problems
+    if problems:
+        print(f"play: {args.bag} is damaged: " + "; ".join(problems), file=sys.stderr)
+        return 1
+    if unacked:
+        print(f"play: not every subscriber acknowledged every message within {w / 1000:g} s on "
+              f"{', '.join(unacked)}: they may not have it all", file=sys.stderr)
+        return 1
+    return 0

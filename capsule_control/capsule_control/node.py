@@ -12,9 +12,12 @@ logic.FoldCrossingController.
 - Parameters: params.PARAMETERS, declared with descriptors and ranges. A parameter file
   (`--params FILE`, ROS layout) is validated before rclpy starts: an invalid one is refused
   with the parameter's name and allowed range, and nothing is started.
-- Time: use_sim_time true; the logic runs on the state's stamps (model time). Commands are
-  sent on every change and re-sent every `command_period` of model time, stamped with the
-  newest state's time (the simulator's fast mode bounds its lead on these stamps).
+- Time: the logic runs on the state's stamps (model time), whatever the node's clock. That
+  clock follows /clock (use_sim_time true, the default here) unless told otherwise
+  (`-p use_sim_time:=false`, a parameter file, `--ros-args -p ...`): rclpy's own parameters
+  (capsule_params.NODE_PARAMETERS) are taken like the controller's and handed to rclpy.
+  Commands are sent on every change and re-sent every `command_period` of model time, stamped
+  with the newest state's time (the simulator's fast mode bounds its lead on these stamps).
 - Staleness is judged on the wall clock (sim time stops with the simulator): no state for
   `stale_timeout` -> no more commands (the driver's watchdog takes the coil to zero) and a
   STALE status saying so.
@@ -33,7 +36,7 @@ from typing import Any
 import rclpy
 from builtin_interfaces.msg import Time
 from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, CoilDriverStatus, ControllerStatus, ExcitationCommand
-from capsule_params import declare
+from capsule_params import NODE_PARAMETERS, declare, overrides, split_node_parameters
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -51,7 +54,7 @@ from capsule_graph.ros_time import split, to_seconds, to_time
 
 from .crossing_map import CrossingMap, load_probability_map, staleness
 from .logic import ControllerConfig, DriverInfo, FoldCrossingController, Phase
-from .params import (NODE_NAME, PARAMETERS, ParameterError, check, load_file, repo_root, resolve, state_stride,
+from .params import (NODE_NAME, PARAMETERS, ParameterError, check, read_file, repo_root, resolve, state_stride,
                      state_topic, validate)
 
 
@@ -135,8 +138,10 @@ def build_controller(values: dict[str, Any]) -> FoldCrossingController:
 
 
 class ControllerNode(Node):
-    def __init__(self, values: dict[str, Any]) -> None:
-        super().__init__(NODE_NAME, parameter_overrides=[Parameter("use_sim_time", value=True)])
+    def __init__(self, values: dict[str, Any], node_params: dict[str, Any] | None = None) -> None:
+        super().__init__(NODE_NAME, parameter_overrides=[Parameter(k, value=v) for k, v in (node_params or {}).items()])
+        if "use_sim_time" not in overrides(self):   # not set by -p, a file or --ros-args
+            self.set_parameters([Parameter("use_sim_time", value=True)])
         LOG.bind(self)
         self.values = dict(values)
         declare(self, PARAMETERS, self.values)
@@ -174,14 +179,16 @@ class ControllerNode(Node):
             self.create_subscription(CapsuleStateBatch, "capsule/state_batch", self._on_batch, qos.LOSSLESS)
         else:
             self.create_subscription(CapsuleState, "capsule/state", self._on_state, qos.LOSSLESS)
-        self.sub_status = self.create_subscription(CoilDriverStatus, "coil/status", self._on_driver, qos.CONTROL)
+        # KEEP_ALL: a status pushed out of a short history while the node is behind (a loaded
+        # machine) would be one input the logic never saw, and the commands would depend on load
+        self.sub_status = self.create_subscription(CoilDriverStatus, "coil/status", self._on_driver, qos.LOSSLESS)
 
     # --- parameters ----------------------------------------------------------------------
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
         new = dict(self.values)
         try:
             for p in params:
-                if p.name == "use_sim_time":
+                if p.name in NODE_PARAMETERS:
                     continue
                 new[p.name] = check(p.name, p.value)
             new = validate(new)
@@ -315,27 +322,34 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
 
 
 def load_values(args: argparse.Namespace) -> dict[str, Any]:
+    """The controller's parameters from --params files and -p, validated."""
+    return read_values(args)[0]
+
+
+def read_values(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(the controller's parameters, validated; rclpy's own, e.g. use_sim_time) from --params
+    files (later ones win) and -p. ParameterError or ValueError naming what is wrong."""
     import yaml
 
     files = args.params or [str(resolve("config/controller.yaml"))]
     merged: dict[str, Any] = {}
     for f in files:
         p = resolve(f) if not f.startswith("/") and not __import__("os").path.exists(f) else f
-        vals = load_file(p)
-        merged.update({k: v for k, v in vals.items()})
+        merged.update(read_file(p))
     for item in args.param:
         name, sep, text = item.partition(":=")
         if not sep:
             raise ParameterError(item, item, "NAME:=VALUE")
         merged[name] = yaml.safe_load(text)
-    return validate(merged)
+    own, node_params = split_node_parameters(merged)
+    return validate(own), node_params
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args, ros_args = parse_args(argv)
     try:
-        values = load_values(args)
+        values, node_params = read_values(args)
         ctrl = build_controller(values)
     except (ParameterError, ValueError) as exc:
         print(f"{NODE_NAME}: refused to start: {exc}", file=sys.stderr, flush=True)
@@ -357,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     node = None
     try:
-        node = ControllerNode(values)
+        node = ControllerNode(values, node_params)
         if args.wait_for_recorder:
             # the recorder is matched before the first message (idle status, first command),
             # or that message would never reach it: the bag would start mid-run

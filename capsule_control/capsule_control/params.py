@@ -22,8 +22,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import yaml
-from capsule_params import ParameterError
-from capsule_params import repo_root
+from capsule_params import ParameterError, repo_root, split_node_parameters
 from capsule_params import Spec as ParamSpec
 from capsule_params import check as check_value
 
@@ -165,8 +164,15 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
 
 def load_file(path: str | Path) -> dict[str, Any]:
     """Read and validate a parameter file. Accepts the ROS layout
-    (`capsule_controller: {ros__parameters: {...}}`, also `/**:`) or a plain mapping.
-    Raises ParameterError (bad value) or ValueError (unreadable file)."""
+    (`capsule_controller: {ros__parameters: {...}}`, also `/**:`) or a plain mapping; rclpy's own
+    node parameters in it (use_sim_time, ...: a `param dump` holds them) are checked and left out
+    (read_file has them). Raises ParameterError (bad value) or ValueError (unreadable file)."""
+    return validate(split_node_parameters(read_file(path))[0])
+
+
+def read_file(path: str | Path) -> dict[str, Any]:
+    """The parameters of a parameter file (see load_file), not validated. ValueError if the
+    file cannot be read or has no section for this node."""
     p = Path(path)
     try:
         data = yaml.safe_load(p.read_text())
@@ -186,7 +192,7 @@ def load_file(path: str | Path) -> dict[str, Any]:
         if any(isinstance(v, dict) and "ros__parameters" in v for v in data.values()):
             raise ValueError(f"parameter file {p}: no section for node {NODE_NAME!r} "
                              f"(found {', '.join(map(str, data))})")
-    return validate(data)
+    return dict(data)
 
 
 

@@ -61,17 +61,14 @@ def _stamp_ns(m) -> int:
     return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
 
 
-def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Run the replay; returns the report (see module docstring). Raises ReplayError."""
-    from capsule_bag.reader import BagError, BagReader
-    from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, ControllerStatus, CoilDriverStatus, ExcitationCommand
-    from rclpy.serialization import deserialize_message
+def controller_values(bag: str | Path, overrides: dict[str, Any] | None = None) -> tuple[dict[str, Any], str]:
+    """The controller's parameters a replay of `bag` runs with (recorded, else
+    config/controller.yaml; then `overrides`), validated, and where they came from. Raises
+    ReplayError (unreadable bag, refused parameter, map missing)."""
+    from capsule_bag.reader import BagError
 
-    from capsule_graph.ros_time import to_seconds
-
-    from .logic import Phase
-    from .node import DriverStatusGate, batch_samples, build_controller, command_due, driver_info, to_stamp
-    from .params import ParameterError, resolve, load_file, validate
+    from .node import build_controller
+    from .params import ParameterError, load_file, resolve, validate
 
     try:
         vals, source = recorded_config(bag)
@@ -84,9 +81,56 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
         elif "state_input" not in vals:
             vals = {**vals, "state_input": "state"}   # before the node followed batches
         values = validate({**vals, **(overrides or {})})
-        ctrl = build_controller(values)
+        build_controller(values)      # the map is there and has a cruise
     except (ParameterError, ValueError) as exc:
         raise ReplayError(f"controller configuration: {exc}") from None
+    return values, source
+
+
+def first_divergence(recorded: list, replayed: list[tuple[int, Any]]) -> dict[str, Any] | None:
+    """The first command where `replayed` ((stamp [ns], command with COMMAND_FIELDS) in send
+    order) differs from `recorded` (ExcitationCommand messages in recorded order): index, time
+    [s], field (stamp, a COMMAND_FIELDS name, or count when one list ends first), recorded and
+    replayed value; None if every command is equal, exactly, and there are as many."""
+    for i in range(max(len(recorded), len(replayed))):
+        rec = recorded[i] if i < len(recorded) else None
+        rep = replayed[i] if i < len(replayed) else None
+        if rec is None or rep is None:
+            return {"index": i, "time": (_stamp_ns(rec) if rec is not None else rep[0]) * 1e-9,
+                    "field": "count", "recorded": len(recorded), "replayed": len(replayed)}
+        pairs = [("stamp", _stamp_ns(rec), rep[0])] + \
+                [(f, getattr(rec, f), getattr(rep[1], f)) for f in COMMAND_FIELDS]
+        bad = next(((f, a, b) for f, a, b in pairs if a != b), None)
+        if bad is not None:
+            return {"index": i, "time": _stamp_ns(rec) * 1e-9, "field": bad[0],
+                    "recorded": bad[1] * 1e-9 if bad[0] == "stamp" else bad[1],
+                    "replayed": bad[2] * 1e-9 if bad[0] == "stamp" else bad[2]}
+    return None
+
+
+def recorded_commands(bag: str | Path) -> list:
+    """Every /coil/command of the bag (ExcitationCommand), in log-time order."""
+    from capsule_bag.reader import BagReader
+    from capsule_msgs.msg import ExcitationCommand
+    from rclpy.serialization import deserialize_message
+
+    return [deserialize_message(raw.data, ExcitationCommand)
+            for raw in BagReader(bag).messages_by_time({T.COIL_COMMAND.name})]
+
+
+def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run the replay; returns the report (see module docstring). Raises ReplayError."""
+    from capsule_bag.reader import BagReader
+    from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, ControllerStatus, CoilDriverStatus, ExcitationCommand
+    from rclpy.serialization import deserialize_message
+
+    from capsule_graph.ros_time import to_seconds
+
+    from .logic import Phase
+    from .node import DriverStatusGate, batch_samples, build_controller, command_due, driver_info, to_stamp
+
+    values, source = controller_values(bag, overrides)
+    ctrl = build_controller(values)
     period = ctrl.cfg.command_period
     state_topic = "/capsule/state_batch" if ctrl.cfg.state_input == "state_batch" else "/capsule/state"
     types = {state_topic: CapsuleStateBatch if state_topic.endswith("batch") else CapsuleState,
@@ -97,6 +141,7 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
     n_in = {t: 0 for t in INPUTS}
     last_sent, t_cmd = None, -float("inf")
     stale_applied = 0
+    t_end = None          # the last state sample fed: where the recording ends for the controller
     reader = BagReader(bag)
     gate = DriverStatusGate(ctrl.on_driver_status)
     # the recorder writes in log-time order; older bags (arrival order) are reordered
@@ -125,6 +170,7 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
                 except ValueError as exc:
                     raise ReplayError(f"{bag}: /capsule/state_batch {m.batch_seq}: {exc}") from None
             for t, x_c, v_c in samples:
+                t_end = t
                 gate.before_state(t)
                 cmd = ctrl.on_state(t, x_c, v_c)
                 if command_due(cmd, last_sent, t, t_cmd, period):
@@ -136,65 +182,87 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
     if not n_in[state_topic]:
         raise ReplayError(f"{bag}: no {state_topic} recorded (the controller's input, state_input "
                           f"{ctrl.cfg.state_input}): record it (`record --suite`)")
-    divergence = None
-    for i in range(max(len(recorded), len(replayed))):
-        rec = recorded[i] if i < len(recorded) else None
-        rep = replayed[i] if i < len(replayed) else None
-        if rec is None or rep is None:
-            have = rec if rec is not None else None
-            divergence = {"index": i, "time": (_stamp_ns(have) if have is not None else rep[0]) * 1e-9,
-                          "field": "count", "recorded": len(recorded), "replayed": len(replayed)}
-            break
-        pairs = [("stamp", _stamp_ns(rec), rep[0])] + \
-                [(f, getattr(rec, f), getattr(rep[1], f)) for f in COMMAND_FIELDS]
-        bad = next(((f, a, b) for f, a, b in pairs if a != b), None)
-        if bad is not None:
-            divergence = {"index": i, "time": _stamp_ns(rec) * 1e-9, "field": bad[0],
-                          "recorded": bad[1] * 1e-9 if bad[0] == "stamp" else bad[1],
-                          "replayed": bad[2] * 1e-9 if bad[0] == "stamp" else bad[2]}
-            break
+    divergence = first_divergence(recorded, replayed)
     return {"bag": str(bag), "configuration": source, "overrides": dict(overrides or {}),
             "inputs": {t.lstrip("/"): n for t, n in n_in.items()}, "stale_applied": stale_applied,
-            "recorded_commands": len(recorded), "replayed_commands": len(replayed),
+            "inputs_end": t_end, "recorded_commands": len(recorded), "replayed_commands": len(replayed),
             "divergence": divergence, "identical": divergence is None}
 
 
-def main(argv: list[str]) -> int:
-    import yaml
-
+def parser() -> argparse.ArgumentParser:
+    """The command line of `./capsule replay-controller` (offline, and --over-ros, which
+    capsule_bringup.replay_ros runs: a bring-up, which this package may not import)."""
     ap = argparse.ArgumentParser(prog="./capsule replay-controller", description=__doc__.split("\n\n")[0])
     ap.add_argument("bag", help="bag directory or .mcap file")
     ap.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                     help="override a recorded controller parameter (repeatable)")
     ap.add_argument("--json", action="store_true", help="print the report as one JSON object")
-    a = ap.parse_args(argv[1:])
-    overrides: dict[str, Any] = {}
-    for item in a.param:
+    ap.add_argument("--over-ros", action="store_true",
+                    help="through a player, a live controller node and a recorder on a ROS domain of "
+                         "their own (the same comparison, over DDS, at the recorded timing)")
+    ap.add_argument("-r", "--rate", type=float, default=1.0, help="with --over-ros: the player's rate (default 1)")
+    ap.add_argument("-o", "--output", metavar="DIR",
+                    help="with --over-ros: keep the live controller's recording there (default: a "
+                         "temporary directory, removed)")
+    ap.add_argument("--domain-id", type=int, metavar="N",
+                    help="with --over-ros: ROS_DOMAIN_ID (default: a free one, held by a lock file)")
+    ap.add_argument("--verbose", action="store_true", help="with --over-ros: echo the children's output on stderr")
+    return ap
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """-p NAME:=VALUE items as {name: YAML value}; ReplayError for an item without :=."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
         name, sep, text = item.partition(":=")
         if not sep:
-            print(f"replay-controller: -p {item!r}: expected NAME:=VALUE", file=sys.stderr)
-            return 2
-        overrides[name] = yaml.safe_load(text)
+            raise ReplayError(f"-p {item!r}: expected NAME:=VALUE")
+        out[name] = yaml.safe_load(text)
+    return out
+
+
+def print_report(rep: dict[str, Any], bag: str, as_json: bool, how: str = "the controller") -> None:
+    if as_json:
+        print(json.dumps(rep))
+        return
+    n_states = rep['inputs']['capsule/state'] or rep['inputs']['capsule/state_batch']
+    what = "states" if rep['inputs']['capsule/state'] else "state batches"
+    print(f"replay-controller: {bag}: {n_states} {what}, "
+          f"{rep['inputs']['coil/status']} driver statuses through {how} "
+          f"(configuration {rep['configuration']}"
+          + (f", overridden: {rep['overrides']}" if rep["overrides"] else "") + ")")
+    if rep.get("inputs_end") is not None:
+        print(f"replay-controller: the recording ends for the controller at t = {rep['inputs_end']:.6f} s "
+              "(its last state sample)")
+    d = rep["divergence"]
+    if d is None:
+        print(f"replay-controller: no divergence: {rep['replayed_commands']} commands, each equal to the recorded one")
+    else:
+        print(f"replay-controller: first divergence at command {d['index']} (t = {d['time']:.6f} s): "
+              f"{d['field']} recorded {d['recorded']!r}, replayed {d['replayed']!r}")
+
+
+def main(argv: list[str]) -> int:
+    """Offline only: `./capsule replay-controller` is capsule_bringup.replay_ros.main, which
+    runs --over-ros itself and the offline replay through `run`."""
+    a = parser().parse_args(argv[1:])
+    if a.over_ros:
+        print("replay-controller: --over-ros is a bring-up: run it as ./capsule replay-controller BAG --over-ros",
+              file=sys.stderr)
+        return 2
+    return run(a)
+
+
+def run(a: argparse.Namespace) -> int:
+    """The offline replay of the parsed command line; its exit code."""
     try:
-        rep = replay(a.bag, overrides)
+        rep = replay(a.bag, parse_overrides(a.param))
     except ReplayError as exc:
         print(f"replay-controller: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
-    if a.json:
-        print(json.dumps(rep))
-    else:
-        n_states = rep['inputs']['capsule/state'] or rep['inputs']['capsule/state_batch']
-        what = "states" if rep['inputs']['capsule/state'] else "state batches"
-        print(f"replay-controller: {a.bag}: {n_states} {what}, "
-              f"{rep['inputs']['coil/status']} driver statuses through the controller "
-              f"(configuration {rep['configuration']}"
-              + (f", overridden: {rep['overrides']}" if rep["overrides"] else "") + ")")
-        d = rep["divergence"]
-        if d is None:
-            print(f"replay-controller: no divergence: {rep['replayed_commands']} commands, each equal to the recorded one")
-        else:
-            print(f"replay-controller: first divergence at command {d['index']} (t = {d['time']:.6f} s): "
-                  f"{d['field']} recorded {d['recorded']!r}, replayed {d['replayed']!r}")
+    print_report(rep, a.bag, a.json)
     return 0 if rep["identical"] else 1

@@ -200,4 +200,23 @@ def repo_root() -> Path:
     return here.parents[2]
 
 
-__all__ = ["repo_root", "ParameterError", "Spec", "check", "check_table", "declare", "descriptor", "overrides"]
+# Parameters every rclpy node declares itself (rclpy.Node: use_sim_time by its TimeSource,
+# start_type_description_service by its type description service): a suite node takes them from
+# a parameter file or -p like its own and hands them to rclpy, never to its own table. A
+# `param dump` file holds both.
+NODE_PARAMETERS = ("use_sim_time", "start_type_description_service")
+
+
+def split_node_parameters(values: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(the node's own parameters, rclpy's NODE_PARAMETERS) of `values`; a NODE_PARAMETERS value
+    must be true or false (ParameterError otherwise)."""
+    own = {k: v for k, v in values.items() if k not in NODE_PARAMETERS}
+    ros = {k: v for k, v in values.items() if k in NODE_PARAMETERS}
+    for k, v in ros.items():
+        if not isinstance(v, bool):
+            raise ParameterError(k, v, "true or false")
+    return own, ros
+
+
+__all__ = ["NODE_PARAMETERS", "ParameterError", "Spec", "check", "check_table", "declare", "descriptor",
+           "overrides", "repo_root", "split_node_parameters"]
