@@ -197,7 +197,7 @@ def run(a: argparse.Namespace) -> int:
         if late:
             error = "; ".join(f"{c.exit_text()} when stopped (last output:\n{c.tail()})" for c in late)
     rep: dict[str, Any] = {"bag": str(a.bag), "configuration": source, "overrides": overrides,
-                           "inputs": {"capsule/state": 0, "capsule/state_batch": 0,
+                           "inputs": {**{t.lstrip("/"): 0 for t in offline.INPUTS},
                                       **{t.lstrip("/"): n for t, n in inputs["counts"].items()}},
                            "inputs_end": inputs["end"], "over_ros": True, "domain_id": domain, "rate": a.rate,
                            "live_bag": str(live) if a.output else None,
