@@ -152,7 +152,7 @@ class ControllerNode(Node):
         self.pub_status = self.create_publisher(ControllerStatus, "controller/status", qos.LOSSLESS)
         from capsule_graph.liveliness import Heartbeat
         self._alive = Heartbeat.on_timer(self)   # ~/alive: a supervisor finds a frozen controller by it
-        self.sub_status = None          # subscriptions: listen()
+        self.sub_state = self.sub_status = None          # subscriptions: listen()
         self._gate = DriverStatusGate(lambda info: self.ctrl.on_driver_status(info))
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.05, self._on_wall_timer, clock=self._wall)
@@ -178,9 +178,9 @@ class ControllerNode(Node):
         subscriptions then starts only when the controller takes what it publishes, and no
         driver status is pushed out of the reader's short history in the meantime."""
         if self.values["state_input"] == "state_batch":
-            self.create_subscription(CapsuleStateBatch, "capsule/state_batch", self._on_batch, qos.LOSSLESS)
+            self.sub_state = self.create_subscription(CapsuleStateBatch, "capsule/state_batch", self._on_batch, qos.LOSSLESS)
         else:
-            self.create_subscription(CapsuleState, "capsule/state", self._on_state, qos.LOSSLESS)
+            self.sub_state = self.create_subscription(CapsuleState, "capsule/state", self._on_state, qos.LOSSLESS)
         # KEEP_ALL: a status pushed out of a short history while the node is behind (a loaded
         # machine) would be one input the logic never saw, and the commands would depend on load
         self.sub_status = self.create_subscription(CoilDriverStatus, "coil/status", self._on_driver, qos.LOSSLESS)
@@ -237,6 +237,23 @@ class ControllerNode(Node):
                 break
             self._gate.offer(to_seconds(r[0].header.stamp), driver_info(r[0]))
 
+    def _take_states(self) -> bool:
+        """States already delivered but not yet taken by the executor (a node starved of CPU
+        runs this timer before the state callbacks that queued meanwhile): stepped now, in
+        order; True if there were any. Stale means no state received for stale_timeout, not
+        none processed: else a loaded machine makes the node stop commanding on a live stream
+        (and a replay go stale where the recording did not)."""
+        h = self.sub_state.handle
+        batch = self.values["state_input"] == "state_batch"
+        took = False
+        while True:
+            with h:
+                r = h.take_message(CapsuleStateBatch if batch else CapsuleState, False)
+            if r is None:
+                return took
+            took = True
+            (self._on_batch if batch else self._on_state)(r[0])
+
     def _step(self, t: float, x_c: float, v_c: float) -> None:
         """One state sample through the gate and the logic; the command and status it makes."""
         self._gate.before_state(t)
@@ -254,7 +271,7 @@ class ControllerNode(Node):
         now = time.monotonic()
         c = self.ctrl.cfg
         if self._last_state_wall is not None and now - self._last_state_wall > c.stale_timeout:
-            if self.ctrl.phase != Phase.STALE:
+            if self.ctrl.phase != Phase.STALE and not self._take_states():
                 self._gate.flush()
                 self.ctrl.on_stale(f"no /{state_topic(self.values)} for {c.stale_timeout:g} s (wall): stopped commanding; "
                                    "the driver's watchdog takes the coil to zero")
