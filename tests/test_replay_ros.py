@@ -157,14 +157,13 @@ def recorded_raw(bag, topic: str) -> list[bytes]:
 def test_player_waits_for_a_named_node_that_subscribes_late_and_it_gets_the_bag_from_the_first_message(
         ros_procs, ros_client, case3_bag):
     from capsule_msgs.msg import CoilDriverStatus
-    from std_srvs.srv import Trigger
 
     bag = case3_bag[0]
     want = recorded_raw(bag, "/coil/status")
     play = ros_procs.start(["./capsule", "play", str(bag), "--topics", "/coil/status",
                             "--wait-for-node", "capsule_test_client", "--node-timeout", "60"], name="player")
-    # the player is up (its services answer) and has played nothing: no subscriber of ours yet
-    assert call(ros_client, Trigger, "/capsule_player/get_rate", Trigger.Request(), timeout=60).message == "1.0"
+    # the player is up (its publisher is on the graph) and has played nothing: no subscriber of ours yet
+    wait_until(lambda: ros_client.count_publishers("/coil/status") >= 1, timeout=60, what="the player's publisher")
     assert not any("PLAYING" in ln for ln in play.lines), play.output()
     got = listen_raw(ros_client, "/coil/status", CoilDriverStatus)
     assert play.wait(timeout=120) == 0, play.output()
