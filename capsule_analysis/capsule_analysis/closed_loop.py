@@ -57,19 +57,24 @@ def sim_config(fold: str | None = "case3", folds: list[str] | None = None,
 def run(cmap: CrossingMap, duration: float, fold: str | None = "case3", folds: list[str] | None = None,
         sim: Mapping[str, Any] | None = None, controller: Mapping[str, Any] | None = None,
         fixed: Command | None = None, until_past: float | None = None, runner=None,
-        start_at: float = 0.0, late: float = 0.0, seed: int = 0) -> RunResult:
+        start_at: float = 0.0, late: float = 0.0, seed: int = 0, ctrl=None, on_chunk=None) -> RunResult:
     """Run `duration` s of model time. `fixed`: no controller, that command re-sent (the
     'controller replaced by its own cruise' check). `until_past`: stop early once x_c is
     this far past the last fold's far end [m]. `runner`: an existing SimRunner to continue.
     `start_at`: hold the controller off (A = 0) until this model time. `late`: probability
     that a command misses the next chunk boundary and takes effect one chunk later (over ROS
-    in real time the command races the simulator's next chunk), drawn with `seed`."""
+    in real time the command races the simulator's next chunk), drawn with `seed`. `ctrl`: a
+    controller to run instead of a FoldCrossingController made from `controller` (an object with
+    its interface: on_driver_status, on_state, phase, message, events, boost_time_used; the
+    trial's strategies). `on_chunk(chunk, ctrl)`: called after every chunk (the trial's metrics
+    and bags); a true return value ends the run there."""
     from capsule_sim.sim_runner import SimRunner
 
     if runner is None:
         runner = SimRunner(sim_config(fold, folds, sim))
     cfg = ControllerConfig.from_mapping(controller)
-    ctrl = FoldCrossingController(cfg, cmap)
+    if ctrl is None:
+        ctrl = FoldCrossingController(cfg, cmap)
     far_ends = sorted(f.far_end for f in runner.config.folds) if hasattr(runner.config, "folds") else []
     drv = runner.driver
     period = cfg.command_period
@@ -109,6 +114,8 @@ def run(cmap: CrossingMap, duration: float, fold: str | None = "case3", folds: l
         # the stop reads the same 1 kHz samples the result holds (the chunk's end state can be
         # past the line while its last 1 kHz sample is not)
         if until_past is not None and far_ends and xs and xs[-1] > far_ends[-1] + until_past:
+            break
+        if on_chunk is not None and on_chunk(ch, ctrl):
             break
     return RunResult(np.array(ts), np.array(xs), np.array(ph, dtype=np.int8), np.array(amp),
                      ctrl.events, far_ends, ctrl.boost_time_used, msgs)
