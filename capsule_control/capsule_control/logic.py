@@ -248,6 +248,7 @@ class FoldCrossingController:
         self._x_cruise_min = math.nan   # lowest x_c since this cruise began
         self._advance = math.nan        # largest forward advance from that lowest point
         self._rest_until = math.nan     # cruise interrupted by a rest at A = 0 until then
+        self._keep_advance = False      # that rest follows a crossing: keep the cruise's advance
         self._t_stall_ref = math.nan
         self._cruise: Command | None = None
         self._backoff: Command | None = None
@@ -449,7 +450,13 @@ class FoldCrossingController:
                 self._set(Command(0.0, self.cruise_command.frequency, c.ramp_time))
                 return True
             self._rest_until = math.nan
-            self._mark_cruise_start()
+            if self._keep_advance:
+                # the rest after a crossing: the cruise goes on from the crossing (its advance
+                # kept), only the warmup restarts (see _rest_before_cruise)
+                self._t_cruise = self.t
+            else:
+                self._mark_cruise_start()
+            self._keep_advance = False
             self._t_stall_ref = self.t
         if self.t - self._t_cruise >= c.stall_window:
             pr = self._progress(c.stall_window)
@@ -462,14 +469,21 @@ class FoldCrossingController:
         self._set(self.cruise_command)
         return False
 
-    def _rest_before_cruise(self) -> None:
+    def _rest_before_cruise(self, keep_advance: bool = False) -> None:
         """After a kick the capsule and magnet are far from rest, where the cruise can run a
         long backward transient (the map's cruise is forward from rest): rest at A = 0 for
-        settle_time, then cruise (see _cruise_guarded). Not in fixed_cruise."""
+        settle_time, then cruise (see _cruise_guarded). Not in fixed_cruise.
+
+        keep_advance (after a crossing): the cruise that follows keeps the advance counted
+        since the crossing. A kick can carry the capsule over the next fold too and leave it
+        against the one after (the trial found it: 2 of the first 8 segments of 10 folds);
+        cruising from rest there, it moved 1.2 mm and was held, so with its advance reset it
+        never reached min_progress, never engaged and cruised against the fold for good."""
         c = self.cfg
         if c.fixed_cruise or c.reverse_distance <= 0 or c.settle_time <= 0:
             self._set(self.cruise_command)
             return
+        self._keep_advance = keep_advance
         self._rest_until = self.t + c.settle_time
         self._set(Command(0.0, self.cruise_command.frequency, c.ramp_time))
 
@@ -564,7 +578,7 @@ class FoldCrossingController:
             self._enter(Phase.CROSSED, f"fold {self.folds_crossed} at x_c = {self._fold * 1e3:.2f} mm "
                         f"crossed {self.t - self._t_engaged:.2f} s after engagement "
                         f"({self._attempt} attempt{'s' if self._attempt > 1 else ''})")
-            self._rest_before_cruise()
+            self._rest_before_cruise(keep_advance=True)
             return
         if self.t - self._t_engaged >= c.give_up_time:
             self._abort(f"not crossed within give_up_time = {c.give_up_time:g} s")
