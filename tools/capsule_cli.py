@@ -22,7 +22,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "control": ("capsule_control.cli", "run the fold-crossing controller node: --params FILE, -p NAME:=VALUE, --check"),
     "replay-controller": ("capsule_bringup.replay_ros", "a recorded run's inputs through the controller logic (or, --over-ros, a player into a live controller node), commands compared with the recorded ones (exit 1 at the first divergence)"),
     "demo": ("capsule_bringup.demo", "whole suite: recorder, simulator, controller crossing a fold [--fold caseN|--fold-train FILE] [--fast] [--json]"),
-    "trial": ("capsule_analysis.trial", "virtual trial: strategies through a seeded population of fold trains (--prior FILE --folds N --population M [--strategy NAME ...] [--replay SEED [--bag PATH]])"),
+    "trial": ("capsule_bringup.trial", "virtual trial: strategies through a seeded population of fold trains (--prior FILE --folds N --population M [--strategy NAME ...] [--replay SEED [--bag PATH]])"),
     "crossing-map": ("capsule_analysis.mapgen", "recompute the controller's crossing map from the model (config/crossing_map.yaml)"),
     "record": ("capsule_bag.cli", "record topics into a rosbag2-layout MCAP bag (prints READY)"),
     "play": ("capsule_bag.cli", "replay a bag with its recorded timing (pause/resume/set_rate)"),

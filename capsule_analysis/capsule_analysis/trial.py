@@ -194,9 +194,11 @@ def _effort_boost(pieces, a_cont: float) -> tuple[float, float]:
     return effort, boost
 
 
-def run_segment(s: TrialSettings, strategy: str, index: int, seed: int, bag: str | None = None,
+def run_segment(s: TrialSettings, strategy: str, index: int, seed: int, recorder=None,
                 table=None) -> dict[str, Any]:
-    """One strategy through one segment: a runs.csv row (dict of RUN_COLUMNS)."""
+    """One strategy through one segment: a runs.csv row (dict of RUN_COLUMNS). `recorder(runner,
+    segment, strategy)`: an object whose add(chunk, controller) sees every chunk and close() the
+    end (the bag of `--replay --bag`, capsule_bringup.trial.TrialBag)."""
     from capsule_coil.contract import DriverState
     from capsule_control.logic import Phase
     from capsule_model.analysis import crossed
@@ -216,7 +218,7 @@ def run_segment(s: TrialSettings, strategy: str, index: int, seed: int, bag: str
     stride = max(1, int(round(1e-3 / runner.dt)))
     pieces: list = []
     st = {"k": 0, "t_prev": 0.0, "why": "", "xmax": -math.inf}
-    writer = _BagWriter(bag, runner, seg, strategy) if bag else None
+    writer = recorder(runner, seg, strategy) if recorder is not None else None
 
     def on_chunk(ch, c) -> bool:
         pieces.extend(ch.pieces)
@@ -299,65 +301,6 @@ def _fill(row: dict[str, Any]) -> dict[str, Any]:
 def run_trial_task(task: TrialTask) -> list[dict[str, Any]]:
     """Every segment of the task with its strategy (the executor's entry point)."""
     return [run_segment(task.settings, task.strategy, i, seed) for i, seed in task.items]
-
-
-# --- bags of single runs (--replay SEED --bag) ----------------------------------------------
-
-class _BagWriter:
-    """One run as a rosbag2-compatible MCAP (capsule_bag.writer.BagWriter, log time = model time):
-    /capsule/state_batch and /capsule/events as the simulator publishes them
-    (capsule_sim.messages), /controller/status every 20 ms of model time when the strategy has a
-    status, and the segment as the simulator's parameters (record capsule_parameters: friction,
-    substrate, every fold by its geometry), which `./capsule view BAG` draws and `analyze` reads."""
-
-    def __init__(self, path: str, runner, seg: Segment, strategy: str) -> None:
-        import yaml
-
-        from capsule_bag.writer import BagWriter
-
-        self.runner = runner
-        cp = runner.config.model.params
-        params = {"fold": "none", "capsule.mu": cp.mu, "capsule.E": cp.E, "x_c0": seg.x_c0, "x_r0": seg.x_r0,
-                  "folds": [f"x_b={f.x_b!r},h={f.h!r},w={f.w!r},E={f.E!r}" for f in seg.folds],
-                  "trial.strategy": strategy, "trial.segment_seed": seg.seed, "trial.phase0": seg.phase0}
-        text = yaml.safe_dump({"/capsule_sim": {"ros__parameters": params}}, sort_keys=False)
-        self.w = BagWriter(path, run_metadata={"capsule_parameters": {"/capsule_sim": text}})
-        for topic, typ in (("/capsule/state_batch", "capsule_msgs/msg/CapsuleStateBatch"),
-                           ("/capsule/events", "capsule_msgs/msg/HybridEventArray"),
-                           ("/controller/status", "capsule_msgs/msg/ControllerStatus")):
-            self.w.add_topic(topic, typ)
-        self.seq = 0
-        self.t_status = -math.inf
-
-    def add(self, ch, ctrl) -> None:
-        from rclpy.serialization import serialize_message
-
-        from capsule_sim.messages import batch_msg, events_msg
-
-        ns = int(round(ch.t0 * 1e9))
-        self.w.write("/capsule/state_batch", ns, serialize_message(batch_msg(ch, self.runner.dt)))
-        self.w.write("/capsule/events", ns, serialize_message(events_msg(ch)))
-        if ctrl is not None and hasattr(ctrl, "status") and ch.t1 - self.t_status >= 0.02 - 1e-9:
-            from capsule_msgs.msg import ControllerStatus
-
-            from capsule_coil.ros import stamp
-
-            st = ctrl.status()
-            m = ControllerStatus()
-            m.header.stamp = stamp(ch.t1)
-            m.seq = self.seq
-            m.phase, m.phase_label, m.x_c, m.v_avg = int(st.phase), st.phase_label, st.x_c, st.v_avg
-            m.fold_position, m.folds_crossed = st.fold_position, st.folds_crossed
-            m.commanded_amplitude, m.commanded_frequency = st.commanded_amplitude, st.commanded_frequency
-            m.time_in_phase, m.boost_time_used, m.message = st.time_in_phase, st.boost_time_used, st.message
-            m.crossing_probability, m.crossing_probability_lower = st.crossing_probability, st.crossing_probability_lower
-            self.w.write("/controller/status", int(round(ch.t1 * 1e9)), serialize_message(m))
-            self.seq += 1
-            self.t_status = ch.t1
-        self.w.tick()
-
-    def close(self) -> None:
-        self.w.close()
 
 
 # --- the open-loop strategy: one (A, f) the paper's way ------------------------------------
@@ -673,12 +616,15 @@ def check_args(a) -> list[str]:
     return strategies
 
 
-def main(argv: list[str]) -> int:
-    from capsule_params import ParameterError
+def main(argv: list[str], bag_writer=None, client: Any = None) -> int:
+    """`./capsule trial` (argv[0] is the subcommand's name). bag_writer(path, runner, segment,
+    strategy): what --bag records with (capsule_bringup.trial gives it; without one --bag is
+    refused). client: a Dask client to run on (tests)."""
+    from capsule_model.params import ParameterError
 
     args = argv[1:]
     try:
-        return _main(args)
+        return _main(args, bag_writer, client)
     except (SweepInputError, ParameterError) as exc:
         print(f"capsule trial: {exc}", file=sys.stderr)
         return 2
@@ -691,7 +637,7 @@ def _limits() -> tuple[float, float, float]:
     return float(c.amplitude_limit), float(c.frequency_min), float(c.frequency_max)
 
 
-def _main(args: list[str]) -> int:
+def _main(args: list[str], bag_writer=None, client: Any = None) -> int:
     import time
 
     from tqdm import tqdm
@@ -701,11 +647,13 @@ def _main(args: list[str]) -> int:
 
     a = parser().parse_args(args)
     strategies = check_args(a)
+    if a.bag and bag_writer is None:
+        raise SweepInputError("--bag needs the suite's recorder: run it as ./capsule trial")
     prior = load_segment_prior(a.prior)
     out = _out_dir(a.out, f"out/trial-{prior.name}-{a.folds}x{a.population or 'replay'}")
     meta_path = out / "meta.json"
     t0 = time.perf_counter()
-    with open_executor(a.scheduler, a.workers, timeout=a.scheduler_timeout) as ex:
+    with open_executor(a.scheduler, a.workers, client=client, timeout=a.scheduler_timeout) as ex:
         old = json.loads(meta_path.read_text()) if meta_path.exists() and not a.fresh else {}
         a_max, f_min, f_max = _limits()
         ol = old.get("open_loop")
@@ -722,7 +670,8 @@ def _main(args: list[str]) -> int:
         s = _settings(a, (float(ol["amplitude"]), float(ol["frequency"])))
         if a.replay is not None:
             for name in strategies:
-                row = run_segment(s, name, -1, int(a.replay), bag=a.bag)
+                rec = (lambda runner, seg, strat: bag_writer(a.bag, runner, seg, strat)) if a.bag else None
+                row = run_segment(s, name, -1, int(a.replay), recorder=rec)
                 print(json.dumps({k: row[k] for k in RUN_COLUMNS}))
             if a.bag:
                 print(f"trial: wrote {a.bag}", file=sys.stderr)
