@@ -134,11 +134,20 @@ def resolve_strategy(name: str):
         mod, _, cls = name.rpartition(":")
         try:
             if mod.endswith(".py"):
-                spec = importlib.util.spec_from_file_location(Path(mod).stem, mod)
-                if spec is None or spec.loader is None or not Path(mod).is_file():
-                    raise ImportError(f"no file {mod}")
-                module = importlib.util.module_from_spec(spec)
-                spec.loader.exec_module(module)
+                key = f"capsule_trial_strategy_{Path(mod).stem}"
+                module = sys.modules.get(key)
+                if module is None:
+                    spec = importlib.util.spec_from_file_location(key, mod)
+                    if spec is None or spec.loader is None or not Path(mod).is_file():
+                        raise ImportError(f"no file {mod}")
+                    module = importlib.util.module_from_spec(spec)
+                    # registered before it runs: dataclasses (and pickling) look the module up
+                    sys.modules[key] = module
+                    try:
+                        spec.loader.exec_module(module)
+                    except BaseException:
+                        del sys.modules[key]
+                        raise
             else:
                 module = importlib.import_module(mod)
             return getattr(module, cls)
