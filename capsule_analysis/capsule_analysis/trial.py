@@ -498,7 +498,7 @@ def markdown(table: list[dict[str, Any]], rows: list[dict[str, Any]], meta: dict
     fails = [r for r in rows if r["success"] != 1]
     if fails:
         lines += [f"Failures ({len(fails)}; re-run one: ./capsule trial --replay SEED --strategy NAME --out DIR):", "",
-                  "| strategy | segment | seed | fold | reason |", "|---|---|---|---|---|"]
+                  "| strategy | segment | seed | fold (0 = first) | reason |", "|---|---|---|---|---|"]
         for r in sorted(fails, key=lambda r: (r["strategy"], r["index"]))[:max_failures]:
             lines.append(f"| {r['strategy']} | {r['index']} | {r['seed']} | {r['failed_fold']} | {r['reason']} |")
         if len(fails) > max_failures:

@@ -51,13 +51,12 @@ class TrialBag:
         self.w.tick()
 
     def _status(self, ctrl, t: float):
+        from capsule_graph.ros_time import to_time
         from capsule_msgs.msg import ControllerStatus
-
-        from capsule_coil.ros import stamp
 
         st = ctrl.status()
         m = ControllerStatus()
-        m.header.stamp = stamp(t)
+        m.header.stamp = to_time(t)
         m.seq = self.seq
         m.phase, m.phase_label, m.x_c, m.v_avg = int(st.phase), st.phase_label, st.x_c, st.v_avg
         m.fold_position, m.folds_crossed = st.fold_position, st.folds_crossed
