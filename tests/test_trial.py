@@ -120,7 +120,7 @@ def test_lab_strategy_from_a_file_that_leaves_the_coil_off_never_reaches_the_fir
 
 
 @pytest.mark.timeout(600)
-def test_dask_local_cluster_gives_the_local_pool_rows_and_replay_reproduces_them(tmp_path):
+def test_dask_local_cluster_gives_the_local_pool_rows_and_replay_reproduces_them(tmp_path, capsys):
     """A small population (4 segments x 2 folds, the controller and the fixed cruise) on the
     local pool and on a Dask LocalCluster of two workers: identical runs.csv rows. Then every
     failure (the fixed cruise never crosses) and a success re-run alone with --replay SEED give
@@ -151,20 +151,18 @@ def test_dask_local_cluster_gives_the_local_pool_rows_and_replay_reproduces_them
         assert f"| {r['strategy']} | {r['index']} | {r['seed']} | {r['failed_fold']} | {r['reason']} |" in md
 
     success = next(r for r in local if r["success"] == "1")
+    # in process, as ./capsule trial runs it (capsule_bringup.trial.main): no interpreter start-ups
+    from capsule_bringup import trial as trial_cli
     for r in (fails[0], success):
-        out = subprocess.run([str(ROOT / "capsule"), "trial", "--prior", str(p), "--folds", "2", "--replay", r["seed"],
-                              "--strategy", r["strategy"], "--out", str(tmp_path / "local")],
-                             capture_output=True, text=True, cwd=ROOT, timeout=300)
-        assert out.returncode == 0, out.stderr
-        got = json.loads(out.stdout.strip().splitlines()[-1])
+        assert trial_cli.main(["trial", "--prior", str(p), "--folds", "2", "--replay", r["seed"], "--strategy",
+                               r["strategy"], "--out", str(tmp_path / "local")]) == 0
+        got = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
         assert {k: trial._cell(v) for k, v in got.items() if k != "index"} == \
             {k: v for k, v in r.items() if k != "index"}
 
     bag = tmp_path / "replay_bag"
-    out = subprocess.run([str(ROOT / "capsule"), "trial", "--prior", str(p), "--folds", "2", "--replay",
-                          success["seed"], "--strategy", "controller", "--bag", str(bag), "--out",
-                          str(tmp_path / "local")], capture_output=True, text=True, cwd=ROOT, timeout=300)
-    assert out.returncode == 0, out.stderr
+    assert trial_cli.main(["trial", "--prior", str(p), "--folds", "2", "--replay", success["seed"], "--strategy",
+                           "controller", "--bag", str(bag), "--out", str(tmp_path / "local")]) == 0
     from capsule_bag import load
     batches = load(bag)["/capsule/state_batch"]
     t, x = np.asarray(batches["t"]), np.asarray(batches["x_c"])

@@ -482,9 +482,10 @@ def markdown(table: list[dict[str, Any]], rows: list[dict[str, Any]], meta: dict
     head = ["strategy", "success k/M", "Wilson 95 %", "folds crossed (mean, min)", "transit speed [mm/s]",
             "time per fold [s]", "boost [s]", "effort [N^2 s]", "effort per fold [mN^2 s]",
             "worst backward [mm]", "kicks per fold"]
+    ol = (f"; open loop: A = {meta['open_loop']['amplitude']:g} N, f = {meta['open_loop']['frequency']:g} Hz"
+          if "open-loop" in meta["strategies"] else "")
     lines = [f"Virtual trial: {meta['population']} segments of {meta['folds']} folds, prior {meta['prior']['name']}, "
-             f"seed {meta['seed']}, fold budget {meta['fold_budget_s']:g} s; open loop: "
-             f"A = {meta['open_loop']['amplitude']:g} N, f = {meta['open_loop']['frequency']:g} Hz.", "",
+             f"seed {meta['seed']}, fold budget {meta['fold_budget_s']:g} s{ol}.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in table:
         lines.append("| " + " | ".join([
