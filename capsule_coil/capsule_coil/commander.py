@@ -163,6 +163,13 @@ class CommandAdmission:
                      f"{g.commander or '(the first matched)'}: its commands are refused and counted")
         return g.refusal(self._names)
 
+    def commander_now(self) -> str | None:
+        """The commander while its writer (or any) is still matched on our reader, else None:
+        what <ns>/commander answers (a client's check before it publishes)."""
+        if not self.gate.locked() or self.sub.get_publisher_count() == 0:
+            return None
+        return self.gate.commander or "a commander not named yet"
+
     def take_over(self) -> str:
         former = self.gate.take_over()
         self._former, self._gid = self._gid, None

@@ -127,6 +127,7 @@ class CoilDriverNode(LifecycleNode):
         # one commander (capsule_coil.commander); <ns>/take_over hands the coil to the next one
         self.admission = CommandAdmission(self, cmd_sub, log)
         self.create_service(Trigger, "take_over", self._on_take_over)
+        self.create_service(Trigger, "commander", self._on_commander)
         from capsule_graph.liveliness import Heartbeat
         self._alive = Heartbeat.on_timer(self)   # ~/alive: a supervisor finds a frozen driver node by it
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -178,6 +179,11 @@ class CoilDriverNode(LifecycleNode):
             refuse(self.driver, refusal)
         else:
             send(self.driver, command_from_msg(msg))
+
+    def _on_commander(self, req: Trigger.Request, resp: Trigger.Response):
+        who = self.admission.commander_now()
+        resp.success, resp.message = who is not None, who or ""
+        return resp
 
     def _on_take_over(self, req: Trigger.Request, resp: Trigger.Response):
         resp.success, resp.message = True, take_over_message(self.admission.take_over())

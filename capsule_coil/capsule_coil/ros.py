@@ -94,6 +94,12 @@ class CoilEndpoint:
         # one commander (capsule_coil.commander): others' commands reach the driver as refusals
         self.admission = CommandAdmission(node, self.sub, node.get_logger().warning)
         self.take_over_srv = node.create_service(Trigger, f"{namespace}/take_over", self._on_take_over)
+        self.commander_srv = node.create_service(Trigger, f"{namespace}/commander", self._on_commander)
+
+    def _on_commander(self, req: Trigger.Request, resp: Trigger.Response):
+        who = self.admission.commander_now()
+        resp.success, resp.message = who is not None, who or ""
+        return resp
 
     def _on_take_over(self, req: Trigger.Request, resp: Trigger.Response):
         resp.success, resp.message = True, take_over_message(self.admission.take_over())

@@ -9,7 +9,7 @@ from collections import deque
 from typing import Any
 
 from .convert import ConversionError, get_field, to_csv, to_dict, to_yaml, type_name
-from .graph import (BadInput, Refused, Ros, absolute, build, check_type, full_node_name, hash_str, hidden, lookup,
+from .graph import (BadInput, Refused, Ros, absolute, build, check_type, hash_str, hidden, lookup,
                     qos_lines, scalar_text, yaml_arg)
 
 # --- topic -------------------------------------------------------------------------------------
@@ -270,15 +270,13 @@ def _commander_check(ros: Ros, topic: str, msg_type: str, take_over: bool, timeo
     # node after its endpoints, over up to seconds under load (a fixed 2 s missed it)
     if not ros.wait_for(lambda: service in ros.services(), timeout):
         return None
-
-    def named() -> list[str] | None:
-        infos = ros.node.get_publishers_info_by_topic(topic)
-        names = [full_node_name(i.node_namespace, i.node_name) for i in infos]
-        return names if names and not any("_NODE_NAME_UNKNOWN_" in n for n in names) else None
-    if not ros.wait_for(lambda: ros.node.get_publishers_info_by_topic(topic), 0.5):
+    # the driver itself says whether it has a commander (<ns>/commander): the graph of a fresh
+    # process may not show the other commander yet (participants appear over up to ~2.7 s here)
+    from std_srvs.srv import Trigger
+    r = ros.call(Trigger, f"{ns.rstrip('/')}/commander", Trigger.Request(), timeout)
+    if not r.success:
         return None   # nobody commands it: ours will be the first matched commander
-    others = ros.wait_for(named, timeout) or [full_node_name(i.node_namespace, i.node_name)
-                                              for i in ros.node.get_publishers_info_by_topic(topic)]
+    others = [r.message]
     if not take_over:
         raise Refused(f"{topic} already has a commander ({', '.join(others)}); its driver obeys one at a "
                       "time and would refuse these messages: --take-over to command it instead")
