@@ -40,7 +40,7 @@ def demo(args: list[str]) -> dict:
 
 def judged(res: dict, n: int) -> bool:
     return (not res.get("error")) and bool(res.get("crossed")) and len(res.get("fold_far_ends", [])) == n \
-        and res["x_c_final"] > res["fold_far_ends"][-1] and all(t is not None for t in res["crossing_times"])
+        and res["x_c_final"] > res["fold_far_ends"][-1] and all(t is not None for t in res["crossed_at"])
 
 
 def main() -> int:
@@ -66,7 +66,7 @@ def main() -> int:
                 res = demo(args)
                 good = judged(res, n)
                 ok, total = ok + good, total + 1
-                print(f"{name:8s} {label:20s} crossed={good} times={res.get('crossing_times')} "
+                print(f"{name:8s} {label:20s} crossed={good} crossed_at={res.get('crossed_at')} "
                       f"boost={res.get('boost_time_used')} counted={res.get('folds_crossed_by_controller')}"
                       + (f" error={res['error']!r}" if res.get("error") else ""), flush=True)
         print(f"{name}: crossing rate {ok}/{total}", flush=True)

@@ -11,6 +11,9 @@
   <exec_depend>capsule_coil</exec_depend>
   <exec_depend>capsule_control</exec_depend>
   <exec_depend>capsule_sim</exec_depend>
+  <exec_depend>capsule_bag</exec_depend>
+  <exec_depend>capsule_graph</exec_depend>
+  <exec_depend>capsule_params</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

@@ -10,6 +10,7 @@
   <exec_depend>capsule_graph</exec_depend>
   <exec_depend>capsule_params</exec_depend>
   <exec_depend>capsule_sim</exec_depend>
+  <exec_depend>capsule_analysis</exec_depend>
   <exec_depend>capsule_control</exec_depend>
   <exec_depend>capsule_bag</exec_depend>
   <exec_depend>capsule_coil</exec_depend>

@@ -18,7 +18,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from capsule_bag import BagError, BagWarning, load, msgdefs, synthetic
-from capsule_bag.analyze import summarize
+from capsule_analysis.analyze import summarize
 from capsule_bag.info import bag_info
 from capsule_bag.loader import typestore_for
 from capsule_bag.reader import BagReader
@@ -335,7 +335,9 @@ def test_analyze_reports_v_avg_crossing_and_modes_from_the_recording(tmp_path):
     s = synthetic.samples(np.arange(12000))
     assert sm.v_avg == pytest.approx((s["x_c"][-1] - s["x_c"][0]) / (s["t"][-1] - s["t"][0]))
     (ep,) = sm.episodes                                   # fold contact 0.5 .. 0.8 s
-    assert ep.left_forward and ep.end - ep.begin == pytest.approx(0.3, abs=2e-4)
+    assert ep.left == "forward" and ep.end - ep.begin == pytest.approx(0.3, abs=2e-4)
+    (fc,) = sm.crossings        # no recorded simulator, so no fold geometry: the episode alone
+    assert fc.contact == [ep] and fc.crossed_at is None and fc.far_end is None
     assert set(sm.phases) == {"cruise", "engaged", "crossing", "crossed"}
     assert sm.phases["engaged"]["time"] == pytest.approx(0.1, abs=1e-9)
     dx = s["x_c"][6000] - s["x_c"][5000]
@@ -343,7 +345,33 @@ def test_analyze_reports_v_avg_crossing_and_modes_from_the_recording(tmp_path):
     assert sum(sm.modes.values()) == pytest.approx(1.0)
     r = cli("analyze", tmp_path / "b", "--out", tmp_path / "fig")
     assert r.returncode == 0, r.stderr
-    assert "crossed forward in 0.3000 s" in r.stdout
+    assert "contact 0.5000..0.8000 s left forward" in r.stdout
     for name in ("xc_excitation.png", "phase_portrait.png", "psd_vc.png"):
         png = (tmp_path / "fig" / name).read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_info_shows_the_model_time_span_and_each_topics_first_message(tmp_path):
+    """`info` on a bag whose /capsule/state begins 0.6 s after the rest: the model-time span is
+    the stamps' (synthetic stamps = log time - t0: 0 .. last sample), each topic's first
+    message with its offset from the bag's start."""
+    from capsule_bag.info import bag_info, format_info
+    from capsule_bag.writer import BagWriter
+    w = BagWriter(tmp_path / "late")
+    for t in synthetic.TOPICS:
+        w.add_topic(t, synthetic.TYPES[t])
+    t0 = 1_000_000_000_000     # cdr_messages' log time of model time 0
+    for topic, _typ, log_time, data in synthetic.cdr_messages(1.2):
+        if topic == "/capsule/state" and log_time < t0 + 600_000_000:
+            continue
+        w.write(topic, log_time, data)
+    w.close()
+    info = bag_info(tmp_path / "late")
+    last = synthetic.samples(np.arange(12000))["t"][-1]
+    assert info.model_span == (0, int(round(last * 1e9)))
+    assert info.times["/capsule/state"].first_log - info.contents.start == 600_000_000
+    assert info.times["/capsule/state"].first_stamp == 600_000_000
+    text = format_info(info)
+    assert f"Model time:        0.000000000 .. {last:.9f} s ({last:.3f} s, header stamps)" in text
+    assert "/capsule/state: +0.600 s; stamp 0.600000000 s" in text
+    assert "/capsule/state_batch: +0.000 s; stamp 0.000000000 s" in text

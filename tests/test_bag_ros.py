@@ -315,3 +315,46 @@ def test_play_options_topics_remap_start_offset_clock(ros_procs, tmp_path):
     assert c.count >= 2 and np.all(np.diff(clock_ns) > 0)
     # /clock carries bag time: from the offset on, within the bag's time span
     assert start <= clock_ns[0] and clock_ns[-1] <= src.end_ns + 100_000_000
+
+
+def _late_state_bag(path: Path, late: float = 0.6) -> tuple[int, int]:
+    """A synthetic bag whose /capsule/state starts `late` s after its other topics (as a demo's
+    first state after the driver's and the controller's first statuses). Returns (bag start,
+    first state) log times [ns]."""
+    from capsule_bag.writer import BagWriter
+    w = BagWriter(path)
+    for t in TOPICS:
+        w.add_topic(t, synthetic.TYPES[t])
+    first = start = None
+    for topic, _typ, log_time, data in synthetic.cdr_messages(1.2, topics=TOPICS):
+        start = log_time if start is None else start
+        if topic == "/capsule/state" and log_time < start + late * 1e9:
+            continue
+        if topic == "/capsule/state" and first is None:
+            first = log_time
+        w.write(topic, log_time, data)
+    w.close()
+    return start, first
+
+
+def test_play_skip_to_first_starts_at_the_played_topics_first_message(ros_procs, tmp_path):
+    """--skip-to-first: /clock (bag time) starts at the first /capsule/state, 0.6 s into the bag,
+    not at the bag's start, and every state is played; --start-offset then counts from it."""
+    start, first = _late_state_bag(tmp_path / "late")
+    src = load(tmp_path / "late")["/capsule/state"]
+    for offset, t_first in ((0.0, first), (0.2, first + 200_000_000)):
+        again = tmp_path / f"again-{offset}"
+        rec = start_recorder(ros_procs, again, topics=["/capsule/state", "/clock"])
+        play = ros_procs.start_python(
+            [CLI, "play", str(tmp_path / "late"), "--topics", "/capsule/state", "--skip-to-first",
+             "--start-offset", str(offset), "--clock", "50", "--wait-for-subscribers", "30"],
+            name="player")
+        assert play.wait(timeout=120) == 0, play.output()
+        assert rec.stop() == 0
+        run = load(again)
+        c = run["/clock"]
+        clock_ns = c["clock.sec"].astype(np.int64) * 1_000_000_000 + c["clock.nanosec"]
+        # bag time begins at the first played message (+ offset); without --skip-to-first it
+        # would begin at the bag's start, 0.6 s earlier
+        assert t_first <= clock_ns[0] < t_first + 100_000_000, (clock_ns[0] - start) * 1e-9
+        np.testing.assert_array_equal(run["/capsule/state"]["seq"], src["seq"][src.log_time >= t_first])

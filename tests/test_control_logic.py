@@ -148,7 +148,7 @@ def test_crossing_is_recognised_from_progress_and_cruise_resumes():
     feed(ctrl, 0.0, 1.6, lambda t: min(0.02 * t, 0.008), info=follow)
     assert ctrl.phase == Phase.CROSSING
     feed(ctrl, 1.6, 2.0, lambda t: 0.008 + 0.1 * (t - 1.6), info=follow)   # past 8 + 30 mm
-    assert ctrl.folds_crossed == 1 and ctrl.events[-1].t_crossed is not None
+    assert ctrl.folds_crossed == 1 and ctrl.events[-1].t_cleared is not None
     assert ctrl.phase in (Phase.CROSSED, Phase.CRUISE)
     assert ctrl.command.frequency == 50.0
 
@@ -284,7 +284,7 @@ def test_closed_loop_crosses_case2_and_continues(repo_map):
     (tc,) = r.crossing_times()
     assert tc is not None and tc < 3.0   # model-time budget (measured: 1.45 s, the first kick)
     assert r.x_c[-1] > r.fold_far_ends[0]
-    assert r.events and r.events[0].t_crossed is not None and r.events[0].attempts == 1
+    assert r.events and r.events[0].t_cleared is not None and r.events[0].attempts == 1
     assert r.x_c.min() > -0.005   # no kick threw it back (unsynchronised kicks did, to -50 mm)
 
 
@@ -302,7 +302,7 @@ def test_closed_loop_crosses_a_fold_train_with_late_commands(repo_map, seed):
     # every stall the controller engaged it got past, at the first kick. Measured: a kick can
     # carry the capsule over the next fold too; it can also leave it trapped for a while just
     # past a fold's far end, where the cruise oscillates without progress: a stall like a fold's
-    assert 2 <= len(r.events) <= 4 and all(e.t_crossed is not None and e.attempts == 1 for e in r.events)
+    assert 2 <= len(r.events) <= 4 and all(e.t_cleared is not None and e.attempts == 1 for e in r.events)
 
 
 def test_fixed_cruise_alone_is_stopped_by_the_fold(repo_map):

@@ -46,7 +46,7 @@ def demo(ros_procs, tmp_path, *args: str, timeout: float = 150) -> dict:
 def assert_crossed_all(res: dict, n_folds: int) -> None:
     assert len(res["fold_far_ends"]) == n_folds
     assert res["crossed"], res
-    assert all(t is not None and t < res["model_time"] for t in res["crossing_times"]), res
+    assert all(t is not None and t < res["model_time"] for t in res["crossed_at"]), res
     assert res["x_c_max"] > res["fold_far_ends"][-1] and res["x_c_final"] > res["fold_far_ends"][-1], res
     # the controller counts the stalls it got past: a kick can carry the capsule over the next
     # fold too (one fewer), a stall just past a fold's far end can look like a fold (one more).
@@ -58,9 +58,9 @@ def assert_crossed_all(res: dict, n_folds: int) -> None:
 @pytest.mark.parametrize("case", ["case2", "case3", "case4", "case5"])
 def test_closed_loop_crosses_each_table2_fold_and_continues(ros_procs, tmp_path, case):
     res = demo(ros_procs, tmp_path, "--fold", case, "--duration", f"{BUDGET:g}")
-    print(f"CROSS {case}: t = {res['crossing_time']} s, boost {res['boost_time_used']:.3f} s")
+    print(f"CROSS {case}: crossed_at {res['crossed_at']} s, boost {res['boost_time_used']:.3f} s")
     assert_crossed_all(res, 1)
-    assert res["crossing_time"] < BUDGET
+    assert res["crossed_at"][-1] < BUDGET
     assert res["lossless"], res["sequence_gaps"]          # every batch and event recorded
     assert res["continued_forward"]
     assert "crossing" in res["phases"]
@@ -85,10 +85,112 @@ def test_fixed_cruise_without_the_logic_does_not_cross(ros_procs, tmp_path):
 def test_closed_loop_crosses_a_train_of_three_mixed_folds_end_to_end(ros_procs, tmp_path):
     train = REPO_ROOT / "config" / "fold_train_mixed.yaml"   # case2, case5, case3, 32 mm apart
     res = demo(ros_procs, tmp_path, "--fold-train", str(train), "--duration", f"{TRAIN_BUDGET:g}")
-    print(f"TRAIN: crossing times {res['crossing_times']} s, boost {res['boost_time_used']:.3f} s")
+    print(f"TRAIN: crossed_at {res['crossed_at']} s, boost {res['boost_time_used']:.3f} s")
     assert_crossed_all(res, 3)
     assert res["lossless"], res["sequence_gaps"]
     assert res["continued_forward"]
+
+
+@pytest.mark.timeout(150)
+def test_demo_analyze_and_controller_give_the_same_crossing_events_by_name(ros_procs, tmp_path):
+    """One demo bag, three readers, one set of names (capsule_model.analysis.CROSSING_EVENTS):
+    the demo's outcome, `./capsule analyze --json` and the controller's own status text give the
+    same engaged_at and cleared_at; demo and analyze the same crossed_at, time_to_cross and
+    contact episodes; and those hold against the bag read by rosbags (an independent reader):
+    crossed_at is the first sample past the fold's far end, engaged_at the stamp of the first
+    status in phase 'engaged', cleared_at of the first in 'crossed'."""
+    import re
+
+    import numpy as np
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    res = demo(ros_procs, tmp_path, "--fold", "case3", "--duration", "5")
+    (fc,) = res["crossings"]
+    p = ros_procs.start(["./capsule", "analyze", res["bag"], "--json"], name="analyze")
+    assert p.wait(timeout=120) == 0, p.output(tail=20)
+    an = json.loads(p.lines[-1])
+    assert an["crossings"] == res["crossings"]          # the same events, the same names
+    assert all(fc[k] is not None for k in ("engaged_at", "crossed_at", "time_to_cross", "cleared_at")), fc
+    assert fc["time_to_cross"] == fc["crossed_at"] - fc["engaged_at"]
+    assert fc["contact"][-1]["left"] == "forward"
+
+    t, x, status = [], [], []
+    with AnyReader([tmp_path / "bag"], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        for c, _lt, raw in r.messages([c for c in r.connections
+                                       if c.topic in ("/capsule/state_batch", "/controller/status")]):
+            m = r.deserialize(raw, c.msgtype)
+            if c.topic == "/capsule/state_batch":
+                t.append(m.t)
+                x.append(m.x_c)
+            else:
+                status.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.phase_label, m.message))
+    t, x = np.concatenate(t), np.concatenate(x)
+    order = np.argsort(t, kind="stable")
+    t, x = t[order], x[order]
+    assert fc["crossed_at"] == t[np.nonzero(x > fc["far_end"])[0][0]]
+    first = {label: (stamp, msg) for stamp, label, msg in reversed(sorted(status, key=lambda s: s[0]))}
+    assert fc["engaged_at"] == pytest.approx(first["engaged"][0], abs=1e-9)
+    assert fc["cleared_at"] == pytest.approx(first["crossed"][0], abs=1e-9)
+    # the controller's text names the same events, with the same values
+    assert f"engaged_at {fc['engaged_at']:.3f} s" in first["engaged"][1], first["engaged"]
+    assert re.search(rf"cleared_at {fc['cleared_at']:.3f} s: .* after engaged_at {fc['engaged_at']:.3f} s",
+                     first["crossed"][1]), first["crossed"]
+    after = [msg for _s, label, msg in status if label == "cruise" and "cruising after fold 1" in msg]
+    assert after and f"(engaged_at {fc['engaged_at']:.3f} s, cleared_at {fc['cleared_at']:.3f} s)" in after[0]
+
+
+@pytest.mark.timeout(240)
+def test_closed_loop_replay_reproduces_the_recorded_outcome_and_shows_a_changed_kick(ros_procs, tmp_path):
+    """`replay-controller BAG --closed-loop`: with nothing changed, every command and every
+    chunk of samples is the recording's and the outcome row is identical; with kick_time 50 ms
+    (80 ms recorded) the commands differ from the kick on and both outcomes are printed, the
+    recorded one as the bag says (commands counted and the excitation energy integrated from
+    /coil/applied by rosbags, an independent reader); two runs of the change give one report."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    res = demo(ros_procs, tmp_path, "--fold", "case3", "--duration", "5")
+
+    def closed_loop(*extra: str) -> dict:
+        p = ros_procs.start(["./capsule", "replay-controller", res["bag"], "--closed-loop", "--json", *extra],
+                            name="closed-loop")
+        assert p.wait(timeout=180) == 0, p.output(tail=20)
+        return json.loads(p.lines[-1])
+
+    same = closed_loop()
+    assert same["identical"] and same["diverged"] is None, same
+    assert same["recorded"] == same["closed_loop"] and same["recorded"]["crossed"]
+    assert same["identical_sample_chunks"] == 500          # 5 s of 10 ms chunks, bit for bit
+    assert same["shadow_driver_mismatch_at"] is None
+
+    n_cmd, energy = 0, 0.0
+    with AnyReader([tmp_path / "bag"], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        for c, _lt, raw in r.messages([c for c in r.connections if c.topic in ("/coil/command", "/coil/applied")]):
+            m = r.deserialize(raw, c.msgtype)
+            if c.topic == "/coil/command":
+                n_cmd += 1
+            else:
+                for pc in m.pieces:
+                    energy += (pc.t1 - pc.t0) * (pc.amplitude0 ** 2 + pc.amplitude0 * pc.amplitude1
+                                                 + pc.amplitude1 ** 2) / 3.0
+    assert same["recorded"]["commands"] == n_cmd
+    assert same["recorded"]["excitation_energy"] == pytest.approx(energy, rel=1e-12)
+
+    changed = closed_loop("-p", "kick_time:=0.05")
+    assert changed["overrides"] == {"kick_time": 0.05}
+    assert changed["recorded"] == same["recorded"]
+    d = changed["diverged"]
+    assert d is not None and d["recorded"]["burst_time"] == pytest.approx(0.08) \
+        and d["replayed"]["burst_time"] == pytest.approx(0.05), d
+    assert d["time"] >= same["recorded"]["engaged_at"]     # the kick comes after the engagement
+    assert not changed["identical"] and changed["closed_loop"] != changed["recorded"]
+    assert closed_loop("-p", "kick_time:=0.05") == changed            # deterministic
+    p = ros_procs.start(["./capsule", "replay-controller", res["bag"], "--closed-loop", "-p", "kick_time:=0.05"],
+                        name="closed-loop-text")
+    assert p.wait(timeout=180) == 0, p.output(tail=20)
+    out = p.output()
+    assert "recorded" in out and "closed loop" in out and "outcomes differ" in out and "Traceback" not in out
 
 
 # The +-20 % robustness trials (mu, tissue stiffness) are measured by

@@ -107,7 +107,10 @@ MAY_IMPORT = {
     "capsule_inspect": {"capsule_params", "capsule_graph", "capsule_msgs"},
     "capsule_sim": {"capsule_params", "capsule_graph", "capsule_msgs", "capsule_model", "capsule_coil"},
     "capsule_control": {"capsule_params", "capsule_graph", "capsule_msgs", "capsule_coil", "capsule_bag"},
-    "capsule_analysis": {"capsule_params", "capsule_model", "capsule_coil", "capsule_sim", "capsule_control"},
+    # + the bag's offline core and the graph's pure names: `analyze` and `replay-controller
+    # --closed-loop` read recorded runs (PURE_MODULES: no rclpy behind them)
+    "capsule_analysis": {"capsule_params", "capsule_model", "capsule_coil", "capsule_sim", "capsule_control",
+                         "capsule_bag", "capsule_graph"},
     "capsule_view": {"capsule_params", "capsule_graph", "capsule_msgs", "capsule_model", "capsule_bag"},
     "capsule_bringup": {"capsule_params", "capsule_graph", "capsule_msgs", "capsule_model", "capsule_coil",
                         "capsule_sim", "capsule_control", "capsule_bag", "capsule_analysis", "capsule_view",
@@ -115,8 +118,12 @@ MAY_IMPORT = {
 }
 # modules of a node package that ROS-free packages (the analyses) may import: no rclpy behind them
 PURE_MODULES = {"capsule_sim": {"capsule_sim.sim_runner", "capsule_sim.sim_config"},
-                "capsule_control": {"capsule_control.logic", "capsule_control.params", "capsule_control.crossing_map"},
-                "capsule_coil": {"capsule_coil.contract", "capsule_coil.registry"}}
+                "capsule_control": {"capsule_control.logic", "capsule_control.params", "capsule_control.crossing_map",
+                                    "capsule_control.feed"},
+                "capsule_coil": {"capsule_coil.contract", "capsule_coil.registry"},
+                "capsule_bag": {"capsule_bag.loader", "capsule_bag.reader", "capsule_bag.msgdefs",
+                                "capsule_bag.rosbag2_format"},
+                "capsule_graph": {"capsule_graph", "capsule_graph.topics", "capsule_graph.ros_time"}}
 
 
 def _imports(pkg: str) -> dict[str, set[str]]:
@@ -144,7 +151,8 @@ def test_the_analyses_use_only_the_pure_modules_of_node_packages():
     bad = {m: sorted(f) for m, f in _imports("capsule_analysis").items()
            if m.split(".")[0] in PURE_MODULES and m not in PURE_MODULES[m.split(".")[0]]}
     assert not bad, bad
-    res = _run("import sys, capsule_analysis.closed_loop, capsule_analysis.mapgen, capsule_analysis.probability; "
+    res = _run("import sys, capsule_analysis.closed_loop, capsule_analysis.mapgen, capsule_analysis.probability, "
+               "capsule_analysis.analyze, capsule_analysis.replay_closed_loop; "
                "print(sorted(m for m in sys.modules if m.endswith(('_node', '.node')) or m.startswith('rclpy')))")
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "[]"

@@ -70,7 +70,7 @@ def test_event_codes_are_the_hybrid_event_constants():
 
 
 def test_bag_mode_labels_are_the_model_mode_names():
-    from capsule_bag.analyze import mode_label
+    from capsule_analysis.analyze import mode_label
     from capsule_model import MODE_NAMES
     assert [mode_label(i) for i in range(len(MODE_NAMES))] == list(MODE_NAMES)
     assert mode_label(18) == "?18"
@@ -98,6 +98,39 @@ def test_crossed_has_one_definition():
     hits = [str(p.relative_to(REPO_ROOT)) for p in REPO_ROOT.glob("capsule_*/capsule_*/**/*.py")
             if re.search(r"^\s*def crossed\b", p.read_text(), re.M)]
     assert hits == ["capsule_model/capsule_model/analysis.py"]
+
+
+def test_crossing_events_by_hand_two_folds_one_engagement():
+    """Samples every 1 s; fold 1 on [2, 4] m, fold 2 on [6, 8] m. x_c enters fold 1 at t = 2,
+    backs out at t = 4 (x 1.5), re-enters at 5, is past its far end at t = 7 (x 4.5), then a
+    kick carries it over fold 2 too (past 8 at t = 9). The controller engaged at t = 4.5 (and
+    earlier at 0.5, before the first episode) and cleared at 8.5: fold 1 takes the last
+    engagement before its crossing, fold 2 none."""
+    from capsule_model.analysis import crossing_events, format_crossing
+    t = np.arange(11.0)
+    x = np.array([0.0, 1.0, 2.5, 3.0, 1.5, 2.2, 3.9, 4.5, 7.0, 8.5, 9.0])
+    contact = ((x >= 2) & (x < 4)) | ((x >= 6) & (x < 8))
+    status = ([0.0, 0.5, 1.0, 4.5, 4.5, 8.5, 9.5],
+              ["idle", "engaged", "crossing", "engaged", "crossing", "crossed", "cruise"])
+    f1, f2 = crossing_events(t, x, [(2.0, 4.0), (6.0, 8.0)], contact, status, merge_gap=0.5)
+    assert (f1.crossed_at, f1.engaged_at, f1.time_to_cross, f1.cleared_at) == (7.0, 4.5, 2.5, 8.5)
+    assert [(e.begin, e.end, e.left) for e in f1.contact] == [(2.0, 4.0, "backward"), (5.0, 7.0, "forward")]
+    assert (f2.crossed_at, f2.engaged_at, f2.time_to_cross, f2.cleared_at) == (9.0, None, None, None)
+    assert [(e.begin, e.end, e.left) for e in f2.contact] == [(8.0, 9.0, "forward")]
+    assert format_crossing(f1) == ("fold 1 (g_b 2000.00 mm, far end 4000.00 mm): engaged_at 4.500 s, "
+                                   "crossed_at 7.000 s, time_to_cross 2.500 s, cleared_at 8.500 s; "
+                                   "contact 2.0000..4.0000 s left backward; 5.0000..7.0000 s left forward")
+
+
+def test_the_crossing_event_names_are_the_fields_and_the_readme_defines_each():
+    from dataclasses import fields
+
+    from capsule_model.analysis import CROSSING_EVENTS, FoldCrossing
+    assert set(CROSSING_EVENTS) <= {f.name for f in fields(FoldCrossing)}
+    readme = (REPO_ROOT / "README.md").read_text()
+    section = readme[readme.index("### Crossing events"):]
+    for name in CROSSING_EVENTS:
+        assert f"`{name}`" in section, name
 
 
 @pytest.mark.parametrize("env", [None, "/tmp/capsule-root-elsewhere"])
@@ -194,3 +227,11 @@ def test_the_suite_topics_are_listed_once():
             if len(named) >= 2:
                 hits.add(f"{f.relative_to(REPO_ROOT)}:{n.lineno}")
     assert sorted(h.split(":")[0] for h in hits) == ["capsule_graph/capsule_graph/topics.py"] * len(hits), sorted(hits)
+
+
+def test_excitation_energy_of_a_linear_piece_by_hand():
+    """A from 0 to 0.2 N over 1 s: the integral of (0.2 t)^2 dt = 0.04 / 3; constant 0.15 N for
+    2 s: 0.045 N^2 s."""
+    from capsule_analysis.replay_closed_loop import piece_energy
+    assert piece_energy(0.0, 1.0, 0.0, 0.2) == pytest.approx(0.04 / 3, rel=1e-15)
+    assert piece_energy(1.0, 3.0, 0.15, 0.15) == pytest.approx(0.045, rel=1e-15)

@@ -20,13 +20,13 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "coil-check": ("capsule_coil.conformance", "conformance suite of a coil driver: --driver NAME|FILE.py:Class [--set KEY=VALUE] [--json]; one row per check, exit 1 if any fails"),
     "amplifier-sim": ("capsule_coil.amplifier_sim", "a simulated serial amplifier on a pseudo-terminal for serial_coil (prints PORT /dev/pts/N)"),
     "control": ("capsule_control.cli", "run the fold-crossing controller node: --params FILE, -p NAME:=VALUE, --check"),
-    "replay-controller": ("capsule_bringup.replay_ros", "a recorded run's inputs through the controller logic (or, --over-ros, a player into a live controller node), commands compared with the recorded ones (exit 1 at the first divergence)"),
+    "replay-controller": ("capsule_bringup.replay_ros", "a recorded run's inputs through the controller logic (or, --over-ros, a player into a live controller node), commands compared with the recorded ones (exit 1 at the first divergence); --closed-loop [-p NAME:=VALUE]: the recorded scenario re-run without ROS, recorded and new outcome side by side"),
     "demo": ("capsule_bringup.demo", "whole suite: recorder, simulator, controller crossing a fold [--fold caseN|--fold-train FILE] [--fast] [--json]"),
     "crossing-map": ("capsule_analysis.mapgen", "recompute the controller's crossing map from the model (config/crossing_map.yaml)"),
     "record": ("capsule_bag.cli", "record topics into a rosbag2-layout MCAP bag (prints READY)"),
     "play": ("capsule_bag.cli", "replay a bag with its recorded timing (pause/resume/set_rate)"),
     "info": ("capsule_bag.cli", "what `ros2 bag info` prints, plus sequence gaps"),
-    "analyze": ("capsule_bag.cli", "summary of a recorded run (V_avg, crossing, modes) + PNGs"),
+    "analyze": ("capsule_analysis.analyze", "summary of a recorded run (V_avg, crossing events, modes) + PNGs"),
     "bag": ("capsule_bag.cli", "bag maintenance: `bag recover FILE` rewrites a damaged bag"),
     "view": ("capsule_view.cli", "the run in Foxglove: `view --live` bridges the running suite, `view BAG` replays (WebSocket, port 8765)"),
     "topic": ("capsule_inspect.cli", "ros2 topic without ros2cli: list, info, hz, bw, echo, pub"),
@@ -34,6 +34,13 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "param": ("capsule_inspect.cli", "ros2 param: list, get, set, dump, describe (through the node's parameter services)"),
     "service": ("capsule_inspect.cli", "ros2 service: list, type, call (request and response as YAML)"),
     "lifecycle": ("capsule_inspect.cli", "ros2 lifecycle: nodes, get, list, set (lifecycle_msgs)"),
+}
+
+
+# A subcommand option that hands the command to another package's module: capsule_control owns
+# replay-controller but must not import the analyses, which own its --closed-loop re-run.
+OPTION_ROUTES: dict[tuple[str, str], str] = {
+    ("replay-controller", "--closed-loop"): "capsule_analysis.replay_closed_loop",
 }
 
 
@@ -57,7 +64,8 @@ def main(argv: list[str]) -> int:
     if name not in SUBCOMMANDS:
         print(f"capsule: unknown subcommand {name!r}\n\n{usage()}", file=sys.stderr)
         return 2
-    module = importlib.import_module(SUBCOMMANDS[name][0])
+    target = next((m for (n, opt), m in OPTION_ROUTES.items() if n == name and opt in rest), SUBCOMMANDS[name][0])
+    module = importlib.import_module(target)
     try:
         return int(module.main([name, *rest]) or 0)
     except KeyboardInterrupt:

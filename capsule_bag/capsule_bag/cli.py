@@ -1,4 +1,4 @@
-"""`./capsule record | play | info | analyze | bag recover`: argument parsing and exit codes.
+"""`./capsule record | play | info | bag recover`: argument parsing and exit codes.
 
 Exit codes: 0 done; 1 done in part (damaged bag: what was readable was used); 2 nothing done
 (bad arguments, missing or non-MCAP file). Messages name the file and what is wrong with it.
@@ -79,7 +79,12 @@ def _play_parser() -> argparse.ArgumentParser:
                    help="publish /clock with bag time (log time) at HZ (default 40); the bag's own "
                         "/clock is then not played (as rosbag2)")
     p.add_argument("--start-offset", type=_num("--start-offset", 0.0), default=0.0, metavar="S",
-                   help="start S seconds into the bag")
+                   help="start S seconds into the bag (as rosbag2's; with --skip-to-first: after "
+                        "the played topics' first message)")
+    p.add_argument("--skip-to-first", action="store_true",
+                   help="start at the first message of the played topics, skipping the bag's "
+                        "leading silence on them (rosbag2 has no such option; `./capsule info` "
+                        "shows where each topic's first message lies)")
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
     p.add_argument("--remap", action="append", metavar="FROM:=TO", help="rename a topic")
     p.add_argument("-p", "--start-paused", action="store_true", help="wait for ~/resume")
@@ -187,7 +192,7 @@ def bag_main(argv: list[str]) -> int:
 
 
 def main(argv: list[str]) -> int:
-    """argv[0] is the subcommand name (record, play, info, analyze, bag). record and play are
+    """argv[0] is the subcommand name (record, play, info, bag). record and play are
     nodes: their own options, then the standard `--ros-args ...` (remaps, -p, --log-level)."""
     name, rest = argv[0], argv[1:]
     rest, ros_args = split_ros_args(rest)
@@ -208,9 +213,6 @@ def main(argv: list[str]) -> int:
         return info_main(rest)
     if name == "bag":
         return bag_main(rest)
-    if name == "analyze":
-        from .analyze import analyze_main
-        return analyze_main(rest)
     print(f"capsule_bag: unknown subcommand {name!r}", file=sys.stderr)
     return 2
 

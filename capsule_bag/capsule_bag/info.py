@@ -6,11 +6,44 @@ recorder's record), so it also works on a crashed recording.
 from __future__ import annotations
 
 import datetime as _dt
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from . import msgdefs
 from .reader import BagContents, BagReader
 from .seqcheck import SeqChecker
+
+
+def stamped(schema_name: str, schema_text: str) -> bool:
+    """The type's first field is a std_msgs/Header or a builtin_interfaces/Time (/clock): its
+    CDR then starts with the stamp. Fields from rosbags' .msg parser, as seqcheck's layouts."""
+    from rosbags.typesys import get_types_from_msg
+    from rosbags.typesys.base import Nodetype
+    try:
+        name = msgdefs.normalize(schema_name)
+        root = msgdefs.parse_full_text(schema_name, schema_text)[name]
+        fields = get_types_from_msg(root, name)[name][1]
+    except Exception:   # an unparsable schema: no stamps, never a failure of info
+        return False
+    return bool(fields) and fields[0][1][0] == Nodetype.NAME and \
+        fields[0][1][1] in ("std_msgs/msg/Header", "builtin_interfaces/msg/Time")
+
+
+def leading_stamp(data: bytes) -> int:
+    """The stamp [ns] a stamped message's CDR starts with (int32 sec, uint32 nanosec after the
+    4-byte encapsulation header, in its byte order)."""
+    sec, nsec = struct.unpack_from("<iI" if data[1] & 1 else ">iI", data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+@dataclass
+class TopicTimes:
+    """Where a topic's messages lie: log times (the recorder's clock) and stamps (model time)."""
+    first_log: int
+    stamp_min: int | None = None
+    stamp_max: int | None = None
+    first_stamp: int | None = None
 
 
 @dataclass
@@ -20,6 +53,15 @@ class Info:
     size: int
     contents: BagContents
     seq: dict[str, dict] = field(default_factory=dict)
+    times: dict[str, TopicTimes] = field(default_factory=dict)
+
+    @property
+    def model_span(self) -> tuple[int, int] | None:
+        """(min, max) of every stamp in the bag [ns]: the model time the run covers (the
+        simulator's clock stamps every suite message)."""
+        lo = [t.stamp_min for t in self.times.values() if t.stamp_min is not None]
+        hi = [t.stamp_max for t in self.times.values() if t.stamp_max is not None]
+        return (min(lo), max(hi)) if lo else None
 
     @property
     def problems(self) -> list[str]:
@@ -52,16 +94,31 @@ def bag_info(path: str | Path) -> Info:
     """Read the whole bag once: topics, counts, times, sequence gaps, problems."""
     reader = BagReader(path)
     check = SeqChecker()
-    known: set[str] = set()
+    known: dict[str, bool] = {}        # topic -> stamped
+    times: dict[str, TopicTimes] = {}
     c = reader.contents
     for m in reader.messages():
-        if m.topic not in known:
-            known.add(m.topic)
+        st = known.get(m.topic)
+        if st is None:
+            st = known[m.topic] = m.type in c.schemas and stamped(m.type, c.schemas[m.type])
             if m.type in c.schemas:
                 check.add_topic(m.topic, m.type, c.schemas[m.type])
         check.add(m.topic, m.data)
+        tt = times.get(m.topic)
+        if tt is None:
+            tt = times[m.topic] = TopicTimes(m.log_time)
+        tt.first_log = min(tt.first_log, m.log_time)     # files of a split bag, any order
+        if st:
+            try:
+                ns = leading_stamp(m.data)
+            except struct.error:
+                continue
+            if tt.first_stamp is None or m.log_time <= tt.first_log:
+                tt.first_stamp = ns
+            tt.stamp_min = ns if tt.stamp_min is None else min(tt.stamp_min, ns)
+            tt.stamp_max = ns if tt.stamp_max is None else max(tt.stamp_max, ns)
     return Info(Path(path), reader.files, sum(f.stat().st_size for f in reader.files), c,
-                check.summary())
+                check.summary(), times)
 
 
 def _size(n: int) -> str:
@@ -70,6 +127,10 @@ def _size(n: int) -> str:
             return f"{n:.1f} {unit}" if unit != "B" else f"{n} B"
         n /= 1024
     return f"{n} B"
+
+
+def _secs(ns: int) -> str:
+    return f"{ns // 1_000_000_000}.{ns % 1_000_000_000:09d}" if ns >= 0 else f"-{_secs(-ns)}"
 
 
 def _stamp(ns: int) -> str:
@@ -102,6 +163,15 @@ def format_info(info: Info) -> str:
         f"End:               {_stamp(end)}",
         f"Messages:          {sum(c.counts.values())}",
     ]
+    span = info.model_span
+    if span is not None:
+        lines.append(f"Model time:        {_secs(span[0])} .. {_secs(span[1])} s "
+                     f"({(span[1] - span[0]) * 1e-9:.3f} s, header stamps)")
+    if info.times:   # leading silence of a topic is visible here (what `play --skip-to-first` skips)
+        lines.append("First messages:    (log time after the bag's start; stamp)")
+        for t, tt in sorted(info.times.items(), key=lambda kv: kv[1].first_log):
+            stamp = f"; stamp {_secs(tt.first_stamp)} s" if tt.first_stamp is not None else ""
+            lines.append(f"{' ' * 19}{t}: +{(tt.first_log - start) * 1e-9:.3f} s{stamp}")
     topic_lines = [f"Topic: {t} | Type: {d['type']} | Count: {c.counts.get(t, 0)} | "
                    f"Serialization Format: {d['encoding']}" for t, d in c.topics.items()]
     lines.append("Topic information: " + (topic_lines[0] if topic_lines else ""))

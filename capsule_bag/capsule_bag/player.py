@@ -175,7 +175,8 @@ class Player:
                  topics: list[str] | None = None, remap: dict[str, str] | None = None,
                  start_paused: bool = False, read_ahead: int = 1000,
                  regex: str | None = None, exclude: str | None = None,
-                 playback_duration: float = 0.0, playback_until: float | None = None) -> None:
+                 playback_duration: float = 0.0, playback_until: float | None = None,
+                 skip_to_first: bool = False) -> None:
         if rate <= 0:
             raise ValueError(f"--rate must be > 0, got {rate}")
         if read_ahead < 1:
@@ -203,9 +204,12 @@ class Player:
             raise ValueError(f"topic regex {e.pattern!r}: {e}") from None
         self.loop = loop
         self.clock_hz = clock_hz
+        if start_offset < 0:
+            raise ValueError(f"--start-offset must be >= 0, got {start_offset}")
         self.start_offset_ns = int(start_offset * 1e9)
         self.first = (self.contents.start or 0) + self.start_offset_ns
         self.until_ns = None
+        self.skip_to_first = skip_to_first
         if playback_duration > 0:
             self.until_ns = self.first + int(playback_duration * 1e9)
         if playback_until is not None:
@@ -235,6 +239,19 @@ class Player:
             qos = adapted_qos(fmt.load_qos(info["metadata"].get("offered_qos_profiles", "")),
                               history="keep_all_if_reliable")
             self.pubs[name] = node.create_publisher(cls, self.remap.get(name, name), qos)
+        if skip_to_first and self.pubs:
+            # the played topics' first message is where playback starts (the offset counts
+            # from there): a bag whose other topics begin earlier (a driver node's status
+            # before the run) does not make the played ones wait for their own first message
+            until, self.until_ns = self.until_ns, None
+            lead = next(self._messages(self.contents.start or 0), None)
+            self.until_ns = until
+            if lead is not None:
+                self.first = lead[0] + self.start_offset_ns
+                if playback_duration > 0:
+                    self.until_ns = self.first + int(playback_duration * 1e9)
+                    if playback_until is not None:
+                        self.until_ns = min(self.until_ns, int(playback_until * 1e9))
         self.clock_pub = None
         if clock_hz:
             from rosgraph_msgs.msg import Clock as ClockMsg
@@ -594,7 +611,7 @@ def play_main(args) -> int:
                             topics=args.topics, remap=remap, start_paused=args.start_paused,
                             read_ahead=args.read_ahead_queue_size, regex=args.regex,
                             exclude=args.exclude, playback_duration=args.playback_duration,
-                            playback_until=args.playback_until)
+                            playback_until=args.playback_until, skip_to_first=args.skip_to_first)
             counts, counts_required = subscriber_counts(args.min_subscribers, list(player.pubs))
         except (BagError, ValueError) as e:
             print(f"play: {e}", file=sys.stderr)

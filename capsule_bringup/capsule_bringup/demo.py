@@ -42,35 +42,41 @@ DOMAIN_ID = Spec(0, 0, 232)
 
 def fold_extents(fold: str, train: str | None, sim_params: dict) -> list[tuple[float, float]]:
     """(g_b, far_end) of each fold, in x_c, sorted: where contact starts and ends."""
-    from capsule_sim.sim_config import build_config
+    from capsule_analysis.analyze import fold_extents as of_parameters
 
-    cfg = build_config({"fold": train or fold, **sim_params})
-    return sorted((f.g_b, f.far_end) for f in cfg.folds)
+    return of_parameters({"fold": train or fold, **sim_params})
 
 
-def outcome(bag: Path, far_ends: list[float], fold_starts: list[float] | None = None) -> dict:
+def outcome(bag: Path, extents: list[tuple[float, float]]) -> dict:
+    """What the run did, from its bag: the crossing events of each fold (extents: (g_b, far end)
+    in x order, which the demo knows and the controller does not) under their one set of names
+    (capsule_model.analysis.CROSSING_EVENTS, by `./capsule analyze`'s own reading of the bag), the
+    average speed, the controller's phases."""
     import numpy as np
+    from capsule_analysis.analyze import state_columns, summarize
     from capsule_bag.loader import load
-    from capsule_model.analysis import crossed
 
     run = load(bag, topics=[T.STATE_BATCH.name, T.CONTROLLER_STATUS.name])
     st = run.get("/capsule/state_batch")
     if st is None or "x_c" not in st or len(st["x_c"]) < 2:
         raise RuntimeError(f"{bag}: no recorded state")
-    t, x = np.asarray(st["t"]), np.asarray(st["x_c"])
-    times = [crossed(t, x, fe) for fe in far_ends]
-    crossed = bool(far_ends) and all(v is not None for v in times)
+    sm = summarize(run, folds=extents)
+    s = state_columns(run, "/capsule/state_batch")
+    t, x = s["t"], s["x_c"]
+    crossed_at = [c.crossed_at for c in sm.crossings]
+    crossed = bool(extents) and all(v is not None for v in crossed_at)
     cs = run.get("/controller/status")
     boost = float(cs["boost_time_used"][-1]) if cs is not None and len(cs.get("boost_time_used", [])) else 0.0
     folds_ctrl = int(cs["folds_crossed"][-1]) if cs is not None and len(cs.get("folds_crossed", [])) else 0
     labels = cs["phase_label"].tolist() if cs is not None and "phase_label" in cs else []
     phases = sorted(set(labels))
     sequence = [p for i, p in enumerate(labels) if i == 0 or labels[i - 1] != p]   # phases in order
-    t_end = float(t[-1])
-    return {"crossed": crossed, "crossing_time": times[-1] if crossed else None,
-            "crossing_times": times, "v_avg": float((x[-1] - x[0]) / (t[-1] - t[0])),
-            "x_c_final": float(x[-1]), "x_c_max": float(x.max()), "model_time": t_end,
-            "fold_starts": list(fold_starts or []), "fold_far_ends": far_ends,
+    far_ends = [fe for _, fe in extents]
+    return {"crossed": crossed, "crossed_at": crossed_at,
+            "crossings": [c.to_json() for c in sm.crossings],
+            "v_avg": float((x[-1] - x[0]) / (t[-1] - t[0])),
+            "x_c_final": float(x[-1]), "x_c_max": float(np.max(x)), "model_time": float(t[-1]),
+            "fold_starts": [gb for gb, _ in extents], "fold_far_ends": far_ends,
             "folds_crossed_by_controller": folds_ctrl, "boost_time_used": boost, "phases": phases,
             "phase_sequence": sequence,
             "continued_forward": bool(crossed and x[-1] > far_ends[-1]), "bag": str(bag)}
@@ -130,7 +136,6 @@ def demo_main(argv: list[str]) -> int:
         return 2
     a.sim_params = sim_params
     far_ends = [fe for _, fe in extents]
-    fold_starts = [gb for gb, _ in extents]
     # the controller's parameters are checked before anything starts
     ctl_args = (["--params", a.controller_params] if a.controller_params else [])
     for item in a.controller_param:
@@ -202,7 +207,7 @@ def demo_main(argv: list[str]) -> int:
     res: dict = {}
     mcap = sorted(bag.glob("*.mcap")) if bag.is_dir() else []
     try:
-        res = outcome(mcap[0] if mcap else bag, far_ends, fold_starts)
+        res = outcome(mcap[0] if mcap else bag, extents)
         res["bag"] = str(mcap[0] if mcap else bag)
     except Exception as exc:  # noqa: BLE001 - a failed run may leave no readable state
         res = {"crossed": False, "bag": str(mcap[0] if mcap else bag)}
@@ -214,11 +219,14 @@ def demo_main(argv: list[str]) -> int:
                 say(f"  {line}")
     if "x_c_final" in res:
         if res["crossed"]:
-            say(f"demo: CROSSED {len(far_ends)} fold(s); last fold passed at t = {res['crossing_time']:.3f} s "
+            say(f"demo: CROSSED {len(far_ends)} fold(s): last crossed_at {res['crossed_at'][-1]:.3f} s "
                 f"(model), average speed {res['v_avg'] * 1e3:.2f} mm/s, boost used {res['boost_time_used']:.2f} s")
         else:
             say(f"demo: NOT crossed (x_c reached {res['x_c_final'] * 1e3:.2f} mm; fold ends "
                 f"{far_ends[-1] * 1e3:.2f} mm); average speed {res['v_avg'] * 1e3:.2f} mm/s")
+        from capsule_model.analysis import FoldCrossing, format_crossing
+        for c in res["crossings"]:   # the names of README "Crossing events"
+            say("demo: " + format_crossing(FoldCrossing.from_json(c)))
     # the proof that nothing was lost: sequence numbers in the recorded file (capsule_bag.info)
     try:
         from capsule_bag.info import bag_info
@@ -302,23 +310,30 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
     def died(c: Child) -> str:
         return f"{c.exit_text()} (last output:\n{c.tail()})"
 
-    rec = sup.start("record", [py, CLI, "record", "-o", str(bag), *RECORD_ARGS], role="recorder")
-    if rec.wait_for("READY", 60) is None:
-        if sup.interrupted is not None:
+    def not_up(c: Child, what: str, timeout: float) -> str | None:
+        """None once `c` printed `what`; else why not (None too when interrupted)."""
+        if c.wait_for(what, timeout) is not None or sup.interrupted is not None:
             return None
-        return died(rec) if rec.t_exit is not None else "recorder did not print READY in 60 s"
-    say(f"demo: recorder ready -> {bag}")
-    if a.view:   # an observer: BEST_EFFORT, subscribes only to topics that have a publisher
-        view = sup.start("view", [py, CLI, "view", "--live", "--port", str(a.view_port),
-                                  *(["--fold-train", a.fold_train] if a.fold_train else ["--fold", a.fold])],
-                         role="observer")
-        line = view.wait_for("READY", 60)
-        if line is None:
-            if sup.interrupted is not None:
-                return None
-            return died(view) if view.t_exit is not None else "view did not print READY in 60 s"
-        say(f"demo: view: READY {line.split('READY', 1)[1].strip()} (open it in Foxglove, layout "
-            "config/foxglove/capsule.json: README 'Watching a run in Foxglove')")
+        e = sup.ended()
+        return died(e) if e is not None else f"{c.name} did not print {what!r} in {timeout:g} s"
+
+    def start_recorder() -> str | None:
+        if a.view:   # an observer (BEST_EFFORT, only topics that have a publisher)
+            view = sup.start("view", [py, CLI, "view", "--live", "--port", str(a.view_port),
+                                      *(["--fold-train", a.fold_train] if a.fold_train else ["--fold", a.fold])],
+                             role="observer")
+            why = not_up(view, "READY", 60)
+            if why is not None or sup.interrupted is not None:
+                return why
+            line = next(ln for ln in view.lines if "READY" in ln)
+            say(f"demo: view: READY {line.split('READY', 1)[1].strip()} (open it in Foxglove, layout "
+                "config/foxglove/capsule.json: README 'Watching a run in Foxglove')")
+        rec = sup.start("record", [py, CLI, "record", "-o", str(bag), *RECORD_ARGS], role="recorder")
+        why = not_up(rec, "READY", 60)
+        if why is None and sup.interrupted is None:
+            say(f"demo: recorder ready -> {bag}")
+        return why
+
     sim_argv = [py, CLI, "sim", "--fold", a.fold_train or a.fold, "--duration", f"{duration:g}",
                 # the recorder (wait_for_recorder, every topic) and the controller on the state stream
                 # (state_input) and driver status it follows (every status it misses is one the
@@ -329,39 +344,71 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
         sim_argv += ["--fast", "-p", "fast_max_lead:=0.01"]
     for k, v in a.sim_params.items():
         sim_argv += ["-p", f"{k}:={v}"]
-    if a.external_coil:   # the driver node first: the simulator waits for it before integrating
+    if a.external_coil:
+        # Recorder, driver node, then simulator and controller, as before: with the recorder
+        # last (below) the driver node's pieces for 1-2 chunks at the run's start came too late
+        # in 3 of 12 fast demos run 4 at a time (0 of 12 this way; 0 of 8 with the recorder last
+        # but without --node-params: the recorder fetching the simulator's parameters at the
+        # run's first chunks stalls the pieces' delivery), 6 of 8 with the driver node started
+        # after the recorder. So an external-coil bag still begins with the driver's statuses
+        # for the simulator's start-up (bench/demo_startup.py: 4.8 s).
+        why = start_recorder()
+        if why is not None or sup.interrupted is not None:
+            return why
         coil_argv = [py, CLI, "coil", "--driver", a.external_coil, "--use-sim-time", "--activate",
                      "--wait-for-recorder", *(x for p in a.coil_param for x in ("-p", p))]
         if a.amplifier_sim:   # the far end of serial_coil's line, before the driver opens it
             amp = sup.start("amplifier", [py, "-m", "capsule_coil.amplifier_sim"])
-            line = amp.wait_for("PORT ", 30)
-            if line is None:
-                if sup.interrupted is not None:
-                    return None
-                return died(amp) if amp.t_exit is not None else "simulated amplifier did not print 'PORT' in 30 s"
+            why = not_up(amp, "PORT ", 30)
+            if why is not None or sup.interrupted is not None:
+                return why
+            line = next(ln for ln in amp.lines if "PORT " in ln)
             coil_argv += ["-p", f"coil.port:={line.split()[1]}"]
             say(f"demo: simulated amplifier on {line.split()[1]}")
         coil = sup.start("coil", coil_argv)
-        if coil.wait_for("ready:", 60) is None:
-            if sup.interrupted is not None:
-                return None
-            return died(coil) if coil.t_exit is not None else "coil driver node did not print 'ready:' in 60 s"
+        why = not_up(coil, "ready:", 60)
+        if why is not None or sup.interrupted is not None:
+            return why
         say(f"demo: coil driver node {a.external_coil} up (lifecycle active, ticking on /clock)")
         sim_argv += ["-p", "coil.driver:=external"]
-    sup.start("sim", sim_argv)
+    else:
+        coil = None
+    sim = sup.start("sim", sim_argv)
     sup.expect_exit("sim")
-    ctl = sup.start("control", [py, CLI, "control", *ctl_args, "--wait-for-recorder"])
-    if ctl.wait_for("controller ready", 60) is None:
-        if sup.interrupted is not None:
-            return None
-        c = sup.ended()
-        return died(c) if c is not None else "controller did not print 'controller ready' in 60 s"
+    ctl = sup.start("control", [py, CLI, "control", *ctl_args, "--wait-for-recorder", "--recorder-timeout", "120"])
+    # In-process coil: the producers first, the recorder last. Each producer waits for the
+    # recorder by name before its first message, so their start-up (imports, the kernel's cache,
+    # the map: 3-4 s for the simulator on 2 cores) passes while nothing can be recorded; started
+    # after the recorder, the controller's idle statuses were on record 1.5 s before the first
+    # state (bench/demo_startup.py).
+    for c, what in ((sim, "waiting for the recorder"), (ctl, "controller ready")):
+        if c is sim and a.external_coil:
+            continue     # the recorder is up: the simulator goes on to wait for the controller
+        why = not_up(c, what, 60)
+        if why is not None or sup.interrupted is not None:
+            return why
+    if not a.external_coil:
+        why = start_recorder()
+        if why is not None or sup.interrupted is not None:
+            return why
     say(f"demo: simulator and controller up; {duration:g} s of model time "
         f"({'fast' if a.fast else 'real time'}), folds end at "
         + ", ".join(f"{x * 1e3:.1f} mm" for x in far_ends)
         + "; children: " + ", ".join(f"{c.name} pid {c.pid}" for c in sup.children))
     wall_budget = 120 + duration * (3 if a.fast else 2)
-    c = sup.wait_event(wall_budget)
+    t_budget = time.monotonic() + wall_budget
+    if sim.wait_for("of model time reached", wall_budget) is not None:
+        # The simulator has published its last message and now waits for acknowledgements
+        # (2-3 s: Fast DDS acknowledges on its heartbeat period) before it exits. The controller
+        # has taken the last state once it says stale (no state for stale_timeout of wall time);
+        # stopped then, and the driver node with it, their idle statuses do not run on in the
+        # bag for those seconds (bench/demo_startup.py: the bag ended 3.5 s after the last state).
+        n = len(ctl.lines)
+        if ctl.wait_for("phase stale", 10.0, since=n) is not None:
+            for c in (ctl, coil):
+                if c is not None and c.t_exit is None:
+                    c.stop()
+    c = sup.wait_event(max(1.0, t_budget - time.monotonic()))
     if sup.interrupted is not None:
         return None
     if sup.frozen:
@@ -371,7 +418,11 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
     if sup.unexpected(c):
         return died(c)
     # the simulator ran its duration: a controller or recorder that died meanwhile still fails the run
-    others = [o for o in sup.children if o is not c and o.t_exit is not None and o.role != "observer"]
+    others = [o for o in sup.children if o is not c and o.t_exit is not None and not o.stopping
+              and o.role != "observer"]
+    stopped = [o for o in sup.children if o.stopping and o.returncode not in (0, None)]
+    if stopped:    # stopped at the run's end (above) and failed doing so, e.g. a driver node's drain
+        return f"{stopped[0].exit_text()} when stopped at the run's end (last output:\n{stopped[0].tail()})"
     if others:
         return died(others[0])
     # a second simulator, coil driver or suite publisher on the domain (simulator, driver node,

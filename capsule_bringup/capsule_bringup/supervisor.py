@@ -97,11 +97,11 @@ class Child:
             self.cond.notify_all()
         self.sup._notify()
 
-    def wait_for(self, text: str, timeout: float) -> str | None:
-        """The first output line containing `text`; None if the child exits, the supervisor is
-        interrupted, another child ends, or `timeout` passes first."""
+    def wait_for(self, text: str, timeout: float, since: int = 0) -> str | None:
+        """The first output line (from line index `since` on) containing `text`; None if the
+        child exits, the supervisor is interrupted, another child ends, or `timeout` passes first."""
         end = time.monotonic() + timeout
-        i = 0
+        i = since
         with self.cond:
             while True:
                 while i < len(self.lines):

@@ -325,6 +325,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
         if recorder:
+            log(f"waiting for the recorder {recorder}")
             short = wait_for_recorder(node, [node.status_pub, node.applied_pub], recorder, timeout=60.0)
             if short:
                 print(f"coil driver node: gave up after 60 s waiting for the recorder {recorder} on "

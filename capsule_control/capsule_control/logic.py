@@ -207,11 +207,12 @@ class ControllerConfig:
 
 @dataclass
 class CrossingEvent:
-    """One fold met: where, when engaged, when crossed (None: not), attempts, boost used."""
+    """One fold met: where, when engaged, when cleared (the controller's belief that it crossed;
+    None: not), attempts, boost used."""
 
     fold_position: float
     t_engaged: float
-    t_crossed: float | None = None
+    t_cleared: float | None = None
     attempts: int = 0
     boost_time: float = 0.0
     entries: list[tuple[float, float]] = field(default_factory=list)
@@ -231,6 +232,7 @@ class FoldCrossingController:
         self.folds_crossed = 0
         self.boost_time_used = 0.0
         self.events: list[CrossingEvent] = []
+        self._entered: deque[Status] = deque(maxlen=8)   # see _enter
         self._hist = History()   # (t, x_c) over max(stall, v_avg) window
         self._cmd: Command | None = None
         self._target: Command | None = None
@@ -376,6 +378,16 @@ class FoldCrossingController:
 
     def _enter(self, phase: Phase, message: str) -> None:
         self.phase, self.message, self.t_phase = phase, message, self.t
+        # ENGAGED turns into CROSSING within the same sample: kept, so that the node can
+        # publish every phase entered (the engagement, engaged_at, is on the record)
+        self._entered.append(self.status())
+
+    def take_entered(self) -> list[Status]:
+        """The statuses of the phases entered since the last call, in order (oldest first;
+        at most the last 8)."""
+        out = list(self._entered)
+        self._entered.clear()
+        return out
 
     def _set(self, cmd: Command | None) -> None:
         """Ask for `cmd`. A change of frequency goes through zero amplitude: the driver slews f
@@ -419,7 +431,9 @@ class FoldCrossingController:
             if self._cruise_guarded():
                 return
             if self.phase == Phase.CROSSED and self.t - self.t_phase >= c.crossed_hold_time:
-                self._enter(Phase.CRUISE, f"cruising after crossing fold {self.folds_crossed}")
+                ev = self.events[-1]
+                self._enter(Phase.CRUISE, f"cruising after fold {self.folds_crossed} (engaged_at "
+                            f"{ev.t_engaged:.3f} s, cleared_at {ev.t_cleared:.3f} s)")
             advanced = self._advance >= c.min_progress - 1e-12
             xs = None if c.fixed_cruise or not advanced else self._stalled(self._t_cruise + c.warmup_time)
             if xs is not None:
@@ -489,7 +503,8 @@ class FoldCrossingController:
         self._cand_i = 0
         self._cand_fail = 0
         self.events.append(CrossingEvent(x_stall, self.t))
-        self._enter(Phase.ENGAGED, f"{why}progress stalled at x_c = {x_stall * 1e3:.2f} mm: fold ahead")
+        self._enter(Phase.ENGAGED, f"{why}engaged_at {self.t:.3f} s: progress stalled at x_c = "
+                    f"{x_stall * 1e3:.2f} mm: fold ahead")
         self._begin_attempt()
 
     def _candidates(self) -> tuple[list[CrossingEntry], list[CrossingEntry]]:
@@ -559,10 +574,13 @@ class FoldCrossingController:
         assert e is not None
         if self.x_c >= self._fold + c.clear_distance:
             self.folds_crossed += 1
-            self.events[-1].t_crossed = self.t
+            self.events[-1].t_cleared = self.t
             self._mark_cruise_start()
-            self._enter(Phase.CROSSED, f"fold {self.folds_crossed} at x_c = {self._fold * 1e3:.2f} mm "
-                        f"crossed {self.t - self._t_engaged:.2f} s after engagement "
+            # cleared_at, not crossed_at: the controller cannot see the fold's far end (README
+            # "Crossing events"); clear_distance makes this its later, safe estimate of it
+            self._enter(Phase.CROSSED, f"fold {self.folds_crossed} cleared_at {self.t:.3f} s: x_c "
+                        f"{c.clear_distance * 1e3:g} mm past the stall point {self._fold * 1e3:.2f} mm, "
+                        f"{self.t - self._t_engaged:.3f} s after engaged_at {self._t_engaged:.3f} s "
                         f"({self._attempt} attempt{'s' if self._attempt > 1 else ''})")
             self._rest_before_cruise()
             return
@@ -604,7 +622,7 @@ class FoldCrossingController:
             if stalled is not None and stalled < self._fold - c.near_distance:
                 # thrown back behind an earlier fold (cruise does not stall on the flat): that
                 # fold is met again, and is no longer crossed
-                again = [e for e in self.events[:-1] if e.t_crossed is not None
+                again = [e for e in self.events[:-1] if e.t_cleared is not None
                          and abs(e.fold_position - stalled) <= c.near_distance]
                 if again:
                     self.folds_crossed = max(0, self.folds_crossed - 1)

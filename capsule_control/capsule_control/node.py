@@ -30,7 +30,6 @@ import signal
 import sys
 import threading
 import time
-from collections import deque
 from typing import Any
 
 import rclpy
@@ -53,6 +52,7 @@ from capsule_graph.handshake import wait_for_recorder
 from capsule_graph.ros_time import split, to_seconds, to_time
 
 from .crossing_map import CrossingMap, load_probability_map, staleness
+from .feed import DriverStatusGate, command_due  # noqa: F401  (the node's input rules; replay imports them here)
 from .logic import ControllerConfig, DriverInfo, FoldCrossingController, Phase
 from .params import (NODE_NAME, PARAMETERS, ParameterError, check, read_file, repo_root, resolve, state_stride,
                      state_topic, validate)
@@ -73,12 +73,6 @@ def driver_info(m: CoilDriverStatus) -> DriverInfo:
     return DriverInfo.from_status(m)
 
 
-def command_due(cmd, last_sent, t: float, t_last: float, period: float) -> bool:
-    """The node's send rule: a command goes out when it changes and every `period` of model
-    time (also used by capsule_control.replay)."""
-    return cmd is not None and (cmd != last_sent or t - t_last >= period - 1e-9)
-
-
 def batch_samples(m: CapsuleStateBatch, rate: float) -> list[tuple[float, float, float]]:
     """(t, x_c, v_c) of the batch's samples whose sequence number is a multiple of the stride
     of `rate` (the simulator's rule for /capsule/state), t as a stamp reads (to the
@@ -93,37 +87,6 @@ def batch_samples(m: CapsuleStateBatch, rate: float) -> list[tuple[float, float,
         sec, ns = split(t)
         out.append((sec + ns * 1e-9, x, v))
     return out
-
-
-class DriverStatusGate:
-    """When a /coil/status reaches the logic: before the first state stamped after it.
-
-    The node receives state and driver status on two topics, delivered independently; taking
-    them as they happen to arrive would make the commands depend on scheduling (a status
-    applied one state earlier or later changes when a frequency change leaves zero amplitude),
-    and a recording could not be replayed to the same commands. Ordered by stamps, the
-    logic's input is what the bag holds (capsule_control.replay applies the same gate). A
-    status whose stamp is not yet passed waits; after a reset (time going back) or when the
-    state stream is lost, whatever waits is applied at once."""
-
-    def __init__(self, apply) -> None:
-        self.apply = apply
-        self.pending: deque = deque()      # (stamp [s], DriverInfo), in arrival order
-        self.t_state = -math.inf
-
-    def offer(self, stamp: float, info: DriverInfo) -> None:
-        self.pending.append((stamp, info))
-
-    def before_state(self, t: float) -> None:
-        if t < self.t_state:
-            self.flush()
-        while self.pending and self.pending[0][0] < t:
-            self.apply(self.pending.popleft()[1])
-        self.t_state = t
-
-    def flush(self) -> None:
-        while self.pending:
-            self.apply(self.pending.popleft()[1])
 
 
 def build_controller(values: dict[str, Any]) -> FoldCrossingController:
@@ -246,6 +209,10 @@ class ControllerNode(Node):
             self.pub_cmd.publish(command_to_msg(cmd, max(t, 0.0), self._seq_cmd))
             self._seq_cmd += 1
             self._last_sent, self._t_cmd = cmd, t
+        # phases passed through within this sample (engaged -> crossing) are published too
+        for s in self.ctrl.take_entered()[:-1]:
+            if s.phase != self._phase_seen:
+                self._publish_status(s)
         if t - self._t_status >= c.status_period - 1e-9 or self.ctrl.phase != self._phase_seen:
             self._publish_status()
             self._t_status = t
@@ -265,8 +232,8 @@ class ControllerNode(Node):
             self._publish_status()
             self._wall_status = now
 
-    def _publish_status(self) -> None:
-        s = self.ctrl.status()
+    def _publish_status(self, s=None) -> None:
+        s = self.ctrl.status() if s is None else s
         m = ControllerStatus()
         m.header.stamp = to_stamp(s.stamp) if math.isfinite(s.stamp) else to_stamp(0.0)
         m.phase, m.phase_label = int(s.phase), s.phase_label

@@ -226,6 +226,10 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--domain-id", type=int, metavar="N",
                     help="with --over-ros: ROS_DOMAIN_ID (default: a free one, held by a lock file)")
     ap.add_argument("--verbose", action="store_true", help="with --over-ros: echo the children's output on stderr")
+    ap.add_argument("--closed-loop", action="store_true",
+                    help="instead: re-run the recorded scenario (simulator parameters, folds, initial state, "
+                         "driver) without ROS with the controller as changed by -p, and print the recorded and "
+                         "the new outcome side by side (capsule_analysis.replay_closed_loop)")
     return ap
 
 
@@ -271,6 +275,10 @@ def main(argv: list[str]) -> int:
     if a.over_ros:
         print("replay-controller: --over-ros is a bring-up: run it as ./capsule replay-controller BAG --over-ros",
               file=sys.stderr)
+        return 2
+    if a.closed_loop:   # the re-run needs the model and the simulator's runner, which this package must not import
+        print("replay-controller: --closed-loop is run by `./capsule replay-controller` "
+              "(capsule_analysis.replay_closed_loop)", file=sys.stderr)
         return 2
     return run(a)
 

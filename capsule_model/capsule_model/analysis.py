@@ -163,3 +163,141 @@ def velocity_psd(seg: Segment, t_from: float | None = None, nperseg: int | None 
     v = seg.v_c[i:]
     fs = 1.0 / float(np.median(np.diff(seg.t)))
     return welch(v, fs=fs, nperseg=nperseg or min(len(v), 2**14))
+
+
+# --- The crossing events of a run --------------------------------------------------------------
+# Each has one name, used as written here by the demo's outcome, `./capsule analyze`, the
+# controller's status text and the README ("Crossing events"). The first three are facts of the
+# trajectory; `engaged_at` and `cleared_at` are the controller's own beliefs, read from its status.
+CROSSING_EVENTS = {
+    "engaged_at": "model time at which the controller engaged the fold (its phase turned 'engaged': "
+                  "progress stalled); the last engagement before the fold was crossed",
+    "crossed_at": "model time at which the capsule first passed the fold's far end: the first output "
+                  "sample with x_c beyond it (crossed())",
+    "time_to_cross": "crossed_at - engaged_at: how long the controller took from engagement to crossing",
+    "contact": "fold contact episodes: the recorded H_fold flag set (x_c on the fold), from the first "
+               "sample in contact to the first out of it, gaps shorter than merge_gap joined; each left "
+               "forward (past the far end), backward, or still in contact at the end",
+    "cleared_at": "model time at which the controller believed the fold behind the capsule (x_c past "
+                  "its stall point by clear_distance, phase 'crossed'): its estimate, after crossed_at",
+}
+
+
+@dataclass
+class ContactEpisode:
+    begin: float
+    end: float | None          # None: still in contact when the data ends
+    x_begin: float
+    x_end: float | None
+
+    @property
+    def left(self) -> str | None:
+        """'forward' or 'backward' (None: still in contact). Contact begins at one end of the fold
+        and ends at one of its two ends, so ending ahead of where it began is leaving past the far
+        end, which `crossed` says with the fold's geometry."""
+        if self.end is None or self.x_end is None:
+            return None
+        return "forward" if self.x_end > self.x_begin else "backward"
+
+
+def contact_episodes(t, contact, x_c, merge_gap: float = 0.05) -> list[ContactEpisode]:
+    """Fold contact intervals of a sampled run (gaps shorter than merge_gap joined: impacts make
+    contact flicker while a fold is being crossed)."""
+    t, x_c = np.asarray(t), np.asarray(x_c)
+    c = np.asarray(contact, dtype=bool)
+    if not c.any():
+        return []
+    edges = np.diff(c.astype(np.int8), prepend=0, append=0)
+    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]   # ends exclusive
+    spans: list[list[int]] = []
+    for a, b in zip(starts.tolist(), ends.tolist()):
+        if spans and t[a] - t[spans[-1][1] - 1] < merge_gap:
+            spans[-1][1] = b
+        else:
+            spans.append([a, b])
+    out = []
+    for a, b in spans:
+        open_end = b >= len(t)
+        out.append(ContactEpisode(float(t[a]), None if open_end else float(t[b]), float(x_c[a]),
+                                  None if open_end else float(x_c[b])))
+    return out
+
+
+@dataclass
+class FoldCrossing:
+    """The crossing events (CROSSING_EVENTS) of one fold, in model time [s]; None: did not happen."""
+
+    fold: int                  # 1, 2, ... in order along x
+    g_b: float | None          # where contact with the fold begins [m] (None: unknown)
+    far_end: float | None      # where it ends [m] (None: unknown, crossed_at then unknown too)
+    crossed_at: float | None = None
+    engaged_at: float | None = None
+    time_to_cross: float | None = None
+    cleared_at: float | None = None
+    contact: list[ContactEpisode] = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["contact"] = [{**asdict(e), "left": e.left} for e in self.contact]
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict) -> "FoldCrossing":
+        eps = [ContactEpisode(e["begin"], e["end"], e["x_begin"], e["x_end"]) for e in d["contact"]]
+        return cls(**{**d, "contact": eps})
+
+
+def phase_entries(stamps, labels, label: str) -> list[float]:
+    """Stamps at which a controller status sequence enters phase `label` (from another phase)."""
+    out, prev = [], None
+    for s, lab in zip(stamps, labels):
+        lab = str(lab)
+        if lab == label and prev != label:
+            out.append(float(s))
+        prev = lab
+    return out
+
+
+def crossing_events(t, x_c, folds: list[tuple[float | None, float | None]], contact=None,
+                    status: tuple | None = None, merge_gap: float = 0.05) -> list[FoldCrossing]:
+    """The crossing events of a sampled run, one FoldCrossing per fold of `folds` ((g_b, far end)
+    in x order). `contact`: the H_fold flag per sample (contact episodes); `status`: the
+    controller's (stamps, phase labels) in order (engaged_at, cleared_at). A fold's engagement is
+    the controller's last one after the previous fold was crossed and at or before this one was
+    (a kick can carry the capsule over two folds: the second then has none); its clearing the
+    first entry into 'crossed' after that engagement."""
+    engaged = phase_entries(status[0], status[1], "engaged") if status is not None else []
+    cleared = phase_entries(status[0], status[1], "crossed") if status is not None else []
+    episodes = contact_episodes(t, contact, x_c, merge_gap) if contact is not None else []
+    out: list[FoldCrossing] = []
+    prev = -math.inf
+    for k, (g_b, far_end) in enumerate(folds, start=1):
+        fc = FoldCrossing(k, g_b, far_end)
+        fc.crossed_at = crossed(t, x_c, far_end) if far_end is not None else None
+        until = fc.crossed_at if fc.crossed_at is not None else math.inf
+        mine = [e for e in engaged if prev < e <= until]
+        fc.engaged_at = mine[-1] if mine else None
+        if fc.engaged_at is not None:
+            fc.cleared_at = next((c for c in cleared if c >= fc.engaged_at), None)
+            if fc.crossed_at is not None:
+                fc.time_to_cross = fc.crossed_at - fc.engaged_at
+        if g_b is not None and far_end is not None:   # the episodes that began on this fold
+            fc.contact = [e for e in episodes if g_b - 1e-6 <= e.x_begin <= far_end + 1e-6]
+        out.append(fc)
+        if fc.crossed_at is not None:
+            prev = fc.crossed_at
+    return out
+
+
+def _t(v: float | None) -> str:
+    return "none" if v is None else f"{v:.3f} s"
+
+
+def format_crossing(fc: FoldCrossing) -> str:
+    """One line with the events of a fold, under their CROSSING_EVENTS names."""
+    where = (f" (g_b {fc.g_b * 1e3:.2f} mm, far end {fc.far_end * 1e3:.2f} mm)"
+             if fc.g_b is not None and fc.far_end is not None else "")
+    contact = "; ".join(f"{e.begin:.4f}..{e.end:.4f} s left {e.left}" if e.end is not None
+                        else f"{e.begin:.4f} s.. still in contact" for e in fc.contact) or "none"
+    return (f"fold {fc.fold}{where}: engaged_at {_t(fc.engaged_at)}, crossed_at {_t(fc.crossed_at)}, "
+            f"time_to_cross {_t(fc.time_to_cross)}, cleared_at {_t(fc.cleared_at)}; contact {contact}")

@@ -1,12 +1,20 @@
-"""`./capsule analyze`: what a recorded run did, from the recorded data only (no model import).
+"""`./capsule analyze`: what a recorded run did, from its bag: V_avg, per-phase progress, the
+crossing events (capsule_model.analysis.CROSSING_EVENTS, the names the demo and the controller
+use too), Table 3 mode occupancy, figures.
 
 Topics are found by type: the state is the CapsuleStateBatch topic (full integrator
 resolution) or else the CapsuleState topic; phases come from a ControllerStatus topic, the
-commanded excitation from an ExcitationCommand topic, when present.
+commanded excitation from an ExcitationCommand topic, when present. The folds (where contact
+begins, g_b, and where it ends, the far end that `crossed_at` is measured against) are the
+recorded simulator's: its parameters in the bag's capsule_parameters record, through the
+simulator's own configuration (capsule_sim.sim_config); `--fold`/`--fold-train` for a bag
+without them. Here, not in capsule_bag (which reads and writes bags free of the model),
+because the events need the model's fold geometry.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import sys
 from dataclasses import dataclass, field
@@ -15,9 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .loader import Run, load
-from .msgdefs import msg_text
-from .reader import BagError
+from capsule_bag.loader import Run, load
+from capsule_bag.msgdefs import msg_text
+from capsule_bag.reader import BagError
+from capsule_model.analysis import FoldCrossing, crossing_events, format_crossing
 
 STATE_TYPES = ("capsule_msgs/msg/CapsuleStateBatch", "capsule_msgs/msg/CapsuleState")
 STATUS_TYPE = "capsule_msgs/msg/ControllerStatus"
@@ -47,22 +56,6 @@ def find_topic(run: Run, types) -> str | None:
 
 
 @dataclass
-class Episode:
-    begin: float
-    end: float | None          # None: still in contact when the recording ends
-    x_begin: float
-    x_end: float | None
-
-    @property
-    def left_forward(self) -> bool:
-        """Contact (the recorded H_fold flag) ended with the capsule ahead of where it began.
-        Contact begins at the fold's near end and ends at one of its two ends, so this is the
-        recording's reading of `capsule_model.analysis.crossed` (x_c past the far end), which
-        needs the fold's geometry that a bag does not carry (and the bag imports no model)."""
-        return self.end is not None and self.x_end is not None and self.x_end > self.x_begin
-
-
-@dataclass
 class Summary:
     state_topic: str
     t0: float
@@ -70,8 +63,19 @@ class Summary:
     samples: int
     v_avg: float
     phases: dict[str, dict] = field(default_factory=dict)   # label -> {time, dx, v_avg}
-    episodes: list[Episode] = field(default_factory=list)
+    crossings: list[FoldCrossing] = field(default_factory=list)   # one per fold, or per episode
     modes: dict[str, float] = field(default_factory=dict)   # label -> fraction of samples
+    folds_from: str = ""                                    # where the fold geometry came from
+
+    @property
+    def episodes(self):
+        """Every fold contact episode, in time order."""
+        return sorted((e for c in self.crossings for e in c.contact), key=lambda e: e.begin)
+
+    def to_json(self) -> dict:
+        return {"state_topic": self.state_topic, "t0": self.t0, "t1": self.t1, "samples": self.samples,
+                "v_avg": self.v_avg, "phases": self.phases, "modes": self.modes, "folds_from": self.folds_from,
+                "crossings": [c.to_json() for c in self.crossings]}
 
 
 def state_columns(run: Run, topic: str) -> dict[str, np.ndarray]:
@@ -83,29 +87,31 @@ def state_columns(run: Run, topic: str) -> dict[str, np.ndarray]:
         {"t": np.asarray(t)[order]}
 
 
-def contact_episodes(t, contact, x_c, merge_gap: float = 0.05) -> list[Episode]:
-    """Fold contact intervals (gaps shorter than merge_gap joined): impacts make contact
-    flicker while a fold is being crossed."""
-    c = np.asarray(contact, dtype=bool)
-    if not c.any():
-        return []
-    edges = np.diff(c.astype(np.int8), prepend=0, append=0)
-    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]   # ends exclusive
-    spans: list[list[int]] = []
-    for a, b in zip(starts, ends):
-        if spans and t[a] - t[spans[-1][1] - 1] < merge_gap:
-            spans[-1][1] = b
-        else:
-            spans.append([a, b])
-    out = []
-    for a, b in spans:
-        open_end = b >= len(t)
-        out.append(Episode(float(t[a]), None if open_end else float(t[b]), float(x_c[a]),
-                           None if open_end else float(x_c[b])))
-    return out
+def recorded_folds(run: Run) -> list[tuple[float, float]] | None:
+    """(g_b, far end) of each fold of the recorded simulator, in x order, from its parameters in
+    the bag (the demo records them); None if the bag holds none."""
+    import yaml
+
+    from capsule_bag.rosbag2_format import PARAMS_RECORD
+    text = run.metadata.get(PARAMS_RECORD, {}).get("/capsule_sim")
+    if not text or text.startswith("#"):
+        return None
+    values = (yaml.safe_load(text) or {}).get("/capsule_sim", {}).get("ros__parameters", {})
+    return fold_extents(values)
 
 
-def summarize(run: Run, merge_gap: float = 0.05) -> Summary:
+def fold_extents(values: dict) -> list[tuple[float, float]]:
+    """(g_b, far end) of the folds the simulator builds from these parameters, in x order."""
+    from capsule_sim.sim_config import PARAMETERS, build_config
+    cfg = build_config({k: v for k, v in values.items() if k in PARAMETERS})   # not rclpy's own
+    return sorted((f.g_b, f.far_end) for f in cfg.folds)
+
+
+def summarize(run: Run, merge_gap: float = 0.05,
+              folds: list[tuple[float, float]] | None = None) -> Summary:
+    """The summary of a loaded run; `folds` ((g_b, far end) in x order) default to the recorded
+    simulator's (recorded_folds); without any, the crossing events are the contact episodes
+    alone (one entry per episode, no far end, so no crossed_at)."""
     topic = find_topic(run, STATE_TYPES)
     if topic is None:
         raise BagError(f"{run.path}: no CapsuleState or CapsuleStateBatch messages to analyze")
@@ -130,8 +136,22 @@ def summarize(run: Run, merge_gap: float = 0.05) -> Summary:
             p["dx"] += float(np.interp(b, t, x) - np.interp(a, t, x))
         for p in out.phases.values():
             p["v_avg"] = p["dx"] / p["time"] if p["time"] > 0 else float("nan")
-    if "fold_contact" in s:
-        out.episodes = contact_episodes(t, s["fold_contact"], x, merge_gap)
+    if folds is not None:
+        out.folds_from = "given"
+    else:
+        folds = recorded_folds(run)
+        out.folds_from = "recorded (capsule_parameters /capsule_sim)" if folds is not None else ""
+    status = None
+    if st is not None:
+        status = (ts, labels)
+    contact = s.get("fold_contact")
+    if folds is None:   # no geometry: each contact episode stands alone
+        from capsule_model.analysis import contact_episodes
+        eps = contact_episodes(t, contact, x, merge_gap) if contact is not None else []
+        out.folds_from = "none (give --fold or --fold-train): contact episodes only"
+        out.crossings = [FoldCrossing(k, None, None, contact=[e]) for k, e in enumerate(eps, start=1)]
+    else:
+        out.crossings = crossing_events(t, x, folds, contact, status, merge_gap)
     if "mode" in s:
         modes, counts = np.unique(s["mode"], return_counts=True)
         out.modes = {mode_label(m): float(n) / len(t) for m, n in zip(modes, counts)}
@@ -146,17 +166,11 @@ def format_summary(sm: Summary) -> str:
         lines.append("V_avg per controller phase:")
         lines += [f"  {k:<10} {p['time']:8.3f} s  dx {p['dx'] * 1e3:9.4f} mm  "
                   f"V_avg {p['v_avg'] * 1e3:9.4f} mm/s" for k, p in sm.phases.items()]
-    if sm.episodes:
-        lines.append("fold contact:")
-        for e in sm.episodes:
-            if e.end is None:
-                lines.append(f"  from {e.begin:.4f} s: still in contact at the end")
-            else:
-                verdict = (f"crossed forward in {e.end - e.begin:.4f} s" if e.left_forward
-                           else "left backward")
-                lines.append(f"  {e.begin:.4f} .. {e.end:.4f} s: {verdict}")
+    if sm.crossings:
+        lines.append(f"crossing events (folds: {sm.folds_from}):")
+        lines += [f"  {format_crossing(c)}" for c in sm.crossings]
     else:
-        lines.append("fold contact: none")
+        lines.append(f"crossing events: none (folds: {sm.folds_from or 'none'})")
     if sm.modes:
         lines.append("mode occupancy (Table 3):")
         lines += [f"  {k:<12} {v * 100:6.2f} %" for k, v in
@@ -229,24 +243,43 @@ def figures(run: Run, sm: Summary, out: Path) -> list[Path]:
     return paths
 
 
-def analyze_main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="capsule analyze", description=__doc__.split("\n")[0])
+def main(argv: list[str]) -> int:
+    """argv[0] is the subcommand name."""
+    p = argparse.ArgumentParser(prog="./capsule analyze", description=__doc__.split("\n")[0])
     p.add_argument("bag")
     p.add_argument("--out", help="directory for the PNGs (default: <bag>_analysis)")
     p.add_argument("--merge-gap", type=float, default=0.05, metavar="S",
                    help="fold contacts closer than S seconds are one episode")
-    a = p.parse_args(argv)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--fold", help="the run's fold (a simulator `fold` spec) when the bag does not record it")
+    g.add_argument("--fold-train", metavar="FILE", help="the run's fold file (`folds: [...]`) when the bag does not record it")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object (no figures)")
+    a = p.parse_args(argv[1:])
     import warnings
 
-    from .reader import BagWarning
+    from capsule_bag.reader import BagWarning
+    from capsule_params import ParameterError
+    folds = None
+    if a.fold or a.fold_train:
+        try:
+            folds = fold_extents({"fold": a.fold_train or a.fold})
+        except (ParameterError, ValueError, OSError) as e:
+            print(f"analyze: {e}", file=sys.stderr)
+            return 2
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BagWarning)
         try:
             run = load(a.bag)
-            sm = summarize(run, a.merge_gap)
+            sm = summarize(run, a.merge_gap, folds)
         except BagError as e:
             print(f"analyze: {e}", file=sys.stderr)
             return 2
+        except (ParameterError, ValueError) as e:   # recorded simulator parameters it refuses
+            print(f"analyze: {a.bag}: recorded simulator parameters: {e}", file=sys.stderr)
+            return 2
+    if a.json:
+        print(json.dumps(sm.to_json()))
+        return 1 if run.problems else 0
     print(format_summary(sm))
     bag = Path(a.bag)
     out = Path(a.out) if a.out else bag.with_name(bag.stem + "_analysis")
