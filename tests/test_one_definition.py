@@ -70,7 +70,7 @@ def test_event_codes_are_the_hybrid_event_constants():
 
 
 def test_bag_mode_labels_are_the_model_mode_names():
-    from capsule_analysis.analyze import mode_label
+    from capsule_bag.msgdefs import mode_label
     from capsule_model import MODE_NAMES
     assert [mode_label(i) for i in range(len(MODE_NAMES))] == list(MODE_NAMES)
     assert mode_label(18) == "?18"

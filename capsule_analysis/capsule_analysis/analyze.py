@@ -15,36 +15,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from capsule_bag.loader import Run, load
-from capsule_bag.msgdefs import msg_text
+from capsule_bag.msgdefs import mode_label
 from capsule_bag.reader import BagError
 from capsule_model.analysis import FoldCrossing, crossing_events, format_crossing
 
 STATE_TYPES = ("capsule_msgs/msg/CapsuleStateBatch", "capsule_msgs/msg/CapsuleState")
 STATUS_TYPE = "capsule_msgs/msg/ControllerStatus"
 COMMAND_TYPE = "capsule_msgs/msg/ExcitationCommand"
-
-
-@lru_cache(maxsize=1)
-def _mode_labels() -> dict[int, str]:
-    # the bag imports no model, so its Table 3 labels come from the message's own constants
-    # (MODE_CK1_VCP_CB=9 -> "Ck1-Vcp-Cb"); tests/test_one_definition.py holds the model's to them
-    text = msg_text("capsule_msgs/msg/CapsuleState")
-    return {int(v): "-".join(w.capitalize() for w in name.split("_"))
-            for name, v in re.findall(r"^\s*uint8\s+MODE_(\w+)\s*=\s*(\d+)", text, re.M)}
-
-
-def mode_label(m: int) -> str:
-    """Table 3 label of a mode index (6*sigma + 2*delta + theta), as CapsuleState.msg names it."""
-    return _mode_labels().get(int(m), f"?{int(m)}")
 
 
 def find_topic(run: Run, types) -> str | None:

@@ -118,3 +118,18 @@ def normalize(name: str) -> str:
     """`pkg/Type` -> `pkg/msg/Type`."""
     pkg, ns, typ = split_type(name)
     return f"{pkg}/{ns}/{typ}"
+
+
+@lru_cache(maxsize=1)
+def _mode_labels() -> dict[int, str]:
+    # the bag imports no model, so its Table 3 labels come from the message's own constants
+    # (`analyze` and the view read them here)
+    # (MODE_CK1_VCP_CB=9 -> "Ck1-Vcp-Cb"); tests/test_one_definition.py holds the model's to them
+    text = msg_text("capsule_msgs/msg/CapsuleState")
+    return {int(v): "-".join(w.capitalize() for w in name.split("_"))
+            for name, v in re.findall(r"^\s*uint8\s+MODE_(\w+)\s*=\s*(\d+)", text, re.M)}
+
+
+def mode_label(m: int) -> str:
+    """Table 3 label of a mode index (6*sigma + 2*delta + theta), as CapsuleState.msg names it."""
+    return _mode_labels().get(int(m), f"?{int(m)}")

@@ -24,7 +24,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from capsule_bag.analyze import mode_label  # noqa: F401  (Table 3 labels, from CapsuleState.msg: one table)
+from capsule_bag.msgdefs import mode_label  # noqa: F401  (Table 3 labels, from CapsuleState.msg: one table)
 from capsule_graph.ros_time import NS_PER_S, split
 from capsule_model.params import CapsuleParams
 
