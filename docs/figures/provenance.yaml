@@ -19,7 +19,8 @@ continuation-45Hz:
   files: [continuation-45Hz-branch.png, continuation-45Hz-branch.csv, continuation-45Hz-v_avg_zero_curve.png,
           continuation-45Hz-v_avg_zero_curve.csv]
   command: ./capsule continue --frequency 45 --amplitude 208.4mN --two-parameter 40:48 --json
-  commit: cf080a427bc85a7ea7b089d8b29f837f690e2ee6
+  commit: 4a4ea31b36c6f1a32109ef263f614fa832ddbf6b
+  note: run on this commit plus branch runs (issue 24), whose changes touch neither the model's dynamics nor capsule_analysis/continuation.py
 crossing-map-paper-fig2:
   files: [crossing-map-paper-fig2.png, crossing-map-paper-fig2.csv, crossing-map-paper-fig2.npz]
   command: ./capsule sweep crossing-map --fold paper-fig2 --amplitude 186mN:230mN:2mN --frequency 40:48:0.5 --overlay out/continue-45Hz-208.4mN-none/v_avg_zero_curve.csv
