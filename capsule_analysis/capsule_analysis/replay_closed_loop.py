@@ -19,6 +19,11 @@ the controller gets its status at the end of every 1/status_rate of model time, 
 simulator publishes it (the simulator's status was one integrated chunk ahead; here it is the
 driver at the chunk's end: an approximation only after a change).
 
+The shadow driver is inferred, not recorded: where no number of the pending recorded commands
+makes its pieces the recorded ones (seen once in 3 demo bags, at the kick), it is given them all
+at once and the report says from when (`shadow_driver_mismatch_at`); the re-run up to the first
+different command is the recording regardless, after it the driver's state is then approximate.
+
 So with nothing changed the re-run's outcome is the recording's, exactly; the outcome is:
 crossed (every fold), the crossing events (capsule_model.analysis: crossed_at, engaged_at,
 time_to_cross, cleared_at), boost (time the applied amplitude was above the continuous limit, as
