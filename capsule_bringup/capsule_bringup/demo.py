@@ -1,13 +1,15 @@
 """`./capsule demo`: the whole suite (recorder, simulator, controller, a capsule at rest before
 a fold) as child processes.
 
-The demo brings the suite up in the order of docs/ros-graph.md: the recorder first (waits for
-its READY line), then the simulator (it waits until the recorder and the controller have
-subscribed to its lossless topics before integrating), then the controller. The simulator
-runs a fixed budget of model time and exits after its subscribers have caught up; then the
-controller and the recorder are stopped with SIGINT and the bag is read back to say what
-happened: crossed or not (x_c past each fold's far end, which the demo knows and the
-controller does not), when, and the average speed.
+Bring-up (docs/ros-graph.md): the simulator and the controller first, the recorder last (each
+producer waits for the recorder by name before its first message, so the bag starts when the
+run does); with --external-coil the recorder, the driver node, then simulator and controller
+(see _run). The simulator integrates once the recorder and the controller have subscribed to
+its lossless topics, runs a fixed budget of model time and exits after its subscribers have
+caught up; the controller is stopped once it says stale (it has taken every state), the
+recorder last, and the bag is read back to say what happened: the crossing events of each fold
+(capsule_model.analysis.CROSSING_EVENTS: x_c past each fold's far end, which the demo knows and
+the controller does not, when, how long after the engagement) and the average speed.
 """
 from __future__ import annotations
 
