@@ -73,3 +73,60 @@ def test_recorded_simulator_run_reads_back_the_same_with_rosbags_mcap_and_loader
                 assert list(dec.x_c) == list(b["x_c"][b["batch_seq"] == dec.batch_seq])
                 n += 1
     assert n == sent["/capsule/state_batch"]
+
+
+def _sent(sim) -> dict[str, int]:
+    """What the simulator says it published (its closing line), per lossless topic."""
+    m = re.search(r"(\d+) state, (\d+) batches, (\d+) events", sim.output())
+    assert m, sim.output()
+    return {"/capsule/state": int(m.group(1)), "/capsule/state_batch": int(m.group(2)),
+            "/capsule/events": int(m.group(2))}
+
+
+def test_lingering_recorder_signalled_with_its_producer_records_what_came_after(ros_procs, tmp_path):
+    """ros2 launch's shutdown (and a terminal's Ctrl-C) signal every process at once; the
+    simulator then still integrates and publishes its chunk in progress and drains. With
+    --linger the recorder's first SIGINT only starts lingering until the simulator has left
+    the graph, so the bag holds every message the simulator says it sent. (Without --linger
+    this run lost the tail, 5994 of 11001 /capsule/state, which no sequence check can see.)"""
+    bag = tmp_path / "linger"
+    rec = ros_procs.start_python([CLI, "record", "-o", str(bag), "--suite", "--linger", "30"],
+                                 name="recorder")
+    rec.wait_for_line(r"^READY ", timeout=60)
+    # fast, 0.2 s chunks: a chunk in progress at the signal is many messages
+    sim = ros_procs.start_python(
+        ["-m", "capsule_sim.sim_node", "--ros-args", "-p", "fast:=true", "-p", "fast_chunk:=0.2",
+         "-p", "wait_for_recorder:=capsule_recorder"], name="sim")
+    sim.wait_for_line(r"running \(", timeout=120)
+    rec.wait_for_line(r"^READY ", timeout=1)
+    import signal
+    rec.send_signal(signal.SIGINT)      # the recorder first: the harder order
+    sim.send_signal(signal.SIGINT)
+    assert sim.wait(timeout=60) == 0, sim.output()
+    assert rec.wait(timeout=60) == 0, rec.output()
+    assert "every producer gone" in rec.output()
+    sent = _sent(sim)
+    assert sent["/capsule/state_batch"] > 0
+    run = load(bag)
+    assert {t: run[t].count for t in LOSSLESS} == sent
+    np.testing.assert_array_equal(run["/capsule/state"]["seq"], np.arange(sent["/capsule/state"]))
+
+
+def test_lingering_recorder_stops_at_a_second_sigint_while_its_producer_runs(ros_procs, tmp_path):
+    bag = tmp_path / "linger2"
+    rec = ros_procs.start_python([CLI, "record", "-o", str(bag), "--suite", "--linger", "600"],
+                                 name="recorder")
+    rec.wait_for_line(r"^READY ", timeout=60)
+    sim = ros_procs.start_python(
+        ["-m", "capsule_sim.sim_node", "--ros-args", "-p", "wait_for_recorder:=capsule_recorder"],
+        name="sim")
+    sim.wait_for_line(r"running \(", timeout=120)
+    import signal
+    rec.send_signal(signal.SIGINT)
+    rec.wait_for_line(r"SIGINT: recording on while /capsule_sim publish", timeout=30)
+    rec.send_signal(signal.SIGINT)      # 600 s of linger left: only the second signal ends it
+    assert rec.wait(timeout=60) == 0, rec.output()
+    assert sim.alive                    # the producer was still there
+    assert "every producer gone" not in rec.output()
+    assert load(bag)["/capsule/state"].count > 0
+    assert sim.stop() == 0, sim.output()

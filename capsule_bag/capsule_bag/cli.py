@@ -49,6 +49,10 @@ def _record_parser() -> argparse.ArgumentParser:
                         "the take loop's watermark (default 0.05); 0: in arrival order, as rosbag2")
     p.add_argument("--stop-after", type=_num("--stop-after", 0.0, lo_open=True), default=None, metavar="S",
                    help="stop recording after S seconds (default: until SIGINT/SIGTERM)")
+    p.add_argument("--linger", type=float, default=0.0, metavar="S",
+                   help="on the first SIGINT, record on until no other node publishes a recorded "
+                        "topic, at most S s (a second SIGINT or a SIGTERM stops at once): for "
+                        "bring-ups that signal every process at once (ros2 launch); default 0: stop")
     p.add_argument("--param-file", action="append", metavar="YAML",
                    help="store this parameter file in the bag (repeatable)")
     p.add_argument("--node-params", action="append", metavar="NODE",

@@ -120,6 +120,12 @@ class Recorder:
         self._failed: set[str] = set()
         self.param_base: dict[str, str] = {}      # parameter files, stored with fetched ones
         self.conflicts: dict[str, str] = {}       # topic -> what was said (UNIQUE_TOPICS)
+        # --linger (see record_main): seconds to record on after the first SIGINT, while the
+        # recorded topics have publishers other than `own_nodes`; None: not asked to stop yet
+        self.linger = 0.0
+        self.linger_since: float | None = None
+        self._linger_said = False
+        self.own_nodes: set[str] = {node.get_name()}
 
     # -- subscriptions ----------------------------------------------------------------------
     def _subscribe(self, topic: str, type_name: str) -> None:
@@ -179,6 +185,31 @@ class Recorder:
                                                  "recording is not a valid run")
                 self.conflicts[topic] = msg
                 print(msg, file=self.out, flush=True)      # with READY: a status line, at once
+
+    def producers_left(self) -> list[str]:
+        """The other nodes that still publish a recorded topic (`/ns/name`), from the graph."""
+        return sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for t in self.subs
+                       for i in self.node.get_publishers_info_by_topic(t)
+                       if i.node_name not in self.own_nodes})
+
+    def lingered_enough(self, now: float) -> bool:
+        """After a first SIGINT with --linger: the producers have left the graph, or the linger
+        time is up (a SIGKILLed producer stays on the graph for its DDS lease, 20 s here)."""
+        assert self.linger_since is not None
+        left = self.producers_left()
+        if left and not self._linger_said:
+            self._linger_said = True
+            print(f"record: SIGINT: recording on while {', '.join(left)} publish (at most "
+                  f"{self.linger:g} s; SIGINT again to stop now)", file=sys.stderr, flush=True)
+        if not left:
+            print(f"record: every producer gone {now - self.linger_since:.2f} s after SIGINT: "
+                  "closing the bag", file=sys.stderr, flush=True)
+            return True
+        if now - self.linger_since >= self.linger:
+            print(f"record: --linger {self.linger:g} s up with {', '.join(left)} still publishing: "
+                  "closing the bag", file=sys.stderr, flush=True)
+            return True
+        return False
 
     def _register(self, s: _Sub) -> None:
         """Declare the topic in the bag at its first message: by then the publishers are
@@ -267,6 +298,9 @@ class Recorder:
             if t_end is not None and now >= t_end:
                 break
             if now >= next_graph:
+                if self.linger_since is not None and self.lingered_enough(now):
+                    self.stop = True       # also ends the parameter watcher
+                    break
                 self.poll_graph()
                 self._store_parameters(self.param_base)
                 next_graph = now + graph_period
@@ -379,8 +413,17 @@ def record_main(args) -> int:
     rec.reorder_window_ns = int(args.reorder_window * 1e9)
     rec.heartbeat = Heartbeat(node)   # ~/alive (capsule_graph.liveliness): a supervisor finds a frozen recorder by it
 
+    rec.linger = args.linger
+    rec.own_nodes.add(args.node_name + "_params")
+
     def on_signal(signum, _frame):
-        rec.stop = True
+        # --linger: a bring-up that signals every process at once (ros2 launch's shutdown, a
+        # terminal's Ctrl-C) would close the bag before the producers' last messages are in;
+        # so the first SIGINT only starts lingering, and a second SIGINT or a SIGTERM stops now
+        if signum == signal.SIGINT and rec.linger > 0 and rec.linger_since is None:
+            rec.linger_since = time.monotonic()
+        else:
+            rec.stop = True
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     faulthandler.register(signal.SIGUSR1)     # `kill -USR1 PID` prints where it is
