@@ -199,15 +199,15 @@ class Recorder:
         left = self.producers_left()
         if left and not self._linger_said:
             self._linger_said = True
-            print(f"record: SIGINT: recording on while {', '.join(left)} publish (at most "
-                  f"{self.linger:g} s; SIGINT again to stop now)", file=sys.stderr, flush=True)
+            self.node.get_logger().info(f"SIGINT: recording on while {', '.join(left)} publish (at "
+                                        f"most {self.linger:g} s; SIGINT again to stop now)")
         if not left:
-            print(f"record: every producer gone {now - self.linger_since:.2f} s after SIGINT: "
-                  "closing the bag", file=sys.stderr, flush=True)
+            self.node.get_logger().info(f"every producer gone {now - self.linger_since:.2f} s after "
+                                        "SIGINT: closing the bag")
             return True
         if now - self.linger_since >= self.linger:
-            print(f"record: --linger {self.linger:g} s up with {', '.join(left)} still publishing: "
-                  "closing the bag", file=sys.stderr, flush=True)
+            self.node.get_logger().warning(f"--linger {self.linger:g} s up with {', '.join(left)} still "
+                                           "publishing: closing the bag")
             return True
         return False
 
