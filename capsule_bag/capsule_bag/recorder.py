@@ -25,6 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import rclpy
+from rclpy.callback_groups import CallbackGroup
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 
@@ -81,6 +83,20 @@ def software_version() -> dict[str, str]:
     return out
 
 
+class _TakenByTheLoop(CallbackGroup):
+    """The recorder's subscriptions: no executor may take from them (the take loop does), so
+    an executor can still serve the node's parameter services (`ros2 param get`)."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
 @dataclass
 class _Sub:
     topic: str
@@ -126,6 +142,7 @@ class Recorder:
         self.linger_since: float | None = None
         self._linger_said = False
         self.own_nodes: set[str] = {node.get_name()}
+        self._loop_group = _TakenByTheLoop()
 
     # -- subscriptions ----------------------------------------------------------------------
     def _subscribe(self, topic: str, type_name: str) -> None:
@@ -138,9 +155,12 @@ class Recorder:
             return
         offers = [i.qos_profile for i in self.node.get_publishers_info_by_topic(topic)]
         sub = self.node.create_subscription(cls, topic, lambda _m: None, qos.adapted(offers),
-                                            raw=True)
+                                            raw=True, callback_group=self._loop_group)
         self.subs[topic] = _Sub(topic, type_name, cls, sub)
         self._ws = None
+        q = sub.qos_profile
+        self.node.get_logger().debug(f"subscribed to {topic} ({type_name}): {q.reliability.name} "
+                                     f"{q.durability.name} {q.history.name}, {len(offers)} publisher(s) then")
 
     def poll_graph(self) -> None:
         """Subscribe to requested (and, with all_topics, any new) topics whose type is known."""
@@ -430,6 +450,11 @@ def record_main(args) -> int:
     pnode = rclpy.create_node(args.node_name + "_params") if args.node_params else None
     rec.param_base = params
     failed: WriteFailed | None = None
+    # the node's services (parameters: `ros2 param get /capsule_recorder use_sim_time`), never
+    # its subscriptions (_TakenByTheLoop)
+    services = SingleThreadedExecutor()
+    services.add_node(node)
+    threading.Thread(target=services.spin, name="services", daemon=True).start()
     try:
         if pnode is not None:
             rec.watch_parameters(args.node_params, pnode)
@@ -449,6 +474,7 @@ def record_main(args) -> int:
         failed = e
         rec.stop = True
     finally:
+        services.shutdown()
         if pnode is not None:
             pnode.destroy_node()
         try:

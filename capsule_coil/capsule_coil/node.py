@@ -374,6 +374,10 @@ def main(argv: list[str] | None = None) -> int:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        # stopped: a second SIGINT (a launch without a terminal signals its group, then each
+        # child itself) must not land in the interpreter's teardown, where SIGINT is fatal again
+        # (exit -2; measured: coil_node, 2 of 2 stops with SIGINTs 20 ms apart)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 if __name__ == "__main__":

@@ -415,6 +415,10 @@ def main(argv: list[str] | None = None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        # stopped: a second SIGINT (a launch without a terminal signals its group, then each
+        # child itself) must not land in the interpreter's teardown, where SIGINT is fatal again
+        # (exit -2; measured: controller_node, 2 of 3 stops with SIGINTs 20 ms apart)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     return 0
 
 
