@@ -20,6 +20,12 @@
   <exec_depend>rclpy</exec_depend>  <!-- liveness: the supervisor listens to ~/alive -->
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>launch</exec_depend>  <!-- launch/*.launch.py and launching.py -->
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>  <!-- the `ros2 launch` command -->
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

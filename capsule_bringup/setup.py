@@ -1,4 +1,6 @@
 """ament_python build of capsule_bringup; colcon calls this, nobody else needs to."""
+from pathlib import Path
+
 from setuptools import find_packages, setup
 
 PACKAGE = "capsule_bringup"
@@ -11,6 +13,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
+        # `ros2 launch capsule_bringup demo.launch.py` finds them in the package's share
+        (f"share/{PACKAGE}/launch", sorted(str(p) for p in Path("launch").glob("*.launch.py"))),
     ],
     install_requires=["setuptools"],
     zip_safe=False,

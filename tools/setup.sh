@@ -67,6 +67,8 @@ pkg_hash() {
     else
       find . -maxdepth 2 -type f \( -name package.xml -o -name setup.py -o -name setup.cfg \
         -o -path './resource/*' \) -print0 | LC_ALL=C sort -z | xargs -0 -r sha256sum
+      # launch files are installed (symlinked) by name: a new one needs a build
+      find . -maxdepth 2 -path './launch/*' -type f | LC_ALL=C sort
     fi
   ) | sha256sum | cut -d' ' -f1
 }

@@ -27,12 +27,10 @@ from capsule_params import Spec, repo_root
 from capsule_params.cli import Parser, load_yaml, option
 
 from .domains import allocate_domain_id
+from .plan import RECORD_ARGS, default_duration
 from .supervisor import Child, Supervisor, describe_exit
 
 CLI = str(repo_root() / "tools" / "capsule_cli.py")
-# every topic the suite publishes (capsule_graph.topics.SUITE_TOPICS, `record --suite`), and the
-# controller's parameters (the configuration `./capsule replay-controller` replays with)
-RECORD_ARGS = ["--suite", "--node-params", "capsule_controller", "--node-params", "capsule_sim"]
 # the demo's numeric options, checked before anything starts (the duration's upper end is the
 # simulator's `duration` parameter's; ROS_DOMAIN_ID 0..232 as rmw allows on one machine)
 DURATION = Spec(12.5, 0.0, 1e7, "s", lo_open=True)
@@ -144,7 +142,7 @@ def demo_main(argv: list[str]) -> int:
     from capsule_control.node import load_values, parse_args as control_args
     from capsule_control.params import state_topic
     a.control_state_topic = state_topic(load_values(control_args(ctl_args)[0]))   # checked just above
-    duration = a.duration or 2.5 + 10.0 * max(1, len(far_ends))
+    duration = a.duration or default_duration(len(far_ends))
     if a.output:
         bag = Path(a.output)
         if not bag.is_absolute():
