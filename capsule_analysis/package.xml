@@ -12,8 +12,11 @@
   <exec_depend>capsule_control</exec_depend>
   <exec_depend>capsule_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- distributed (Dask): no rosdep key; README "In your own ROS 2 workspace" -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -15,6 +15,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>std_srvs</exec_depend>  <!-- topic pub --take-over: <ns>/take_over (Trigger) -->
   <exec_depend>capsule_params</exec_depend>  <!-- YAML 1.2 numbers (capsule_params.cli) -->
+  <exec_depend>rosidl_parser</exec_depend>
 
   <test_depend>capsule_msgs</test_depend>
   <test_depend>python3-pytest</test_depend>

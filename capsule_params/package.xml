@@ -8,6 +8,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>python3-yaml</exec_depend>  <!-- cli.load_yaml, imported when called -->
+  <exec_depend>rcl_interfaces</exec_depend>  <!-- declare(): the descriptors, imported when called -->
+
   <test_depend>python3-pytest</test_depend>
 
   <export>

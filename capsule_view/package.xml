@@ -13,6 +13,10 @@
   <exec_depend>capsule_model</exec_depend>  <!-- fold shapes and presets -->
   <exec_depend>capsule_bag</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- foxglove-sdk (import foxglove): no rosdep key; README "In your own ROS 2 workspace" -->
 
   <test_depend>python3-pytest</test_depend>
 
