@@ -106,3 +106,11 @@ def test_a_ctrl_c_is_an_interrupted_run_and_a_bag_problem_fails_it_too():
 def test_a_child_role_is_one_of_three():
     with pytest.raises(ValueError, match="role 'helper'"):
         Child("x", "p", "e", role="helper")
+
+
+def test_the_watch_keeps_a_childs_summary_line_from_pieces_of_its_output():
+    w = watch()
+    w.output("sim", "[INFO] x\nSUMMARY {\"node\": \"capsule_sim\", \"st")
+    assert w.summaries == {}
+    w.output("sim", "ate\": 6001, \"batches\": 600}\nmore\n")
+    assert w.summaries["sim"] == {"node": "capsule_sim", "state": 6001, "batches": 600}

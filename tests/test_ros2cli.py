@@ -175,6 +175,7 @@ def test_demo_launch_runs_the_suite_the_capsule_crosses_and_the_bag_is_whole(ros
     assert launch.wait(timeout=360) == 0, launch.output(tail=60)
     out = launch.output()
     assert "[capsule_bringup]: run OK: sim ran its duration" in out, out[-3000:]
+    assert "[capsule_bringup]: the bag holds every message the simulator sent" in out
 
     info = bag_info(bag)
     assert info.lossless(required_topics()) == (True, [])
@@ -208,7 +209,8 @@ def test_demo_launch_with_the_controller_killed_ends_names_it_and_keeps_the_bag_
     pid = int(launch.wait_for_line(r"\[controller-\d+\]: process started with pid \[(\d+)\]", timeout=120).group(1))
     launch.wait_for_line(r"\[capsule_sim\]: running \(", timeout=120)
     # mid-run: the controller has published its status, so it is in the bag's record
-    r = ros2(ros2_env, "topic", "echo", "--once", "/controller/status", "--field", "seq", timeout=120)
+    r = ros2(ros2_env, "topic", "echo", "--once", "/controller/status",
+             "capsule_msgs/msg/ControllerStatus", "--field", "seq", timeout=120)
     assert r.returncode == 0, r.stderr
     os.kill(pid, signal.SIGKILL)
     assert launch.wait(timeout=240) == 1, launch.output(tail=60)
@@ -257,7 +259,8 @@ def test_ros2_lifecycle_set_configure_then_activate_drives_the_driver_node(ros2_
         assert "Transitioning successful" in r.stdout, (r.stdout, r.stderr)
         assert ros2(ros2_env, "lifecycle", "get", "/coil/driver").stdout.strip() == state
     # the driver itself says so on its status topic
-    r = ros2(ros2_env, "topic", "echo", "--once", "/coil/status", "--field", "state_label")
+    r = ros2(ros2_env, "topic", "echo", "--once", "/coil/status", "capsule_msgs/msg/CoilDriverStatus",
+             "--field", "state_label")
     assert r.stdout.split()[0] == "active", r.stdout
     assert p.stop(sigint_timeout=30) == 0, p.output(tail=20)
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from launch import LaunchContext
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
-from launch.event_handlers import OnProcessExit, OnShutdown
+from launch.event_handlers import OnProcessExit, OnProcessIO, OnShutdown
 from launch.events import Shutdown
 from launch.events.process import SignalProcess
 from launch.events.process.process_exited import ProcessExited
@@ -117,8 +117,14 @@ def supervised(children: list[plan.Child], finish) -> list:
             finish(watch)
         return out
 
+    def on_stdout(name: str):
+        return lambda event: watch.output(name, event.text.decode(errors="replace"))
+
     handlers = [RegisterEventHandler(OnShutdown(on_shutdown=on_shutdown))]
     handlers += [RegisterEventHandler(OnProcessExit(target_action=a, on_exit=on_exit)) for a in actions.values()]
+    # the closing SUMMARY lines (capsule_graph.log.summary), what the run is judged by
+    handlers += [RegisterEventHandler(OnProcessIO(target_action=a, on_stdout=on_stdout(n)))
+                 for n, a in actions.items()]
     return handlers + list(actions.values())
 
 
@@ -143,8 +149,11 @@ def new_bag_dir(output: str, prefix: str) -> Path:
 
 
 def judge_bag(bag: Path, far_ends: list[float], fold_starts: list[float], per_sample_state: bool,
-              external: bool) -> list[str]:
-    """Log what the run did (from the bag, as ./capsule demo says it) and return the bag's problems."""
+              external: bool, sim: dict | None) -> list[str]:
+    """Log what the run did (from the bag, as ./capsule demo says it) and return the run's
+    problems: the bag's sequence check, and against the simulator's SUMMARY (`sim`): every
+    message it sent is in the bag (a lost tail has no gap to see), and with an external driver
+    no chunk integrated at zero force."""
     from capsule_bag.info import bag_info
     from capsule_graph.topics import required_topics
 
@@ -172,6 +181,22 @@ def judge_bag(bag: Path, far_ends: list[float], fold_starts: list[float], per_sa
         LOG.info(f"sequence check complete, no message lost ({checked})")
     else:
         problems.append("the bag fails its sequence check: " + "; ".join(why))
+    if sim is None:
+        problems.append("the simulator left no SUMMARY line: what it sent is unknown")
+    else:
+        sent = {"/capsule/state_batch": sim["batches"], "/capsule/events": sim["batches"],
+                **({"/capsule/state": sim["state"]} if per_sample_state else {})}
+        short = {t: (info.seq[t]["count"] if t in info.seq else 0, n) for t, n in sent.items()
+                 if (info.seq[t]["count"] if t in info.seq else 0) != n}
+        if short:
+            problems.append("the bag does not hold what the simulator sent: " + ", ".join(
+                f"{t} {got} of {n}" for t, (got, n) in short.items()))
+        else:
+            LOG.info("the bag holds every message the simulator sent (" + ", ".join(
+                f"{t} {n}" for t, n in sent.items()) + ")")
+        if external and sim.get("zero_force_chunks"):
+            problems.append(f"the simulator integrated {sim['zero_force_chunks']} chunk(s) at zero force "
+                            "(the driver node's pieces not in within its watchdog horizon)")
     if external:
         end, until = res.get("model_time"), _applied_until(bag)
         if end is not None and (until is None or until < end - 1e-9):
@@ -211,7 +236,8 @@ def demo_actions(context: LaunchContext) -> list:
 
     def finish(watch: plan.RunWatch) -> None:
         per_sample = sim_values.get("state_rate", 1.0) != 0
-        problems = judge_bag(bag, far_ends, fold_starts, per_sample, bool(o.external_coil))
+        problems = judge_bag(bag, far_ends, fold_starts, per_sample, bool(o.external_coil),
+                             watch.summaries.get("sim"))
         verdict = watch.verdict(problems)
         if watch.failed or problems:
             LOG.error(verdict)

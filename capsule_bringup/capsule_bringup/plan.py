@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from capsule_graph.log import parse_summary
+
 from .supervisor import describe_exit
 
 RECORDER_NODE = "capsule_recorder"
@@ -165,6 +167,17 @@ class RunWatch:
     failures: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     interrupted: bool = False
+    summaries: dict[str, dict] = field(default_factory=dict)   # a child's closing SUMMARY line
+    _partial: dict[str, str] = field(default_factory=dict)
+
+    def output(self, name: str, text: str) -> None:
+        """A piece of a child's stdout (pieces split lines anywhere): keeps its SUMMARY line."""
+        lines = (self._partial.pop(name, "") + text).split("\n")
+        self._partial[name] = lines.pop()
+        for line in lines:
+            fields = parse_summary(line)
+            if fields is not None:
+                self.summaries[name] = fields
 
     def child(self, name: str) -> Child:
         return next(c for c in self.children if c.name == name)
