@@ -56,6 +56,10 @@ def ros2_env():
                           check=True, env=dict(os.environ))
     env = dict(kv.split("=", 1) for kv in dump.stdout.decode().split("\0") if "=" in kv)
     env["PYTHONUNBUFFERED"] = "1"
+    # started here, not by the first verb run under ros_procs (which would count it as a child
+    # that outlived its test)
+    r = subprocess.run(["ros2", "daemon", "start"], env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
     yield env
     subprocess.run(["ros2", "daemon", "stop"], env=env, capture_output=True, timeout=60)
 
@@ -65,15 +69,16 @@ def ros2(env, *args: str, timeout: float = 90) -> subprocess.CompletedProcess:
                           cwd=str(REPO_ROOT))
 
 
-def wait_for_node(env, name: str, timeout: float = 90) -> None:
-    """Until `ros2 node list` (the daemon's graph) shows the node: what the verbs need."""
+def ros2_on_node(env, *args: str, timeout: float = 90) -> subprocess.CompletedProcess:
+    """A verb on a node that has just started: again while it says "Node not found" (the
+    daemon, or a verb that does not spin first, has not discovered the node yet), until timeout."""
     import time
     end = time.monotonic() + timeout
     while True:
-        listed = ros2(env, "node", "list").stdout.split()
-        if name in listed:
-            return
-        assert time.monotonic() < end, f"{name} not in `ros2 node list` within {timeout} s: {listed}"
+        r = ros2(env, *args)
+        if "Node not found" not in r.stdout + r.stderr:
+            return r
+        assert time.monotonic() < end, f"ros2 {' '.join(args)}: Node not found for {timeout} s"
         time.sleep(0.5)
 
 
@@ -120,8 +125,7 @@ def test_ros2_run_starts_the_node_and_its_ros_args_parameter_reads_back(
     p = ros_procs.start(["ros2", "run", pkg, exe, *args, "--ros-args", "-p", f"{name}:={value}"],
                         env=ros2_env, name=exe)
     p.wait_for_line(ready, timeout=120)
-    wait_for_node(ros2_env, node)
-    r = ros2(ros2_env, "param", "get", node, name)
+    r = ros2_on_node(ros2_env, "param", "get", node, name)
     assert r.stdout.strip() == says, (r.stdout, r.stderr)
     assert p.stop(sigint_timeout=30) == 0, p.output(tail=30)
 
@@ -234,8 +238,8 @@ def test_debug_log_level_on_one_node_adds_its_debug_lines_to_rosout(ros2_env, ro
                                        "--node-name", name, *extra], env=ros2_env, name=name)
     for p in procs.values():
         p.wait_for_line(r"cannot record /nowhere", timeout=120)
-    wait_for_node(ros2_env, "/rec_quiet")
-    wait_for_node(ros2_env, "/rec_debug")
+    for name in procs:     # both on the graph (their rosout publishers match the echo's)
+        assert ros2_on_node(ros2_env, "param", "get", f"/{name}", "use_sim_time").returncode == 0
     for p in procs.values():
         assert p.stop(sigint_timeout=30) == 0, p.output(tail=20)
     assert echo.stop(sigint_timeout=10) in (0, signal.SIGINT)
@@ -252,8 +256,7 @@ def test_debug_log_level_on_one_node_adds_its_debug_lines_to_rosout(ros2_env, ro
 def test_ros2_lifecycle_set_configure_then_activate_drives_the_driver_node(ros2_env, ros_procs):
     p = ros_procs.start(["ros2", "run", "capsule_coil", "coil_node"], env=ros2_env, name="coil")
     p.wait_for_line(r"ready: driver sim", timeout=120)
-    wait_for_node(ros2_env, "/coil/driver")
-    assert ros2(ros2_env, "lifecycle", "get", "/coil/driver").stdout.strip() == "unconfigured [1]"
+    assert ros2_on_node(ros2_env, "lifecycle", "get", "/coil/driver").stdout.strip() == "unconfigured [1]"
     for transition, state in (("configure", "inactive [2]"), ("activate", "active [3]")):
         r = ros2(ros2_env, "lifecycle", "set", "/coil/driver", transition)
         assert "Transitioning successful" in r.stdout, (r.stdout, r.stderr)
@@ -269,8 +272,7 @@ def test_coil_launch_activate_configures_and_activates_by_lifecycle_events(ros2_
     launch = ros_procs.start(["ros2", "launch", "capsule_bringup", "coil.launch.py", "activate:=true",
                               "driver:=rl_coil"], env=ros2_env, name="launch")
     launch.wait_for_line(r"\[coil\.driver\]: activate: .*now active", timeout=120)
-    wait_for_node(ros2_env, "/coil/driver")
-    assert ros2(ros2_env, "lifecycle", "get", "/coil/driver").stdout.strip() == "active [3]"
+    assert ros2_on_node(ros2_env, "lifecycle", "get", "/coil/driver").stdout.strip() == "active [3]"
     assert ros2(ros2_env, "param", "get", "/coil/driver", "driver").stdout.strip() == "String value is: rl_coil"
     assert launch.stop(sigint_timeout=30) == 0, launch.output(tail=20)
 
@@ -285,7 +287,8 @@ def test_sim_launch_runs_the_simulator_alone_for_its_duration(ros2_env, ros_proc
 def test_out_of_range_ros2_param_set_on_the_controller_is_refused_with_the_nodes_reason(ros2_env, ros_procs):
     p = ros_procs.start(["ros2", "run", "capsule_control", "controller_node"], env=ros2_env, name="ctl")
     p.wait_for_line(r"controller ready", timeout=120)
-    wait_for_node(ros2_env, "/capsule_controller")
+    assert ros2_on_node(ros2_env, "param", "get", "/capsule_controller", "amplitude_limit").stdout.strip() == \
+        "Double value is: 0.2"
     # outside the declared range (the node's descriptor, from capsule_control.params: [0, 10] N):
     # rclpy refuses before the node's callback, naming the node's bounds
     r = ros2(ros2_env, "param", "set", "/capsule_controller", "amplitude_limit", "20.0")

@@ -155,6 +155,7 @@ def judge_bag(bag: Path, far_ends: list[float], fold_starts: list[float], per_sa
     message it sent is in the bag (a lost tail has no gap to see), and with an external driver
     no chunk integrated at zero force."""
     from capsule_bag.info import bag_info
+    from capsule_graph import topics as T
     from capsule_graph.topics import required_topics
 
     from .demo import _applied_until, outcome
@@ -184,8 +185,9 @@ def judge_bag(bag: Path, far_ends: list[float], fold_starts: list[float], per_sa
     if sim is None:
         problems.append("the simulator left no SUMMARY line: what it sent is unknown")
     else:
-        sent = {"/capsule/state_batch": sim["batches"], "/capsule/events": sim["batches"],
-                **({"/capsule/state": sim["state"]} if per_sample_state else {})}
+        # the simulator counts batches, and publishes one event array per batch
+        sent = {T.STATE_BATCH.name: sim["batches"], T.EVENTS.name: sim["batches"],
+                **({T.STATE.name: sim["state"]} if per_sample_state else {})}
         short = {t: (info.seq[t]["count"] if t in info.seq else 0, n) for t, n in sent.items()
                  if (info.seq[t]["count"] if t in info.seq else 0) != n}
         if short:
