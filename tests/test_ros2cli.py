@@ -56,10 +56,14 @@ def ros2_env():
                           check=True, env=dict(os.environ))
     env = dict(kv.split("=", 1) for kv in dump.stdout.decode().split("\0") if "=" in kv)
     env["PYTHONUNBUFFERED"] = "1"
-    # started here, not by the first verb run under ros_procs (which would count it as a child
-    # that outlived its test)
-    r = subprocess.run(["ros2", "daemon", "start"], env=env, capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stdout + r.stderr
+    # started here, not by a verb run under ros_procs (which would count it as a child that
+    # outlived its test; the echo there runs --no-daemon). `ros2 daemon start` kills the daemon
+    # when it is not ready within 10 s, which a loaded machine exceeds: tried three times, and
+    # if it never starts the verbs below use a node of their own (ros2cli's fallback), whose
+    # late discovery ros2_on_node waits out
+    for _ in range(3):
+        if subprocess.run(["ros2", "daemon", "start"], env=env, capture_output=True, timeout=120).returncode == 0:
+            break
     yield env
     subprocess.run(["ros2", "daemon", "stop"], env=env, capture_output=True, timeout=60)
 
@@ -146,7 +150,7 @@ def rosout(lines: list[str]) -> list[dict]:
 def echo_rosout(ros_procs, env):
     """`ros2 topic echo /rosout`, reliable + transient local + keep all (rosout's QoS: every line
     from the nodes' start, also those before the echo matched)."""
-    return ros_procs.start(["ros2", "topic", "echo", "/rosout", "rcl_interfaces/msg/Log",
+    return ros_procs.start(["ros2", "topic", "echo", "--no-daemon", "/rosout", "rcl_interfaces/msg/Log",
                             "--qos-reliability", "reliable", "--qos-durability", "transient_local",
                             # a node's start is a burst of lines: a short history would drop some
                             "--qos-history", "keep_all"],
@@ -208,8 +212,10 @@ def test_demo_launch_with_the_controller_killed_ends_names_it_and_keeps_the_bag_
     from capsule_graph.topics import required_topics
 
     bag = tmp_path / "bag"
+    # 30 s of model time: the run must still be on when the (slow, on a loaded machine) echo below
+    # has seen the controller's status; the kill ends it long before
     launch = ros_procs.start(["ros2", "launch", "capsule_bringup", "demo.launch.py", "fold:=case3",
-                              "duration:=6.0", f"output:={bag}"], env=ros2_env, name="launch")
+                              "duration:=30.0", f"output:={bag}"], env=ros2_env, name="launch")
     pid = int(launch.wait_for_line(r"\[controller-\d+\]: process started with pid \[(\d+)\]", timeout=120).group(1))
     launch.wait_for_line(r"\[capsule_sim\]: running \(", timeout=120)
     # mid-run: the controller has published its status, so it is in the bag's record
