@@ -14,7 +14,7 @@
   <exec_depend>capsule_bag</exec_depend>
   <exec_depend>capsule_coil</exec_depend>
   <exec_depend>capsule_model</exec_depend>
-  <exec_depend>capsule_analysis</exec_depend>  <!-- ./capsule trial: the virtual trial, with --bag -->
+  <exec_depend>capsule_analysis</exec_depend>  <!-- ./capsule trial: the virtual trial, with a bag -->
   <exec_depend>capsule_msgs</exec_depend>  <!-- demo: reads /coil/applied (CoilApplied) from the bag -->
   <exec_depend>rclpy</exec_depend>  <!-- liveness: the supervisor listens to ~/alive -->
   <exec_depend>std_msgs</exec_depend>

@@ -13,7 +13,7 @@
   <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>std_srvs</exec_depend>  <!-- topic pub --take-over: <ns>/take_over (Trigger) -->
+  <exec_depend>std_srvs</exec_depend>  <!-- topic pub, option take-over: <ns>/take_over (Trigger) -->
   <exec_depend>capsule_params</exec_depend>  <!-- YAML 1.2 numbers (capsule_params.cli) -->
   <exec_depend>rosidl_parser</exec_depend>
 

@@ -86,6 +86,13 @@ def declared(pkg: str) -> set[str]:
     return {k for k in declared_keys(pkg) if k.startswith("capsule_")}
 
 
+@pytest.mark.parametrize("pkg", PACKAGES)
+def test_package_xml_is_well_formed_xml(pkg):
+    """colcon and rosdep parse it as XML: `--` inside a comment is not (expat: invalid token)."""
+    import xml.etree.ElementTree as ET
+    ET.parse(REPO_ROOT / pkg / "package.xml")
+
+
 def test_the_package_list_is_the_layout():
     assert {"capsule_model", "capsule_coil", "capsule_sim", "capsule_control", "capsule_analysis",
             "capsule_bag", "capsule_bringup"} <= set(PACKAGES)
