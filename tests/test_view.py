@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import contextlib
 import json
 import shutil
 import socket
@@ -39,6 +40,7 @@ from capsule_model.contact import fold_shape  # noqa: E402
 from capsule_model.params import FOLD_CASES, CapsuleParams  # noqa: E402
 from capsule_view import folds as fm  # noqa: E402
 from capsule_view import scene as sc  # noqa: E402
+from capsule_view import subprotocol  # noqa: E402
 
 CAPSULE = str(REPO_ROOT / "capsule")
 SUBPROTOCOL = "foxglove.sdk.v1"
@@ -47,13 +49,16 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 # --- a minimal Foxglove WebSocket protocol client ------------------------------------------
 
-def scene_class(schema_b64: str):
-    """The SceneUpdate message class from the FileDescriptorSet the server advertised."""
+def message_class(schema_b64: str, name: str = "foxglove.SceneUpdate"):
+    """The protobuf message class `name` from the FileDescriptorSet the server advertised."""
     fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(schema_b64))
     pool = descriptor_pool.DescriptorPool()
     for f in fds.file:
         pool.Add(f)
-    return message_factory.GetMessageClass(pool.FindMessageTypeByName("foxglove.SceneUpdate"))
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+scene_class = message_class
 
 
 class Collected:
@@ -68,10 +73,10 @@ class Collected:
 
 
 async def _collect(url: str, out: Collected, *, topics: list[str], until, control=None,
-                   timeout: float = 30.0) -> None:
-    async with websockets.connect(url, subprotocols=[SUBPROTOCOL], max_size=None,
+                   timeout: float = 30.0, subprotocol: str = SUBPROTOCOL) -> None:
+    async with websockets.connect(url, subprotocols=[subprotocol], max_size=None,
                                   open_timeout=10) as ws:
-        assert ws.subprotocol == SUBPROTOCOL
+        assert ws.subprotocol == subprotocol
         deadline = time.monotonic() + timeout
         subscribed: dict[int, str] = {}
         classes: dict[str, object] = {}
@@ -389,6 +394,194 @@ def test_view_bag_scene_equals_bag_and_seeks(live_run, ros_procs):
     fold = entity(got.intestine[0], "fold/0")
     assert max(p.z for p in fold.lines[0].points) == pytest.approx(FOLD_CASES["case3"].h)
     assert v.stop() == 0
+
+
+OLD_SUBPROTOCOL = "foxglove.websocket.v1"
+
+
+def test_front_door_rewrites_only_the_subprotocol_header():
+    """The shim's two rewrites, by hand: an old-name-only request gains the SDK's name (the SDK
+    then selects it) and its 101 names the old one back; a request offering the SDK's name, or
+    no known name, is forwarded byte for byte."""
+    req = (b"GET / HTTP/1.1\r\nHost: 127.0.0.1:8765\r\nUpgrade: websocket\r\n"
+           b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+           b"Sec-WebSocket-Protocol: foxglove.websocket.v1\r\n\r\n")
+    out, alias = subprotocol.rewrite_request(req)
+    assert alias == OLD_SUBPROTOCOL
+    assert subprotocol.offered(out) == [SUBPROTOCOL, OLD_SUBPROTOCOL]
+    assert out.replace(b"Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n", b"", 1) == req
+    resp = (b"HTTP/1.1 101 Switching Protocols\r\nconnection: Upgrade\r\n"
+            b"sec-websocket-accept: s3pPLMBiTxaQ9kYGzzhZRbK+xOo=\r\n"
+            b"sec-websocket-protocol: foxglove.sdk.v1\r\n\r\n")
+    assert subprotocol.rewrite_response(resp, alias) == resp.replace(b"foxglove.sdk.v1", b"foxglove.websocket.v1")
+    assert subprotocol.rewrite_response(resp, None) == resp
+    both = req.replace(b"foxglove.websocket.v1", b"foxglove.websocket.v1, foxglove.sdk.v1")
+    assert subprotocol.rewrite_request(both) == (both, None)
+    other = req.replace(b"foxglove.websocket.v1", b"something.else")
+    assert subprotocol.rewrite_request(other) == (other, None)
+
+
+def _decode(channel: dict, payload: bytes, classes: dict):
+    if channel["encoding"] == "protobuf":
+        if channel["topic"] not in classes:
+            classes[channel["topic"]] = message_class(channel["schema"], channel["schemaName"])
+        return classes[channel["topic"]].FromString(payload)
+    assert channel["encoding"] == "json", channel
+    return json.loads(payload)
+
+
+async def _every_channel(url: str, subprotocol_name: str, per_channel: int, timeout: float):
+    """Subscribes to every advertised channel and decodes each message with the schema the
+    server advertised; returns (selected subprotocol, channels, {topic: [(log_time, msg)]})."""
+    got: dict[str, list] = {}
+    async with websockets.connect(url, subprotocols=[subprotocol_name], max_size=None,
+                                  open_timeout=10) as ws:
+        channels: dict[int, dict] = {}
+        by_sub: dict[int, dict] = {}
+        classes: dict = {}
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if channels and all(len(got.get(c["topic"], [])) >= per_channel for c in channels.values()):
+                break
+            try:
+                m = await asyncio.wait_for(ws.recv(), timeout=max(0.1, deadline - time.monotonic()))
+            except asyncio.TimeoutError:
+                break
+            if isinstance(m, str):
+                d = json.loads(m)
+                if d["op"] == "advertise":
+                    subs = []
+                    for c in d["channels"]:
+                        channels[c["id"]] = c
+                        sid = len(by_sub) + 1
+                        by_sub[sid] = c
+                        subs.append({"id": sid, "channelId": c["id"]})
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                continue
+            if m[0] != 1:
+                continue
+            sid, log_time = struct.unpack_from("<IQ", m, 1)
+            c = by_sub[sid]
+            got.setdefault(c["topic"], []).append((log_time, _decode(c, m[13:], classes)))
+        return ws.subprotocol, {c["topic"]: c for c in channels.values()}, got
+
+
+@pytest.mark.timeout(120)
+def test_view_bag_serves_a_client_offering_only_the_older_subprotocol_name(live_run, ros_procs):
+    """A client that offers only `foxglove.websocket.v1` (@foxglove/ws-protocol, Lichtblick
+    before Dec 2025) is accepted under that name and decodes every channel: scenes and the
+    transform at the bag's x_c, plots the bag's samples, controller rows the bag's status."""
+    bag = live_run["bag"]
+    ts, x_c, _ = bag_state(bag)
+    import capsule_bag
+    ctl = capsule_bag.load(bag, topics=["/controller/status"])["/controller/status"].messages
+    ctl_x = {int(round(float(t) * 1e9)): float(x) for t, x in zip(ctl["stamp"], ctl["x_c"])}
+    v = ros_procs.start([CAPSULE, "view", str(bag), "--port", "0", "--fold", "case3", "--rate", "4"])
+    url = v.wait_for_line(r"view: READY (ws://127\.0\.0\.1:\d+)", timeout=60).group(1)
+    chosen, channels, got = asyncio.run(_every_channel(url, OLD_SUBPROTOCOL, per_channel=5, timeout=40))
+    assert chosen == OLD_SUBPROTOCOL
+    assert set(channels) == {"/view/scene", "/view/intestine", "/view/tf", "/view/state", "/view/controller"}
+    assert {t: len(got.get(t, [])) >= 5 for t in channels} == {t: True for t in channels}, \
+        {t: len(m) for t, m in got.items()}
+    assert_scenes_match_bag(got["/view/scene"], ts, x_c)
+    for log_time, tf in got["/view/tf"]:
+        i = int(np.searchsorted(ts, log_time))
+        assert ts[i] == log_time and tf.translation.x == x_c[i] and tf.child_frame_id == "capsule"
+    idx = np.searchsorted(ts, [sc.stamp_ns(r["timestamp"]) for _, r in got["/view/state"]])
+    assert np.array_equal(np.array([r["x_c"] for _, r in got["/view/state"]]), x_c[idx])
+    for _, row in got["/view/controller"]:
+        assert row["x_c"] == ctl_x[sc.stamp_ns(row["timestamp"])]
+    fold = entity(got["/view/intestine"][0][1], "fold/0")
+    assert max(p.z for p in fold.lines[0].points) == pytest.approx(FOLD_CASES["case3"].h)
+    assert v.stop() == 0
+    assert "Traceback" not in v.output()
+
+
+async def _churn(url: str, n: int) -> list[str]:
+    """n clients at once, alternating subprotocol names, each subscribing to everything and
+    dropping after a few messages: even ones with a close handshake, odd ones by resetting the
+    TCP connection. Returns what went wrong (nothing expected)."""
+    problems: list[str] = []
+
+    async def one(i: int) -> None:
+        name = SUBPROTOCOL if i % 2 else OLD_SUBPROTOCOL
+        try:
+            ws = await websockets.connect(url, subprotocols=[name], max_size=None, open_timeout=20)
+            if ws.subprotocol != name:
+                problems.append(f"client {i}: subprotocol {ws.subprotocol}")
+            seen = 0
+            while seen < 3 + i % 7:
+                m = await asyncio.wait_for(ws.recv(), timeout=20)
+                if isinstance(m, str):
+                    d = json.loads(m)
+                    if d["op"] == "advertise":
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                            {"id": k + 1, "channelId": c["id"]} for k, c in enumerate(d["channels"])]}))
+                else:
+                    seen += 1
+            if i % 2:
+                ws.transport.abort()            # gone without a close frame
+            else:
+                await ws.close()
+        except Exception as exc:  # noqa: BLE001 - collected and asserted empty
+            problems.append(f"client {i}: {exc.__class__.__name__}: {exc}")
+
+    await asyncio.gather(*(one(i) for i in range(n)))
+    return problems
+
+
+@pytest.mark.timeout(180)
+def test_view_bag_keeps_serving_while_50_clients_connect_and_drop(live_run, ros_procs):
+    """50 clients connect, subscribe and drop (half abruptly) during playback, twice; then a new
+    client still gets scenes equal to the bag's x_c, and the view stops with exit 0 and no
+    traceback (the SDK's `Already mutably borrowed` came from a server call racing its stop)."""
+    bag = live_run["bag"]
+    ts, x_c, _ = bag_state(bag)
+    v = ros_procs.start([CAPSULE, "view", str(bag), "--port", "0", "--fold", "case3", "--loop"])
+    url = v.wait_for_line(r"view: READY (ws://127\.0\.0\.1:\d+)", timeout=60).group(1)
+    for _ in range(2):
+        assert asyncio.run(_churn(url, 50)) == []
+    got = collect(url, topics=["/view/scene"], until=lambda o: len(o.scenes) >= 20, timeout=40)
+    assert len(got.scenes) >= 20
+    assert_scenes_match_bag(got.scenes, ts, x_c)
+    assert v.alive
+    assert v.stop() == 0
+    assert "Traceback" not in v.output() and "mutably borrowed" not in v.output(), v.output(tail=30)
+
+
+def test_bag_player_stops_while_playing_without_a_server_error():
+    """The stop path itself, 20 times in process with 3 clients connected: the player thread
+    draws frames as fast as it can (scene_rate 5000: broadcast_time every 0.2 ms) when the view
+    stops. With the unguarded calls of before (no join, no lock), 5 of 20 stops raised
+    `RuntimeError: Already mutably borrowed` in the player thread."""
+    from websockets.sync.client import connect
+
+    from capsule_view.server import BagPlayer, Geometry
+    t = np.arange(0, 2.0, 1e-3)
+    batch = {"t": t, "x_c": 1e-3 * t, "v_c": np.full_like(t, 1e-3), "x_r": np.zeros_like(t),
+             "f_e": np.zeros_like(t), "f_b": np.zeros_like(t), "mode": np.zeros(len(t), dtype=np.int64)}
+    errors: list[str] = []
+    old_hook = threading.excepthook
+    threading.excepthook = lambda a: errors.append(f"{a.exc_type.__name__}: {a.exc_value}")
+    try:
+        for _ in range(20):
+            player = BagPlayer({"/capsule/state_batch": batch}, Geometry(), port=0, scene_rate=5000)
+            frames = threading.Event()
+            real_time = player.ch.time
+            player.ch.time = lambda t_ns, real=real_time, ev=frames: (real(t_ns), ev.set())
+            with contextlib.ExitStack() as clients:
+                for _ in range(3):
+                    clients.enter_context(connect(f"ws://127.0.0.1:{player.port}", subprotocols=[SUBPROTOCOL]))
+                with player.lock:
+                    player.playing = True
+                th = threading.Thread(target=player.run, daemon=True)
+                th.start()
+                assert frames.wait(10)
+                player.stop(th)
+                assert not th.is_alive()
+    finally:
+        threading.excepthook = old_hook
+    assert errors == []
 
 
 def test_view_bad_input(ros_procs, tmp_path):

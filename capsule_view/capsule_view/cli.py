@@ -130,8 +130,7 @@ def bag_main(a) -> int:
     try:
         _wait_for_signal(stop)
     finally:
-        player.stop()
-        t.join(timeout=2)
+        player.stop(t)
     return 0
 
 

@@ -17,6 +17,7 @@ publisher or a recorder (it is an observer).
 """
 from __future__ import annotations
 
+import errno
 import threading
 import time
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ from capsule_model.params import CapsuleParams
 
 from . import scene as sc
 from .folds import FoldShape
+from .subprotocol import FrontDoor
 
 STATE_FIELDS = ("t", "x_c", "v_c", "x_r", "f_e", "f_b", "f_i", "amplitude", "frequency",
                 "mode", "fold_contact")
@@ -66,15 +68,25 @@ class Channels:
                 return on_playback(req) if on_playback is not None else None
 
         caps = [Capability.Time]
+        # Clients connect to the front door (host, port), which forwards to the SDK's server on
+        # an ephemeral loopback port: the SDK accepts only the newer subprotocol name.
+        self.server = foxglove.start_server(
+            name=name, host="127.0.0.1", port=0, capabilities=caps, server_listener=Listener(),
+            context=self.ctx, playback_time_range=playback_range)
         try:
-            self.server = foxglove.start_server(
-                name=name, host=host, port=port, capabilities=caps, server_listener=Listener(),
-                context=self.ctx, playback_time_range=playback_range)
-        except RuntimeError as exc:
-            if "in use" in str(exc).lower():
+            self.door = FrontDoor(host, port, self.server.port)
+        except OSError as exc:
+            self.server.stop()
+            if exc.errno == errno.EADDRINUSE:
                 raise PortInUse(f"port {port} on {host} is in use") from None
             raise
-        self.port = self.server.port
+        self.port = self.door.port
+        # The SDK's server object refuses a call made while `stop` runs in another thread
+        # ("RuntimeError: Already mutably borrowed": its stop borrows it mutably and waits for
+        # the clients with the GIL released), so every call goes through this lock, and none
+        # after the stop.
+        self._server_lock = threading.Lock()
+        self._stopped = False
         self.scene = SceneUpdateChannel("/view/scene", context=self.ctx)
         self.intestine = SceneUpdateChannel("/view/intestine", context=self.ctx)
         self.tf = FrameTransformChannel("/view/tf", context=self.ctx)
@@ -114,10 +126,22 @@ class Channels:
         self.controller.log(sc.controller_row(t, st), log_time=int(round(t * 1e9)))
 
     def time(self, t_ns: int) -> None:
-        self.server.broadcast_time(int(t_ns))
+        with self._server_lock:
+            if not self._stopped:
+                self.server.broadcast_time(int(t_ns))
+
+    def playback_state(self, state) -> None:
+        with self._server_lock:
+            if not self._stopped:
+                self.server.broadcast_playback_state(state)
 
     def stop(self) -> None:
-        self.server.stop()
+        with self._server_lock:
+            if self._stopped:
+                return
+            self._stopped = True
+            self.server.stop()
+        self.door.stop()
 
 
 def _row(cols: dict[str, np.ndarray], i: int) -> dict:
@@ -272,11 +296,16 @@ class BagPlayer:
                 self._frame(b)
             if ended:
                 with self.lock:
-                    self.ch.server.broadcast_playback_state(self._state(None, False))
+                    state = self._state(None, False)
+                self.ch.playback_state(state)
             self.stop_flag.wait(max(0.0, period - (time.monotonic() - now)))
 
-    def stop(self) -> None:
+    def stop(self, thread: threading.Thread | None = None) -> None:
+        """Stop playing, then the server: the player thread (`thread`, if given) is joined
+        first, so it never calls the server while it stops."""
         self.stop_flag.set()
+        if thread is not None:
+            thread.join(timeout=5)
         self.ch.stop()
 
 
