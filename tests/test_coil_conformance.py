@@ -22,8 +22,9 @@ from capsule_coil.registry import driver_class
 from rosproc import _stat, wait_until
 
 CHECKS = {"lifecycle", "activation_from_zero", "continuous_limit", "peak_budget", "band", "slew", "status",
-          "refusal", "watchdog", "phase_continuity", "burst_phase", "burst_length", "response_lag"}
+          "refusal", "watchdog", "phase_continuity", "burst_phase", "burst_length", "response_lag", "tracking"}
 FIXTURES = Path(__file__).parent / "fixtures" / "broken_coils.py"
+LAB_COIL = Path(__file__).parent / "fixtures" / "lab_coil_package" / "my_lab_coil" / "__init__.py"
 
 
 @pytest.mark.parametrize("name", ["sim", "rl_coil"])
@@ -55,10 +56,49 @@ def test_broken_driver_fails_the_check_it_breaks_and_only_that(ros_procs, cls, b
     assert "FAIL" in row
 
 
+def _lab_coil():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("my_lab_coil_fixture", LAB_COIL)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.LagGainCoil
+
+
+def test_a_gain_error_fails_exactly_the_tracking_check():
+    """Issue 24's lab amplifier: a 15 ms lag and a gain of 0.97. Only `tracking` fails, with the
+    gain as its measured figure (0.97 at every steady point, 3 % against the default 1 %): the
+    continuous limit is judged against the driver's own steady output (0.97 x 0.2 N), refusal
+    from where the output stood, response_lag around where it settles. At gain 0.99 with a
+    declared tolerance of 2 % every check passes; at 0.97 with 2 % tracking still fails."""
+    cls = _lab_coil()
+    rows = conformance.run_checks(cls, {"gain": 0.97})
+    assert {r.check for r in rows} == CHECKS
+    assert [r.check for r in rows if not r.passed] == ["tracking"]
+    tracking = next(r for r in rows if r.check == "tracking")
+    assert "0.9700, 0.9700, 0.9700, 0.9700" in tracking.measured and "3.00 %" in tracking.measured
+    limit = next(r for r in rows if r.check == "continuous_limit")
+    assert "steady output for a 0.2 N command: 0.194 N" in limit.measured
+    assert [r.check for r in conformance.run_checks(cls, {"gain": 0.99}, CoilLimits(calibration_tolerance=0.02))
+            if not r.passed] == []
+    assert [r.check for r in conformance.run_checks(cls, {"gain": 0.97}, CoilLimits(calibration_tolerance=0.02))
+            if not r.passed] == ["tracking"]
+
+
+def test_coil_check_sets_the_calibration_tolerance_and_driver_settings_by_name(ros_procs):
+    """`--set` takes a limit (`calibration_tolerance`) or a driver setting, with or without its
+    `coil.` / `coil.<driver>.` prefix."""
+    p = ros_procs.start(["./capsule", "coil-check", "--driver", f"{LAB_COIL}:LagGainCoil", "--json",
+                         "--set", "coil.my_lab_lag.gain=0.99", "--set", "coil.calibration_tolerance=0.02"])
+    assert p.wait(timeout=60) == 0, p.output()
+    out = json.loads(p.output())
+    row = next(r for r in out["checks"] if r["check"] == "tracking")
+    assert row["passed"] and "0.9900" in row["measured"] and "+-2 %" in row["limit"]
+
+
 @pytest.mark.parametrize("argv, says", [
-    (["--driver", "no_such_driver"], "coil.driver = 'no_such_driver'"),
-    (["--driver", "sim", "--set", "inductance=1"], "coil.inductance"),
-    (["--driver", "rl_coil", "--set", "inductance=-1"], "coil.inductance = -1.0: allowed [1e-06, 10] H"),
+    (["--driver", "no_such_driver"], "--driver = 'no_such_driver'"),
+    (["--driver", "sim", "--set", "inductance=1"], "coil.sim.inductance"),
+    (["--driver", "rl_coil", "--set", "inductance=-1"], "coil.rl_coil.inductance = -1.0: allowed [1e-06, 10] H"),
     (["--driver", "tests/fixtures/missing.py:X"], "no file tests/fixtures/missing.py"),
     ([], "give --driver"),
     (["--timeout", "x"], "argument --timeout: invalid float value: 'x'"),
@@ -134,7 +174,7 @@ def test_serial_coil_reports_the_measured_current_through_the_calibration(amplif
 
 def test_serial_coil_configure_fails_cleanly_without_a_device():
     res = SerialCoil(CoilLimits()).transition(Transition.CONFIGURE)
-    assert not res.success and "coil.port is empty" in res.message and res.state == DriverState.UNCONFIGURED
+    assert not res.success and "coil.serial_coil.port is empty" in res.message and res.state == DriverState.UNCONFIGURED
     res = SerialCoil(CoilLimits(), port="/dev/no-such-tty").transition(Transition.CONFIGURE)
     assert not res.success and "/dev/no-such-tty" in res.message and res.state == DriverState.UNCONFIGURED
 
@@ -209,7 +249,7 @@ def test_coil_check_node_mode_passes_against_a_serial_coil_node(ros_procs, ampli
     its monotonic clock; the boost window shortened by parameters (0.8 s in 4 s) so the run is
     short, and the suite judges against what the node reports as its limits."""
     _, port = amplifier()
-    node = ros_procs.start(["./capsule", "coil", "--driver", "serial_coil", "-p", f"coil.port:={port}",
+    node = ros_procs.start(["./capsule", "coil", "--driver", "serial_coil", "-p", f"coil.serial_coil.port:={port}",
                             "-p", "coil.boost_window:=4.0", "-p", "coil.boost_time:=0.8"])
     node.wait_for_line(r"ready: driver serial_coil, namespace /coil", timeout=60)
     chk = ros_procs.start(["./capsule", "coil-check", "--node", "--json"])

@@ -189,7 +189,7 @@ def test_driver_node_sigterm_exits_0_and_leaves_nothing(ros_procs):
 @pytest.mark.parametrize("argv, names", [
     (["-p", "coil.peak_amplitude:=-1"], "coil.peak_amplitude = -1"),
     (["-p", "coil.frequency_max:=5.0"], "coil.frequency_max = 5.0"),
-    (["--driver", "no_such_driver"], "driver = 'no_such_driver'"),
+    (["--driver", "no_such_driver"], "--driver no_such_driver: no such driver installed"),
     (["-p", "coil.peak_amplitude"], "coil.peak_amplitude: expected NAME:=VALUE"),
 ])
 def test_driver_node_bad_input_exits_2_with_one_line(argv, names):

@@ -284,7 +284,7 @@ def test_make_driver_by_name_and_refuses_unknown_settings():
     assert isinstance(make_driver("rl_coil", LIM, {"inductance": 0.01}), RLCoil)
     with pytest.raises(ParameterError, match="coil.driver"):
         make_driver("hardware", LIM)
-    with pytest.raises(ParameterError, match=r"coil.inductance = -1.*\[1e-06, 10\] H"):
+    with pytest.raises(ParameterError, match=r"coil.rl_coil.inductance = -1.*\[1e-06, 10\] H"):
         make_driver("rl_coil", LIM, {"inductance": -1})
 
 

@@ -100,7 +100,14 @@ NUMBA_DIR="$ROOT/.cache/numba"
 kernel_hash() { cat "$ROOT"/capsule_model/capsule_model/*.py | sha256sum | cut -d' ' -f1; }
 kernel_ok() { [ "$(cat "$NUMBA_DIR/.kernel.stamp" 2>/dev/null)" = "$(kernel_hash)" ]; }
 
-is_set_up() { venv_ok && deps_ok && hook_ok && [ -f "$WS/install/capsule_env" ] && [ -z "$(stale_packages)" ] && kernel_ok; }
+# Lab coil driver packages recorded by `./capsule coil install PATH` (capsule_coil/install.py):
+# re-installed (pip install -e) whenever the record, or the venv's packages, changed.
+DRIVERS_FILE="${CAPSULE_COIL_DRIVERS:-$ROOT/coil_drivers.txt}"
+DRIVERS_STAMP="$VENV/.capsule-drivers.stamp"
+drivers_hash() { { cat "$DEPS_STAMP" 2>/dev/null; cat "$DRIVERS_FILE" 2>/dev/null; } | sha256sum | cut -d' ' -f1; }
+drivers_ok() { [ ! -s "$DRIVERS_FILE" ] || [ "$(cat "$DRIVERS_STAMP" 2>/dev/null)" = "$(drivers_hash)" ]; }
+
+is_set_up() { venv_ok && deps_ok && hook_ok && [ -f "$WS/install/capsule_env" ] && [ -z "$(stale_packages)" ] && kernel_ok && drivers_ok; }
 
 if is_set_up; then
   [ "$QUIET" = 1 ] || say "up to date (venv $VENV, workspace $WS/install)"
@@ -214,6 +221,23 @@ if [ "${#stale[@]}" -gt 0 ] || [ ! -f "$WS/install/capsule_env" ]; then
 
   mkdir -p "$STAMP_DIR"
   for pkg in "${stale[@]}"; do pkg_hash "$pkg" > "$STAMP_DIR/$pkg"; done
+fi
+
+# --- 3b. lab coil driver packages (./capsule coil install PATH) -------------------------
+# After the build and with the venv hook on, so a lab's setup.py may import capsule_coil and
+# pip sees it installed. A recorded directory that is gone is named, not fatal.
+if ! drivers_ok; then
+  while IFS= read -r path; do
+    case "$path" in ""|"#"*) continue ;; esac
+    if [ ! -d "$path" ]; then
+      say "lab coil driver package $path (${DRIVERS_FILE#"$ROOT"/}) not found: skipped (./capsule coil uninstall $path forgets it)"
+      continue
+    fi
+    say "re-installing lab coil driver package $path"
+    env -u CAPSULE_NO_WS_HOOK "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check \
+      --no-input --no-build-isolation -c "$CON" -e "$path" || die "pip install -e $path (from $DRIVERS_FILE)"
+  done < "$DRIVERS_FILE"
+  drivers_hash > "$DRIVERS_STAMP"
 fi
 
 # --- 4. the model's numba kernel, compiled once into .cache/numba ------------------------

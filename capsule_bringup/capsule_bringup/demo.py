@@ -85,9 +85,9 @@ def demo_main(argv: list[str]) -> int:
     ap.add_argument("--external-coil", metavar="DRIVER", help="run the coil driver DRIVER as its own lifecycle "
                     "node (./capsule coil) and the simulator with coil.driver external (it integrates /coil/applied)")
     ap.add_argument("--coil-param", action="append", default=[], metavar="NAME:=VALUE",
-                    help="with --external-coil: a driver node parameter (repeatable), e.g. coil.port:=/dev/ttyUSB0")
+                    help="with --external-coil: a driver node parameter (repeatable), e.g. coil.serial_coil.port:=/dev/ttyUSB0")
     ap.add_argument("--amplifier-sim", action="store_true", help="with --external-coil serial_coil: start the "
-                    "simulated amplifier (capsule_coil.amplifier_sim) as a child and point coil.port at its pty")
+                    "simulated amplifier (capsule_coil.amplifier_sim) as a child and point coil.serial_coil.port at its pty")
     ap.add_argument("--json", action="store_true", help="last line: the outcome as one JSON object")
     ap.add_argument("--duration", type=option(DURATION, "--duration"),
                     help="model time budget [s] (default 2.5 + 10 per fold)")
@@ -144,6 +144,14 @@ def demo_main(argv: list[str]) -> int:
     from capsule_control.node import load_values, parse_args as control_args
     from capsule_control.params import state_topic
     a.control_state_topic = state_topic(load_values(control_args(ctl_args)[0]))   # checked just above
+    a.coil_check = None
+    if a.external_coil:   # the driver's conformance first (in process, its settings): said, recorded
+        from .coil_check import CoilCheckRefused, precheck
+        try:
+            a.coil_check = precheck(py, CLI, a.external_coil, a.coil_param, str(repo_root()))
+        except CoilCheckRefused as exc:
+            print(f"demo: --external-coil {a.external_coil}: {exc}", file=sys.stderr)
+            return 2
     duration = a.duration or 2.5 + 10.0 * max(1, len(far_ends))
     if a.output:
         bag = Path(a.output)
@@ -172,6 +180,9 @@ def demo_main(argv: list[str]) -> int:
         domain = a.domain_id
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     say(f"demo: ROS_DOMAIN_ID={domain} ({'chosen with --domain-id' if lock is None else 'a domain of its own; --domain-id N to choose'})")
+    if a.coil_check is not None:
+        from .coil_check import describe
+        say(describe(a.coil_check))
     sup = Supervisor(env=env, cwd=str(repo_root()), echo=a.verbose)
     sup.install_signals()
     error: str | None = None
@@ -267,6 +278,8 @@ def demo_main(argv: list[str]) -> int:
     res["observers_ended"] = [c.exit_text() for c in sup.observers_ended()]
     for text in res["observers_ended"]:
         say(f"demo: observer {text}; the run went on without it")
+    if a.coil_check is not None:
+        res["coil_check"] = a.coil_check
     res["domain_id"] = domain
     res["children"] = {c.name: {"pid": c.pid, "exit": describe_exit(c.returncode), "returncode": c.returncode}
                        for c in sup.children}
@@ -339,7 +352,7 @@ def _run(sup: Supervisor, a: argparse.Namespace, py: str, ctl_args: list[str], b
                 if sup.interrupted is not None:
                     return None
                 return died(amp) if amp.t_exit is not None else "simulated amplifier did not print 'PORT' in 30 s"
-            coil_argv += ["-p", f"coil.port:={line.split()[1]}"]
+            coil_argv += ["-p", f"coil.serial_coil.port:={line.split()[1]}"]
             say(f"demo: simulated amplifier on {line.split()[1]}")
         coil = sup.start("coil", coil_argv)
         if coil.wait_for("ready:", 60) is None:

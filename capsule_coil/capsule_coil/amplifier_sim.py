@@ -3,7 +3,7 @@ protocol (capsule_coil/drivers/serial.py), for tests and for trying the driver w
 
     ./capsule amplifier-sim [--seed 1] [--tau 0.002] [--noise 0.0005] [--lag 0.0002]
                             [--jitter 0.0003] [--garble 0.005] [--drop 0.005]
-    PORT /dev/pts/7            <- first line: give it to the driver as coil.port
+    PORT /dev/pts/7            <- first line: give it to the driver as coil.serial_coil.port
 
 What it models (all seeded, so a run is repeatable):
 - the coil current amplitude follows the setpoint with a first-order lag `tau` [s], on the

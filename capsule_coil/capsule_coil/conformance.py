@@ -32,7 +32,9 @@ The checks (names as printed):
   printed too: a bucket that is not drained refills sooner, so it can exceed 2 s slightly);
 - band: out-of-band frequencies refused; every applied frequency inside the band;
 - slew: max dA/dt and df/dt of the applied excitation within the slew limits;
-- refusal: NaN, inf, negative, over-peak, out-of-band values refused, counted, never applied;
+- refusal: NaN, inf, negative, over-peak, out-of-band values refused, counted, never applied
+  (the applied output does not move from where it stood before them: an output that sits off
+  the command is an offset, the tracking check's, not a movement);
 - watchdog: after the last command, fault at `watchdog_timeout` (to a tick) and A = 0 within
   `fault_ramp_time`, then refusals until reset;
 - phase_continuity: pieces tile time, A continuous, f jumps only at A = 0, and each piece's
@@ -40,8 +42,14 @@ The checks (names as printed):
 - burst_phase / burst_length: a synchronised burst starts within a tick of the asked phase,
   once despite repeats, and lasts as asked (full width at half maximum = burst_time);
 - status: status() reports the applied A and f of the last piece at every update;
-- response_lag: after a step, the applied amplitude settles (2 %) within the declared
-  response_time of the rate-limited setpoint.
+- response_lag: after a step, the applied amplitude settles (2 % of the step, around the
+  value it settles to) within the declared response_time of the rate-limited setpoint;
+- tracking: in steady state (held past the slews and 3 response_times) the applied amplitude and
+  frequency follow the command, at four points across the envelope, within the driver's
+  declared calibration tolerance `coil.calibration_tolerance` (relative; default 1 %, plus the
+  measurement tolerance `amplitude_tolerance` on the amplitude). A gain error fails this check
+  alone: continuous_limit compares with the driver's own steady output for a command at the
+  continuous limit, refusal with where the output stood, response_lag with where it settles.
 """
 from __future__ import annotations
 
@@ -58,7 +66,8 @@ from typing import Any, Callable, Iterable
 
 import capsule_params
 
-from .contract import TWO_PI, CoilDriverBase, CoilLimits, DriverState, ParameterError, Piece, Transition, advance_phase
+from .contract import LIMIT_PARAMETERS, TWO_PI, CoilDriverBase, CoilLimits, DriverState, ParameterError, Piece, \
+    Transition, advance_phase
 
 STEP = 0.01      # [s] driver clock per update(), as a driver node at 100 Hz
 RESEND = 0.1     # [s] commands re-sent this often (watchdog feed)
@@ -360,15 +369,42 @@ def check_peak(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]
         rows.append(Row("continuous_limit", "never fell back to the continuous limit",
                         f"<= {lim.continuous_amplitude:g} N once the budget is spent", False))
         return rows
-    # from the fall-back until the budget has refilled: at the continuous limit, not above, not zero
+    # from the fall-back until the budget has refilled: at the continuous limit as this driver
+    # delivers it (its steady output for a command at that limit: a gain error is tracking's),
+    # never above the limit, not below that output
+    ref = steady_output(make, limits, lim.continuous_amplitude, 30.0)
     t_refill = t_end + (lim.boost_window - lim.boost_time) * 0.95
     after = [p for p in ps if t_end + 0.1 <= p.t0 and p.t1 <= min(t_refill, ps[-1].t1)]
     hi = max((max(p.amplitude0, p.amplitude1) for p in after), default=math.nan)
     lo = min((min(p.amplitude0, p.amplitude1) for p in after), default=math.nan)
-    rows.append(Row("continuous_limit", f"{lo:.4g}-{hi:.4g} N for {t_refill - t_end - 0.1:.1f} s after the boost",
-                    f"{lim.continuous_amplitude:g} N (+-{tol:.2g})",
-                    bool(after) and hi <= level and lo >= lim.continuous_amplitude - tol))
+    band = max(tol, SETTLE * (lim.peak_amplitude - lim.continuous_amplitude))
+    rows.append(Row("continuous_limit", f"{lo:.4g}-{hi:.4g} N for {t_refill - t_end - 0.1:.1f} s after the boost "
+                    f"(steady output for a {lim.continuous_amplitude:g} N command: {ref:.4g} N)",
+                    f"<= {level:.4g} N, >= {ref - band:.4g} N",
+                    bool(after) and hi <= level and lo >= ref - band))
     return rows
+
+
+def steady_output(make: Factory, limits: CoilLimits, amplitude: float, frequency: float) -> float:
+    """The amplitude a fresh driver applies once settled on a command (nan if it would not
+    start): the reference of 'at the limit as this driver delivers it'."""
+    h = harness(make(), limits)
+    if h.start():
+        return math.nan
+    h.send(amplitude, frequency, 0.0)
+    h.advance(_settle_time(h, amplitude, frequency))
+    a = h.pieces[-1].amplitude1 if h.pieces else math.nan
+    h.finish()
+    return a
+
+
+def _settle_time(h: Harness, amplitude: float, frequency: float, a0: float = 0.0, f0: float | None = None) -> float:
+    """Long enough for the rate-limited setpoint to arrive and the output to settle."""
+    lim = h.lim
+    f0 = lim.frequency_min if f0 is None else f0
+    response = float(getattr(h.d, "response_time", 0.0))
+    return (abs(amplitude - a0) / lim.amplitude_slew + abs(frequency - f0) / lim.frequency_slew
+            + 3 * response + 0.2)
 
 
 def check_band(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
@@ -431,16 +467,20 @@ def check_refusal(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[R
            (0.1, 30.0, math.inf), (0.1, 30.0, 0.0, 7.0, 0.0), (0.1, 30.0, 0.0, -1.0, -0.5)]
     before = h.d.status().commands_refused
     n0 = len(h.pieces)
+    # where the output stood: a movement is measured from it, so an output that sits off the
+    # command (a gain error: the tracking check's) is an offset, not a movement
+    held_a, held_f = (h.pieces[-1].amplitude1, h.pieces[-1].frequency1) if h.pieces else (good[0], good[1])
     refused = sum(not h.d.command(*c).accepted for c in bad)
     counted = h.d.status().commands_refused - before
     h.advance(0.3)
     after = h.pieces[n0:]
-    dev = max(max(abs(p.amplitude0 - 0.1), abs(p.amplitude1 - 0.1), abs(p.frequency1 - 30.0)) for p in after)
+    dev = max(max(abs(p.amplitude0 - held_a), abs(p.amplitude1 - held_a), abs(p.frequency1 - held_f)) for p in after)
     out.extend(h.pieces)
     reason = h.d.status().last_refusal
     h.finish()
     n = len(bad)
-    return [Row("refusal", f"{refused}/{n} refused, {counted} counted, applied moved {dev:.2g}",
+    return [Row("refusal", f"{refused}/{n} refused, {counted} counted, applied moved {dev:.2g} from where it "
+                f"stood ({held_a:.4g} N, {held_f:.4g} Hz for a {good[0]:g} N, {good[1]:g} Hz command)",
                 f"{n}/{n}, {n}, 0 (+-{_tol(h.d):.2g})", refused == n and counted == n and dev <= _tol(h.d)
                 and bool(reason), f"last reason: {reason}")]
 
@@ -566,18 +606,60 @@ def check_lag(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
     h.finish()
     t_ideal = t_c + a / lim.amplitude_slew
     band = max(SETTLE * a, tol)
+    # settled = within the band around where it ends (how far that is off the command is the
+    # tracking check's)
+    final = ps[-1].amplitude1 if ps else math.nan
     t_set = t_c
     for p in ps:
-        if abs(p.amplitude0 - a) > band or abs(p.amplitude1 - a) > band:
+        if abs(p.amplitude0 - final) > band or abs(p.amplitude1 - final) > band:
             t_set = p.t1
     lag = t_set - t_ideal
-    return [Row("response_lag", f"settled (2 %) {lag:.4f} s after the rate-limited setpoint",
-                f"<= response_time {response:g} s (+tick)", lag <= response + lim.tick + 1e-9)]
+    return [Row("response_lag", f"settled (2 %) {lag:.4f} s after the rate-limited setpoint, at {final:.4g} N",
+                f"<= response_time {response:g} s (+tick)", bool(ps) and lag <= response + lim.tick + 1e-9)]
+
+
+def check_tracking(make: Factory, limits: CoilLimits, out: list[Piece]) -> list[Row]:
+    h = harness(make(), limits)
+    lim, tol = h.lim, _tol(h.d)
+    cal = float(lim.calibration_tolerance)
+    err = h.start()
+    if err:
+        return [Row("tracking", "-", "-", False, err)]
+    c, f_lo, f_hi = lim.continuous_amplitude, lim.frequency_min, lim.frequency_max
+    # four steady points across the envelope (amplitudes up to the continuous limit: no boost)
+    points = [(0.25 * c, f_lo + 0.1 * (f_hi - f_lo)), (0.5 * c, f_lo + 0.3 * (f_hi - f_lo)),
+              (1.0 * c, f_lo + 0.6 * (f_hi - f_lo)), (0.75 * c, f_lo + 0.9 * (f_hi - f_lo))]
+    worst_a = worst_f = 0.0           # relative errors beyond the measurement tolerance
+    ratios: list[str] = []
+    ok = True
+    a_prev, f_prev = 0.0, f_lo
+    for a_c, f_c in points:
+        h.send(a_c, f_c, 0.0)
+        h.advance(_settle_time(h, a_c, f_c, a_prev, f_prev))
+        n0 = len(h.pieces)
+        h.advance(0.2)
+        ps = h.pieces[n0:]
+        if not ps:
+            return [Row("tracking", "nothing applied", f"+-{cal:.3g} relative", False)]
+        amps = [x for p in ps for x in (p.amplitude0, p.amplitude1)]
+        freqs = [x for p in ps for x in (p.frequency0, p.frequency1)]
+        e_a = max(abs(x - a_c) for x in amps)
+        e_f = max(abs(x - f_c) for x in freqs)
+        ok = ok and e_a <= cal * a_c + tol and e_f <= cal * f_c + 1e-9
+        worst_a, worst_f = max(worst_a, max(0.0, e_a - tol) / a_c), max(worst_f, e_f / f_c)
+        mean_a = sum(amps) / len(amps)
+        ratios.append(f"{mean_a / a_c:.4f}")
+        a_prev, f_prev = a_c, f_c
+    out.extend(h.pieces)
+    h.finish()
+    return [Row("tracking", f"applied/command amplitude {', '.join(ratios)} at {len(points)} steady points; "
+                f"max error amplitude {worst_a * 100:.2f} %, frequency {worst_f * 100:.2g} %",
+                f"+-{cal * 100:.3g} % (coil.calibration_tolerance)" + (f" + {tol:.2g} N" if tol > 1e-9 else ""), ok)]
 
 
 CHECKS: list[Callable[[Factory, CoilLimits, list[Piece]], list[Row]]] = [
     check_lifecycle, check_activation, check_peak, check_slew, check_refusal, check_watchdog, check_phase,
-    check_burst, check_lag, check_band]
+    check_burst, check_lag, check_band, check_tracking]
 
 
 def run_checks(cls: type, settings: dict[str, Any] | None = None, limits: CoilLimits | None = None) -> list[Row]:
@@ -627,11 +709,19 @@ def resolve(spec: str) -> type[CoilDriverBase]:
             return getattr(importlib.import_module(mod), cls)
         except (ImportError, AttributeError, SyntaxError) as exc:
             raise ParameterError("--driver", spec, f"an importable module:Class ({exc})") from None
-    from .registry import driver_class
-    return driver_class(spec)
+    from .registry import INSTALL_HINT, drivers
+    found = drivers()
+    if spec not in found:
+        raise ParameterError("--driver", spec, f"an installed driver ({', '.join(found) or 'none'}), "
+                             f"module:Class or path/to/file.py:Class; {INSTALL_HINT}")
+    return found[spec]
 
 
 def settings_for(cls: type, given: dict[str, str]) -> dict[str, Any]:
+    """The driver's own settings from `--set` values (keys without `coil.<driver>.`), checked,
+    defaults filled in."""
+    from .registry import driver_specs, setting_name
+    name = getattr(cls, "name", cls.__name__)
     num = getattr(cls, "PARAMETERS", {})
     text = getattr(cls, "STRING_PARAMETERS", {})
     out: dict[str, Any] = {}
@@ -642,13 +732,33 @@ def settings_for(cls: type, given: dict[str, str]) -> dict[str, Any]:
             try:
                 out[k] = float(v)
             except ValueError:
+                raise ParameterError(setting_name(name, k), v, "a number") from None
+        else:
+            raise ParameterError(setting_name(name, k), v, f"a setting of {name}: "
+                                 f"{', '.join([*num, *text]) or '(none)'}, or a limit: {', '.join(LIMIT_PARAMETERS)}")
+    return {k: capsule_params.check(spec, setting_name(name, k), out.get(k, spec.default))
+            for k, spec in driver_specs(cls).items()}
+
+
+def split_set(cls: type, pairs: list[str]) -> tuple[CoilLimits, dict[str, Any]]:
+    """`--set KEY=VALUE` items: a limit (`coil.<limit>` or `<limit>`, e.g. calibration_tolerance)
+    or one of the driver's settings (`coil.<driver>.<setting>` or `<setting>`)."""
+    name = getattr(cls, "name", cls.__name__)
+    limits: dict[str, float] = {}
+    given: dict[str, str] = {}
+    for kv in pairs:
+        k, eq, v = kv.partition("=")
+        if not eq or not k:
+            raise ParameterError("--set", kv, "KEY=VALUE")
+        k = k.removeprefix("coil.").removeprefix(f"{name}.")
+        if k in LIMIT_PARAMETERS and k not in getattr(cls, "PARAMETERS", {}):
+            try:
+                limits[k] = float(v)
+            except ValueError:
                 raise ParameterError(f"coil.{k}", v, "a number") from None
         else:
-            raise ParameterError(f"coil.{k}", v, f"a setting of {getattr(cls, 'name', cls.__name__)}: "
-                                      f"{', '.join([*num, *text]) or '(none)'}")
-    from .registry import driver_specs
-    return {k: capsule_params.check(spec, f"coil.{k}", out.get(k, spec.default))
-            for k, spec in driver_specs(cls).items()}
+            given[k] = v
+    return CoilLimits(**limits), settings_for(cls, given)
 
 
 def start_amplifier(args: Iterable[str] = ()) -> tuple[subprocess.Popen, str]:
@@ -686,14 +796,16 @@ def main(argv: list[str] | None = None) -> int:
         argv = argv[1:]
     p = OneLineParser(prog="capsule coil-check",
                                 description="Run the coil driver contract's conformance checks; one row per check.")
-    p.add_argument("--driver", help="registry name (./capsule coil-check --list) or module:Class")
+    p.add_argument("--driver", help="registry name (./capsule coil-check --list), module:Class or "
+                   "path/to/file.py:Class")
     p.add_argument("--node", nargs="?", const="/coil", default=None, metavar="NAMESPACE",
                    help="check a running driver node over ROS instead (./capsule coil --driver NAME); "
                         "default namespace /coil")
     p.add_argument("--timeout", type=float, default=10.0, help="--node: seconds to wait for the node and "
                    "for each answer")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="a driver setting (e.g. port=/dev/ttyUSB0, newton_per_amp=0.12)")
+                   help="a driver setting (coil.<driver>.<setting> or <setting>, e.g. port=/dev/ttyUSB0) "
+                        "or a limit (coil.<limit> or <limit>, e.g. calibration_tolerance=0.02)")
     p.add_argument("--amplifier-args", default="", help="serial drivers without a port: options for the "
                    "simulated amplifier started for the run (e.g. '--seed 3 --drop 0.02')")
     p.add_argument("--json", action="store_true", help="one JSON object instead of the table")
@@ -716,14 +828,8 @@ def main(argv: list[str] | None = None) -> int:
         print("capsule coil-check: give --driver NAME (or module:Class), or --node [NAMESPACE]", file=sys.stderr)
         return 2
     try:
-        given = {}
-        for kv in args.set:
-            k, eq, v = kv.partition("=")
-            if not eq or not k:
-                raise ParameterError("--set", kv, "KEY=VALUE")
-            given[k.removeprefix("coil.")] = v
         cls = resolve(args.driver)
-        settings = settings_for(cls, given)
+        limits, settings = split_set(cls, args.set)
     except ParameterError as exc:
         print(f"capsule coil-check: {exc}", file=sys.stderr)
         return 2
@@ -734,11 +840,11 @@ def main(argv: list[str] | None = None) -> int:
             amp, settings["port"] = start_amplifier(args.amplifier_args.split())
             note = f"against the simulated amplifier on {settings['port']} ({args.amplifier_args or 'defaults'})"
         try:
-            cls(CoilLimits(), **settings)
+            cls(limits, **settings)
         except (TypeError, ValueError) as exc:
             print(f"capsule coil-check: cannot create {args.driver}: {exc}", file=sys.stderr)
             return 2
-        rows = run_checks(cls, settings)
+        rows = run_checks(cls, settings, limits)
     except KeyboardInterrupt:
         return 130
     finally:

@@ -37,7 +37,7 @@ from .contract import LIMIT_PARAMETERS, CoilLimits, CommandResult, DriverState, 
     TransitionResult
 from .node import APPLIED_QOS
 from .ros import msg_pieces
-from .registry import driver_class
+from .registry import driver_class, setting_name
 from capsule_graph import qos
 from capsule_graph.ros_time import to_seconds, to_time
 
@@ -106,7 +106,7 @@ class NodeDriver:
         own_num, own_text = list(getattr(cls, "PARAMETERS", {})), list(getattr(cls, "STRING_PARAMETERS", {}))
         settings: dict[str, Any] = {}
         if own_num or own_text:
-            got = self._get([f"coil.{k}" for k in own_num + own_text])
+            got = self._get([setting_name(name, k) for k in own_num + own_text])
             settings = {k: v.double_value for k, v in zip(own_num, got)}
             settings.update({k: v.string_value for k, v in zip(own_text, got[len(own_num):])})
         local = cls(limits, **settings)   # for its declared response_time and tolerance (opens nothing)

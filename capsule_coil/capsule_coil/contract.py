@@ -149,6 +149,11 @@ LIMIT_PARAMETERS: dict[str, Spec] = {
     "fault_ramp_time": Spec(0.1, 0.0, 10.0, "s", "on fault the amplitude reaches zero within this time"),
     "tick": Spec(1e-3, 1e-5, 0.1, "s", "resolution of limits, ramps and watchdog"),
     "max_ramp_time": Spec(60.0, 0.0, 3600.0, "s", "longest ramp_time a command may ask for"),
+    # Not enforced by the driver but declared by it: how closely its calibrated output follows
+    # the command in steady state, the conformance suite's `tracking` check holds it to this.
+    # 1 % is an assumption (a calibrated current amplifier's datasheet class), not the paper's.
+    "calibration_tolerance": Spec(0.01, 0.0, 1.0, "", "declared steady-state error of the applied "
+                                  "amplitude and frequency, relative to the command (tracking check)"),
 }
 
 
@@ -170,6 +175,7 @@ class CoilLimits:
     fault_ramp_time: float = LIMIT_PARAMETERS["fault_ramp_time"].default
     tick: float = LIMIT_PARAMETERS["tick"].default
     max_ramp_time: float = LIMIT_PARAMETERS["max_ramp_time"].default
+    calibration_tolerance: float = LIMIT_PARAMETERS["calibration_tolerance"].default
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -56,7 +56,8 @@ from capsule_params import ParameterError, Spec, check_table, declare, overrides
 
 from .commander import CommandAdmission, refuse, take_over_message
 from .contract import LIMIT_PARAMETERS, DriverState, Transition, send
-from .registry import driver_specs, drivers, limits_and_settings, make_driver, parameter_table
+from .registry import INSTALL_HINT, driver_specs, drivers, limits_and_settings, make_driver, parameter_table, \
+    setting_name
 from capsule_graph import qos
 from capsule_graph.log import NodeLog
 from capsule_graph.handshake import conflict_text, second_publishers, wait_acked, wait_for_recorder
@@ -86,14 +87,15 @@ def check_settings(overrides: dict) -> tuple[str, dict]:
     overrides.pop("use_sim_time", None)
     name = overrides.pop("driver", "sim")
     if not isinstance(name, str) or name not in drivers():
-        raise ParameterError("driver", name, f"one of {', '.join(drivers())}")
+        raise ParameterError("driver", name, f"one of {', '.join(drivers())}; {INSTALL_HINT}")
     table = node_table(name)
-    mine = {*NODE_PARAMETERS, *(f"coil.{k}" for k in (*LIMIT_PARAMETERS, *driver_specs(drivers()[name])))}
+    mine = {*NODE_PARAMETERS, *(f"coil.{k}" for k in LIMIT_PARAMETERS),
+            *(setting_name(name, k) for k in driver_specs(drivers()[name]))}
     for key, v in overrides.items():
         if key in table and key not in mine:
             raise ParameterError(key, v, f"not a setting of the {name} driver")
     values = check_table(table, overrides, what="the coil driver node: driver, "
-                                                f"{', '.join(NODE_PARAMETERS)}, coil.<limit or driver setting>")
+                                                f"{', '.join(NODE_PARAMETERS)}, coil.<limit>, coil.<driver>.<setting>")
     limits_and_settings(name, values)   # limits consistent with each other (peak >= continuous, ...)
     return name, values
 
@@ -101,8 +103,8 @@ def check_settings(overrides: dict) -> tuple[str, dict]:
 def node_table(name: str) -> dict[str, Spec]:
     """Every parameter the node declares beside `driver`: coil.<limit>, every installed driver's
     numeric settings (so that a parameter file for another driver still loads), the node's own,
-    and the text settings of driver `name` (serial_coil's coil.port, ...)."""
-    strings = {f"coil.{k}": s for k, s in driver_specs(drivers()[name]).items() if not s.numeric}
+    and the text settings of driver `name` (serial_coil's coil.serial_coil.port, ...)."""
+    strings = {setting_name(name, k): s for k, s in driver_specs(drivers()[name]).items() if not s.numeric}
     return {**parameter_table(), **NODE_PARAMETERS, **strings}
 
 
@@ -336,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
             node.trigger_configure()
             if node.lifecycle_state() == "inactive":   # activate exists only from inactive
                 node.trigger_activate()
-            if node.lifecycle_state() != "active":   # e.g. serial_coil without coil.port
+            if node.lifecycle_state() != "active":   # e.g. serial_coil without coil.serial_coil.port
                 print(f"coil driver node: refused to start: --activate: {node._message} (lifecycle "
                       f"{node.lifecycle_state()})", file=sys.stderr, flush=True)
                 return 2

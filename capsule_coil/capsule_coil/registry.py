@@ -4,13 +4,17 @@ own setup.py and nothing of ours changes::
 
     entry_points={"capsule_coil.drivers": ["my_amp = my_lab.coil:MyAmplifierCoil"]}
 
+(installed into the suite's venv with `./capsule coil install PATH`: capsule_coil.install).
+
 A driver class subclasses `capsule_coil.CoilDriverBase` (or implements the `CoilDriver`
-protocol), has a unique `name` equal to its entry-point name, and a `PARAMETERS` table of its
-own settings: name -> (default, lo, hi, unit, meaning), declared on a node as `coil.<name>`;
-settings that are text (a serial port, a calibration file) go in a second table,
-`STRING_PARAMETERS`: name -> (default, meaning) (`string_driver_parameters()`). Plain tuples, so
-that a driver needs nothing of ours to declare them; `driver_specs` reads both tables into the
-suite's one parameter type (capsule_params.Spec), and everything past it uses that.
+protocol), has a unique `name` equal to its entry-point name, is built as
+`cls(limits, **settings)`, and has a `PARAMETERS` table of its own settings: name -> (default,
+lo, hi, unit, meaning); settings that are text (a serial port, a calibration file) go in a
+second table, `STRING_PARAMETERS`: name -> (default, meaning). On a node each setting is
+`coil.<driver>.<setting>` (`setting_name`): one namespace per driver, so two drivers' settings
+never clash (a lab's `response_time` beside serial_coil's). Plain tuples, so that a driver needs
+nothing of ours to declare them; `driver_specs` reads both tables into the suite's one
+parameter type (capsule_params.Spec), and everything past it uses that.
 """
 from __future__ import annotations
 
@@ -50,11 +54,21 @@ def drivers() -> dict[str, type[CoilDriverBase]]:
     return dict(_cache)
 
 
+INSTALL_HINT = ("a lab's driver package is installed with `./capsule coil install PATH` (README "
+                "'Bring your own coil driver'); `./capsule coil-check --list` lists the installed ones")
+
+
 def driver_class(name: str) -> type[CoilDriverBase]:
     d = drivers()
     if name not in d:
-        raise ParameterError("coil.driver", name, f"one of {', '.join(d) or '(no driver installed)'}")
+        raise ParameterError("coil.driver", name, f"one of {', '.join(d) or '(no driver installed)'}; "
+                             + INSTALL_HINT)
     return d[name]
+
+
+def setting_name(driver: str, key: str) -> str:
+    """The parameter name of a driver's own setting: `coil.<driver>.<setting>`."""
+    return f"coil.{driver}.{key}"
 
 
 def driver_specs(cls: type) -> dict[str, Spec]:
@@ -72,8 +86,10 @@ def driver_settings(name: str, settings: Mapping[str, Any] | None = None) -> dic
     settings = dict(settings or {})
     unknown = sorted(set(settings) - set(specs))
     if unknown:
-        raise ParameterError(f"coil.{unknown[0]}", settings[unknown[0]], f"not a setting of the {name} driver")
-    return {key: check(spec, f"coil.{key}", settings.get(key, spec.default)) for key, spec in specs.items()}
+        raise ParameterError(setting_name(name, unknown[0]), settings[unknown[0]],
+                             f"a setting of the {name} driver: {', '.join(specs) or '(it has none)'}")
+    return {key: check(spec, setting_name(name, key), settings.get(key, spec.default))
+            for key, spec in specs.items()}
 
 
 def make_driver(name: str, limits: CoilLimits, settings: Mapping[str, Any] | None = None) -> CoilDriverBase:
@@ -86,31 +102,35 @@ def _tagged(cls: type, spec: Spec) -> Spec:
 
 
 def all_driver_parameters() -> dict[str, Spec]:
-    """Every numeric driver-specific setting of every installed driver (for ROS declaration)."""
-    return {key: _tagged(cls, spec) for cls in drivers().values()
+    """Every numeric driver-specific setting of every installed driver, `<driver>.<setting>`
+    -> Spec (for ROS declaration, under `coil.`)."""
+    return {f"{name}.{key}": _tagged(cls, spec) for name, cls in drivers().items()
             for key, spec in driver_specs(cls).items() if spec.numeric}
 
 
 def string_driver_parameters() -> dict[str, Spec]:
-    """Every text setting of every installed driver."""
-    return {key: _tagged(cls, spec) for cls in drivers().values()
+    """Every text setting of every installed driver, `<driver>.<setting>` -> Spec."""
+    return {f"{name}.{key}": _tagged(cls, spec) for name, cls in drivers().items()
             for key, spec in driver_specs(cls).items() if not spec.numeric}
 
 
 def parameter_table() -> dict[str, Spec]:
-    """`coil.<name>` -> Spec: the limits and every installed driver's own numeric settings, as
-    the simulator (in-process driver) and the driver node both declare them."""
+    """`coil.<limit>` and `coil.<driver>.<setting>` -> Spec: the limits and every installed
+    driver's own numeric settings, as the simulator (in-process driver) and the driver node
+    both declare them."""
     return {f"coil.{n}": spec for n, spec in {**LIMIT_PARAMETERS, **all_driver_parameters()}.items()}
 
 
 def limits_and_settings(name: str, values: Mapping[str, Any]) -> tuple[CoilLimits, dict[str, float]]:
-    """The limits and the named driver's own settings from `coil.<name>` values (missing ones take
-    their defaults); ParameterError naming the first value refused."""
+    """The limits and the named driver's own settings from `coil.<limit>` and
+    `coil.<driver>.<setting>` values (missing ones take their defaults); ParameterError naming
+    the first value refused."""
     driver_class(name)
     limits = CoilLimits(**{k: values[f"coil.{k}"] for k in LIMIT_PARAMETERS if f"coil.{k}" in values})
     own = driver_specs(drivers()[name])
-    settings = driver_settings(name, {k: values[f"coil.{k}"] for k in own if f"coil.{k}" in values})
+    settings = driver_settings(name, {k: values[setting_name(name, k)] for k in own
+                                      if setting_name(name, k) in values})
     return limits, settings
 
 
-__all__ = ["GROUP", "all_driver_parameters", "string_driver_parameters", "limits_and_settings", "parameter_table", "driver_class", "driver_settings", "driver_specs", "drivers", "make_driver"]
+__all__ = ["GROUP", "INSTALL_HINT", "setting_name", "all_driver_parameters", "string_driver_parameters", "limits_and_settings", "parameter_table", "driver_class", "driver_settings", "driver_specs", "drivers", "make_driver"]

@@ -15,7 +15,7 @@ from typing import Any, Mapping
 import yaml
 
 from capsule_coil.contract import LIMIT_PARAMETERS, CoilDriverBase, CoilLimits
-from capsule_coil.registry import drivers, make_driver, parameter_table
+from capsule_coil.registry import drivers, make_driver, parameter_table, setting_name
 from capsule_model import CapsuleParams, FoldFit, Model
 from capsule_model.params import CAPSULE_PARAMETERS
 from capsule_model.presets import FOLD_NAMES, fold_from_spec, repo_root
@@ -220,7 +220,7 @@ def build_config(overrides: Mapping[str, Any] | None = None) -> SimConfig:
         raise ParameterError("coil.driver", driver_name, f"one of {', '.join(drivers())}, {EXTERNAL}")
     limits = CoilLimits(**{k: values[f"coil.{k}"] for k in LIMIT_PARAMETERS})
     own = getattr(drivers()[driver_name], "PARAMETERS", {}) if driver_name != EXTERNAL else {}
-    settings = {k: values[f"coil.{k}"] for k in own}
+    settings = {k: values[setting_name(driver_name, k)] for k in own}
     if driver_name != EXTERNAL:
         make_driver(driver_name, limits, settings)  # refuse now rather than at start
     dt = values["sample_period"]

@@ -64,12 +64,13 @@ capsule_sim:
     coil.fault_ramp_time: 0.1                 # on fault the amplitude reaches zero within this time; [0, 10] s
     coil.tick: 0.001                          # resolution of limits, ramps and watchdog; [1e-05, 0.1] s
     coil.max_ramp_time: 60.0                  # longest ramp_time a command may ask for; [0, 3600] s
-    coil.inductance: 0.02                     # [rl_coil driver] coil inductance L; [1e-06, 10] H
-    coil.resistance: 1.0                      # [rl_coil driver] coil resistance R (tau = L / R); [0.001, 1000] ohm
-    coil.baud: 115200.0                       # [serial_coil driver] serial line speed; [50, 4e+06] baud
-    coil.newton_per_amp: 0.1                  # [serial_coil driver] force amplitude per ampere of coil current (when coil.calibration is empty); [1e-06, 1000] N/A
-    coil.reply_timeout: 0.1                   # [serial_coil driver] wall time to wait for one reply; [0.001, 10] s
-    coil.retries: 5.0                         # [serial_coil driver] missing or garbled replies in a row before the device counts as lost; [1, 100]
-    coil.response_time: 0.02                  # [serial_coil driver] how far the measured current may lag the setpoint; [0, 10] s
-    coil.current_tolerance: 0.0025            # [serial_coil driver] a measurement this close to the setpoint counts as on it; [0, 10] A
-    coil.poll_period: 0.02                    # [serial_coil driver] poll the amplifier at least this often (driver clock); [0.001, 10] s
+    coil.calibration_tolerance: 0.01          # declared steady-state error of the applied amplitude and frequency, relative to the command (tracking check); [0, 1]
+    coil.rl_coil.inductance: 0.02             # [rl_coil driver] coil inductance L; [1e-06, 10] H
+    coil.rl_coil.resistance: 1.0              # [rl_coil driver] coil resistance R (tau = L / R); [0.001, 1000] ohm
+    coil.serial_coil.baud: 115200.0           # [serial_coil driver] serial line speed; [50, 4e+06] baud
+    coil.serial_coil.newton_per_amp: 0.1      # [serial_coil driver] force amplitude per ampere of coil current (when coil.serial_coil.calibration is empty); [1e-06, 1000] N/A
+    coil.serial_coil.reply_timeout: 0.1       # [serial_coil driver] wall time to wait for one reply; [0.001, 10] s
+    coil.serial_coil.retries: 5.0             # [serial_coil driver] missing or garbled replies in a row before the device counts as lost; [1, 100]
+    coil.serial_coil.response_time: 0.02      # [serial_coil driver] how far the measured current may lag the setpoint; [0, 10] s
+    coil.serial_coil.current_tolerance: 0.0025  # [serial_coil driver] a measurement this close to the setpoint counts as on it; [0, 10] A
+    coil.serial_coil.poll_period: 0.02        # [serial_coil driver] poll the amplifier at least this often (driver clock); [0.001, 10] s

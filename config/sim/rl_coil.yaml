@@ -3,5 +3,5 @@
 capsule_sim:
   ros__parameters:
     coil.driver: rl_coil
-    coil.inductance: 0.02
-    coil.resistance: 1.0
+    coil.rl_coil.inductance: 0.02
+    coil.rl_coil.resistance: 1.0

@@ -21,23 +21,23 @@ the amplifier uses it to timestamp (the simulated one integrates its current lag
 setpoint is linear between consecutive SETs, as the driver's pieces are.
 
 Calibration: force amplitude A [N] = newton_per_amp [N/A] * current amplitude [A], from the
-YAML file `coil.calibration` (keys `newton_per_amp`, optional `max_current` [A], the
+YAML file `coil.serial_coil.calibration` (keys `newton_per_amp`, optional `max_current` [A], the
 amplifier's rating: configure fails if the peak limit would need more), else from
-`coil.newton_per_amp`.
+`coil.serial_coil.newton_per_amp`.
 
 What is reported: the measured current through the calibration, for every tick that went
-through the output stage; a measurement within `coil.current_tolerance` of the setpoint counts
+through the output stage; a measurement within `coil.serial_coil.current_tolerance` of the setpoint counts
 as the setpoint. While the setpoint stays where the current has settled, ticks send nothing
-(the amplifier holds its setpoint) and `MEAS?` polls every `coil.poll_period` of driver time;
+(the amplifier holds its setpoint) and `MEAS?` polls every `coil.serial_coil.poll_period` of driver time;
 a poll that finds the current off the setpoint makes the next tick set and measure again. So
 the line carries a request per tick only while A or f moves (a 40 ms ramp: 40 requests).
 (A poll that finds the current off sends the setpoint again at once; what was reported for the
 ticks before it is not revised.) The conformance suite allows
 that tolerance (`amplitude_tolerance`) on its amplitude checks.
 
-A lost device is a fault, never a hang: each reply is awaited at most `coil.reply_timeout`
+A lost device is a fault, never a hang: each reply is awaited at most `coil.serial_coil.reply_timeout`
 (wall time); a reply that is garbled, stale (another t) or missing is retried; after
-`coil.retries` failures in a row, or at once if the port errors (device unplugged, amplifier
+`coil.serial_coil.retries` failures in a row, or at once if the port errors (device unplugged, amplifier
 process gone), the driver calls `fault(...)` naming the port, stops talking to it and ramps its
 reported amplitude to zero within `coil.fault_ramp_time` (the amplifier's own watchdog drops
 its output when the host goes quiet).
@@ -64,7 +64,7 @@ class SerialCoil(CoilDriverBase):
     PARAMETERS = {
         "baud": (115200.0, 50.0, 4e6, "baud", "serial line speed"),
         "newton_per_amp": (0.1, 1e-6, 1e3, "N/A", "force amplitude per ampere of coil current "
-                           "(when coil.calibration is empty)"),
+                           "(when coil.serial_coil.calibration is empty)"),
         "reply_timeout": (0.1, 1e-3, 10.0, "s", "wall time to wait for one reply"),
         "retries": (5.0, 1.0, 100.0, "", "missing or garbled replies in a row before the device counts as lost"),
         "response_time": (0.02, 0.0, 10.0, "s", "how far the measured current may lag the setpoint"),
@@ -75,7 +75,7 @@ class SerialCoil(CoilDriverBase):
     STRING_PARAMETERS = {
         "port": ("", "serial device of the amplifier, e.g. /dev/ttyUSB0 (the simulated amplifier prints its pty)"),
         "calibration": ("", "YAML file with newton_per_amp [N/A] and optional max_current [A]; "
-                            "empty: coil.newton_per_amp"),
+                            "empty: coil.serial_coil.newton_per_amp"),
     }
 
     def __init__(self, limits: CoilLimits | None = None, port: str = "", calibration: str = "",
@@ -106,7 +106,7 @@ class SerialCoil(CoilDriverBase):
             return (f"coil.peak_amplitude {self.limits.peak_amplitude:g} N needs {need:g} A, above the "
                     f"amplifier's max_current {self.max_current:g} A ({self.calibration})")
         if not self.port:
-            return "coil.port is empty: set it to the amplifier's serial device"
+            return "coil.serial_coil.port is empty: set it to the amplifier's serial device"
         import serial  # pyserial; imported here so the other drivers do not need it
         try:
             self._ser = serial.Serial(self.port, baudrate=self.baud, timeout=self.reply_timeout,
@@ -125,16 +125,16 @@ class SerialCoil(CoilDriverBase):
         try:
             data = yaml.safe_load(Path(self.calibration).read_text())
         except (OSError, yaml.YAMLError) as exc:
-            return f"coil.calibration {self.calibration}: {exc}"
+            return f"coil.serial_coil.calibration {self.calibration}: {exc}"
         if not isinstance(data, dict) or "newton_per_amp" not in data:
-            return f"coil.calibration {self.calibration}: needs a mapping with newton_per_amp [N/A]"
+            return f"coil.serial_coil.calibration {self.calibration}: needs a mapping with newton_per_amp [N/A]"
         unknown = sorted(set(data) - {"newton_per_amp", "max_current"})
         if unknown:
-            return f"coil.calibration {self.calibration}: unknown key {unknown[0]!r} (newton_per_amp, max_current)"
+            return f"coil.serial_coil.calibration {self.calibration}: unknown key {unknown[0]!r} (newton_per_amp, max_current)"
         for key in ("newton_per_amp", "max_current"):
             v = data.get(key, math.inf if key == "max_current" else None)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 or math.isnan(v):
-                return f"coil.calibration {self.calibration}: {key} = {v!r}: allowed (0, inf)"
+                return f"coil.serial_coil.calibration {self.calibration}: {key} = {v!r}: allowed (0, inf)"
         self.newton_per_amp, self.max_current = float(data["newton_per_amp"]), float(data.get("max_current", math.inf))
         self.amplitude_tolerance = self.current_tolerance * self.newton_per_amp
         return ""
