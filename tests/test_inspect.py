@@ -249,7 +249,7 @@ def test_bad_input_is_one_line_and_exit_2(sim):
               ("unknown msg type 'nope_msgs/msg/Nope'",), ("unknown msg type 'capsule_msgs/msg/NoSuchType'",),
               ("malformed YAML",), ("has no field 'amp'",), ("amplitude: expected a number",),
               ("malformed YAML",), ("has no parameter 'no.such.parameter'",), ("malformed YAML",),
-              ("required",), ("no field 'no_such_field'",), ("999 is outside 0..232",),
+              ("required",), ("no field 'no_such_field'",), ("--domain-id 999: allowed 0..232",),
               ("unknown srv type 'std_srvs/srv/NoSuch'",), ("unknown service /sim/no_such_service",)]
     assert len(runs) == len(expect)
     for run, e in zip(runs, expect):

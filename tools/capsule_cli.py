@@ -6,6 +6,7 @@ line in SUBCOMMANDS. A subcommand module must expose `main(argv: list[str]) -> i
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 # name -> (module, one-line help). Modules are imported only when their subcommand runs.
@@ -40,6 +41,61 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 # Subcommands that run a ROS node until SIGINT (exit 0 when stopped that way, as ROS nodes do).
 NODE_SUBCOMMANDS = {"sim", "control", "record", "play", "coil"}
 
+# `--domain-id N` on every subcommand that joins a ROS graph, defined once here. For these the
+# option is taken out of the arguments and becomes ROS_DOMAIN_ID of the process (and of every
+# child it starts) before the subcommand runs: rclpy reads it at init. (coil-check joins the
+# graph with --node, view with --live; elsewhere they accept it and join nothing.)
+DOMAIN_SUBCOMMANDS = {"sim", "control", "record", "play", "coil", "coil-check", "view"}
+# These parse --domain-id themselves (the demo allocates a free domain when it is not given;
+# the inspection verbs pass it to rclpy.init): the same check here, the option left to them.
+OWN_DOMAIN_OPTION = {"demo", "topic", "node", "param", "service", "lifecycle"}
+DOMAIN_RANGE = (0, 232)     # what Fast DDS accepts on Linux (the port formula's limit)
+DOMAIN_HELP = ("  --domain-id N         ROS_DOMAIN_ID of the graph to join (default: $ROS_DOMAIN_ID, "
+               "else 0; a demo prints its domain)")
+
+
+class BadDomain(ValueError):
+    pass
+
+
+def domain_id(text: str) -> int:
+    """The one check of a ROS domain id given on a command line."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise BadDomain(f"--domain-id {text!r}: not an integer") from None
+    if not DOMAIN_RANGE[0] <= v <= DOMAIN_RANGE[1]:
+        raise BadDomain(f"--domain-id {v}: allowed {DOMAIN_RANGE[0]}..{DOMAIN_RANGE[1]}")
+    return v
+
+
+def take_domain_id(argv: list[str], keep: bool = False) -> tuple[list[str], int | None]:
+    """argv without `--domain-id N` / `--domain-id=N` (unless keep), and N (checked; the last
+    one given wins, as argparse would); BadDomain naming what was wrong."""
+    out: list[str] = []
+    found: int | None = None
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--":                      # everything after it belongs to the subcommand
+            out += argv[i:]
+            break
+        if a == "--domain-id" or a.startswith("--domain-id="):
+            if a == "--domain-id":
+                if i + 1 >= len(argv):
+                    raise BadDomain("--domain-id: expected a number N")
+                text, step = argv[i + 1], 2
+            else:
+                text, step = a.split("=", 1)[1], 1
+            found = domain_id(text)
+            if keep:
+                out += argv[i:i + step]
+            i += step
+            continue
+        out.append(a)
+        i += 1
+    return out, found
+
 
 def usage() -> str:
     width = max(len(n) for n in SUBCOMMANDS)
@@ -57,9 +113,21 @@ def main(argv: list[str]) -> int:
     if name not in SUBCOMMANDS:
         print(f"capsule: unknown subcommand {name!r}\n\n{usage()}", file=sys.stderr)
         return 2
+    if name in DOMAIN_SUBCOMMANDS or name in OWN_DOMAIN_OPTION:
+        try:
+            rest, domain = take_domain_id(rest, keep=name in OWN_DOMAIN_OPTION)
+        except BadDomain as exc:
+            print(f"capsule {name}: {exc}", file=sys.stderr)
+            return 2
+        if domain is not None and name in DOMAIN_SUBCOMMANDS:
+            os.environ["ROS_DOMAIN_ID"] = str(domain)
     module = importlib.import_module(SUBCOMMANDS[name][0])
     try:
-        return int(module.main([name, *rest]) or 0)
+        try:
+            return int(module.main([name, *rest]) or 0)
+        finally:
+            if name in DOMAIN_SUBCOMMANDS and ("-h" in rest or "--help" in rest):
+                print(f"\noption of every subcommand that joins a ROS graph (./capsule):\n{DOMAIN_HELP}")
     except KeyboardInterrupt:
         # SIGINT is how a ROS node is asked to stop: a node that got it late (inside its own
         # shutdown) has still stopped cleanly. Any other command was interrupted.
