@@ -44,14 +44,15 @@ def test_a_bad_domain_id_is_one_line_exit_2(ros_procs, argv, bad, says):
     assert p.lines == [f"capsule {argv[0]}: {says}"], p.output()
 
 
-@pytest.mark.timeout(120)
-def test_a_node_started_with_domain_id_is_on_that_domain_only(ros_procs, tmp_path, ros_domain_id):
+@pytest.mark.timeout(180)
+def test_a_node_started_with_domain_id_is_on_that_domain_only(ros_procs, ros_domain_id):
     """The coil driver node on another free domain D: `topic list --domain-id D` sees its
-    /coil/status, `record --domain-id D` records it, and this test run's own domain has no
-    /coil/status at all."""
+    /coil/status, this test run's own domain has none, and `coil-check --node --domain-id D`
+    runs every check against it there (14/14, tracking included)."""
     other, lock = allocate_domain_id(exclude={ros_domain_id})
     try:
-        node = ros_procs.start([CAPSULE, "coil", "--driver", "sim", "--activate", "--domain-id", str(other)])
+        node = ros_procs.start([CAPSULE, "coil", "--driver", "sim", "--activate", "--domain-id", str(other),
+                                "-p", "coil.boost_window:=4.0", "-p", "coil.boost_time:=0.8"])
         node.wait_for_line(r"ready: driver sim", timeout=60)
         there = ros_procs.start([CAPSULE, "topic", "list", "--domain-id", str(other)])
         assert there.wait(timeout=60) == 0, there.output()
@@ -59,13 +60,9 @@ def test_a_node_started_with_domain_id_is_on_that_domain_only(ros_procs, tmp_pat
         here = ros_procs.start([CAPSULE, "topic", "list"])
         assert here.wait(timeout=60) == 0, here.output()
         assert "/coil/status" not in here.lines
-        bag = tmp_path / "bag"
-        rec = ros_procs.start([CAPSULE, "record", "/coil/status", "--domain-id", str(other), "-o", str(bag),
-                               "--stop-after", "1"])
-        assert rec.wait(timeout=60) == 0, rec.output()
+        check = ros_procs.start([CAPSULE, "coil-check", "--node", "--domain-id", str(other)])
+        assert check.wait(timeout=120) == 0, check.output()
+        assert check.lines[-1] == "coil-check: 14/14 passed"
         assert node.stop() == 0
-        import capsule_bag
-        st = capsule_bag.load(bag, topics=["/coil/status"])["/coil/status"]
-        assert st.count > 10          # 50 Hz for the second it recorded
     finally:
         lock.close()
