@@ -24,9 +24,12 @@ from rosproc import REPO_ROOT
 CAPSULE = str(REPO_ROOT / "capsule")
 FIXTURE = Path(__file__).parent / "fixtures" / "lab_coil_package"
 NAME = "my_lab_lag"
+# Hang guards, not speed limits: `coil install` is ~6 s of CPU (a dozen interpreter starts, pip),
+# which took 234 s of wall time at nice 10 beside two busy loops on the shared 2 cores.
+pytestmark = pytest.mark.timeout(1500)
 
 
-def _run(argv: list[str], env: dict, timeout: float = 240) -> subprocess.CompletedProcess:
+def _run(argv: list[str], env: dict, timeout: float = 900) -> subprocess.CompletedProcess:
     return subprocess.run(argv, env=env, capture_output=True, text=True, timeout=timeout, cwd=str(REPO_ROOT))
 
 
@@ -140,13 +143,13 @@ def test_install_refuses_what_is_not_a_driver_package(tmp_path, ros_procs):
     assert p.wait(timeout=60) == 2 and "not a Python package" in p.output()
 
 
-@pytest.mark.timeout(400)
+@pytest.mark.timeout(1500)
 def test_demo_with_the_installed_driver_says_it_has_not_passed_coil_check(lab, ros_procs, tmp_path):
     """The demo runs the in-process checks with the driver node's settings before the run and
     says the result; the run itself (the driver node beside the simulator) is whole."""
     p = ros_procs.start([CAPSULE, "demo", "--external-coil", NAME, "--fold", "case3", "--duration", "3",
                          "--json", "-o", str(tmp_path / "bag")], env=lab["env"])
-    rc = p.wait(timeout=360)
+    rc = p.wait(timeout=1200)
     res = json.loads(p.lines[-1])
     assert rc == 0, p.output(tail=40)
     assert res["coil_check"]["passed"] is False and res["coil_check"]["failed"] == ["tracking"], res

@@ -70,6 +70,7 @@ class Collected:
         self.intestine: list = []
         self.counts: dict[str, int] = {}
         self.error: str | None = None
+        self.seek_ack: int | None = None   # len(scenes) when the server's did_seek state arrived
 
 
 async def _collect(url: str, out: Collected, *, topics: list[str], until, control=None,
@@ -102,7 +103,9 @@ async def _collect(url: str, out: Collected, *, topics: list[str], until, contro
                     if subs:
                         await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
                 continue
-            if m[0] != 1:            # 1 = message data; 2 = time, 3+ = playback state ...
+            if m[0] == 5 and len(m) >= 15 and m[14] and out.seek_ack is None:
+                out.seek_ack = len(out.scenes)   # playback state (opcode 5) with did_seek set
+            if m[0] != 1:            # 1 = message data; 2 = time, 5 = playback state ...
                 continue
             sid, log_time = struct.unpack_from("<IQ", m, 1)
             topic = subscribed[sid]
@@ -376,15 +379,20 @@ def test_view_bag_scene_equals_bag_and_seeks(live_run, ros_procs):
         return None
 
     got = collect(url, topics=["/view/scene", "/view/state", "/view/intestine"],
-                  until=lambda o: len(o.scenes) >= 60 and o.intestine, control=control, timeout=40)
+                  until=lambda o: o.seek_ack is not None and len(o.scenes) >= o.seek_ack + 20 and o.intestine,
+                  control=control, timeout=60)
     assert got.info["capabilities"] and "playbackControl" in got.info["capabilities"]
     assert got.info["dataStartTime"] == {"sec": 0, "nsec": 0}
     assert sc.stamp_ns(got.info["dataEndTime"]) == ts[-1]
     assert {"/view/scene", "/view/state", "/view/intestine", "/view/tf", "/view/controller"} <= set(got.channels)
     assert_scenes_match_bag(got.scenes, ts, x_c)
-    # after the seek the timeline jumps to the requested time (scenes at or after it; a scene
-    # or two may have been in flight)
-    after = [capsule_x(u)[0] for _, u in got.scenes[state["at"] + 3:]]
+    # after the seek the timeline jumps to the requested time: every scene after the server's
+    # answer (its playback state with did_seek) is at or after it, but one: the frame the player
+    # had already taken the time of when the request came (BagPlayer.run draws outside its lock).
+    # (Counting scenes from the request instead would count what was in flight, which grows
+    # with a slow client: a loaded machine had 30 in flight.)
+    assert got.seek_ack is not None and got.seek_ack >= state["at"]
+    after = [capsule_x(u)[0] for _, u in got.scenes[got.seek_ack + 1:]]
     assert after and min(after) >= seek_to
     before = [capsule_x(u)[0] for _, u in got.scenes[:state["at"]]]
     assert max(before) < seek_to

@@ -27,7 +27,8 @@ SDK_NAME = "foxglove.sdk.v1"
 ALIASES = ("foxglove.websocket.v1",)   # the same protocol under its name before the SDK
 HEADER = b"sec-websocket-protocol"
 MAX_HEAD = 64 * 1024                   # an upgrade request is a few hundred bytes
-PIPE_CHUNK = 256 * 1024
+PIPE_CHUNK = 64 * 1024
+SOCKET_BUFFER = 64 * 1024              # see _serve: bounds what the door holds for a slow client
 
 
 def _split(head: bytes) -> list[bytes]:
@@ -79,6 +80,15 @@ async def _pipe(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> N
             await writer.drain()
     except (ConnectionError, OSError):
         pass
+
+
+def _bound(writer: asyncio.StreamWriter, option: int) -> None:
+    sock = writer.get_extra_info("socket")
+    if sock is not None:
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, option, SOCKET_BUFFER)
+        except OSError:
+            pass
 
 
 def _close(writer: asyncio.StreamWriter) -> None:
@@ -134,6 +144,11 @@ class FrontDoor:
                 await c_writer.drain()
             except (asyncio.IncompleteReadError, asyncio.LimitOverrunError, ConnectionError, OSError):
                 return
+            # Small fixed buffers on the door's two sockets: a slow client's backlog then stays
+            # in the SDK's own per-client queue (its policy for slow clients) instead of piling
+            # up, ever staler, in the door's kernel buffers (which loopback autotunes to MBs).
+            _bound(u_writer, socket.SO_RCVBUF)
+            _bound(c_writer, socket.SO_SNDBUF)
             # Either side closing ends both: a WebSocket has no use for a half-open connection.
             self._writers.add(u_writer)
             ups = asyncio.ensure_future(_pipe(u_reader, c_writer))
