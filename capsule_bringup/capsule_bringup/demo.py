@@ -109,7 +109,9 @@ def demo_main(argv: list[str]) -> int:
     if a.external_coil is not None:
         from capsule_coil.registry import drivers
         if a.external_coil not in drivers():
-            print(f"demo: --external-coil {a.external_coil!r}: allowed one of {', '.join(drivers())}", file=sys.stderr)
+            from capsule_coil.registry import INSTALL_HINT
+            print(f"demo: --external-coil {a.external_coil!r}: allowed one of {', '.join(drivers())}; "
+                  f"{INSTALL_HINT}", file=sys.stderr)
             return 2
 
     sim_params = {}
