@@ -3,7 +3,7 @@ waiting for it (a coil driver node and the live view when asked), a fold ahead o
 
     ros2 launch capsule_bringup demo.launch.py fold:=case3 duration:=6.0
     ros2 launch capsule_bringup demo.launch.py fold_train:=config/sim/fold_train.yaml fast:=true
-    ros2 launch capsule_bringup demo.launch.py external_coil:=rl_coil coil_params:='coil.inductance:=0.02'
+    ros2 launch capsule_bringup demo.launch.py external_coil:=rl_coil coil_params:='coil.rl_coil.inductance:=0.02'
     ros2 launch capsule_bringup demo.launch.py --show-args        # every argument
 
 The run ends when the simulator has run its duration, or when any required node exits (named
