@@ -42,7 +42,7 @@ meta:
     late_commands: 0.3
     duration: 5.0
   units: SI (N, Hz, m/s, s)
-  inputs_sha256: 5bb1be78fe6d8ae23ebc4c69e755bec9b39836e64e067a8eaaf56ff2db767209
+  inputs_sha256: 037fc05888d3b401d8f511962d5c5f9a093ec131801487eef3880ad2d350f215
   inputs: [capsule_model/capsule_model, capsule_coil/capsule_coil/contract.py, capsule_coil/capsule_coil/drivers/sim.py,
     capsule_sim/capsule_sim/sim_runner.py, capsule_sim/capsule_sim/sim_config.py, capsule_control/capsule_control/logic.py,
     capsule_control/capsule_control/params.py, capsule_control/capsule_control/crossing_map.py, capsule_analysis/capsule_analysis/closed_loop.py,
@@ -703,7 +703,7 @@ crossing:
   - [1.570796, 0.0]
   - [2.356194, 0.0]
   - [3.141593, 0.0]
-  - [3.926991, 0.9]
+  - [3.926991, 1.0]
   - [4.712389, 1.0]
   - [5.497787, 1.0]
   per_case:
@@ -773,6 +773,47 @@ crossing:
       crossing_time: [3.686, 3.58]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
+- amplitude: 0.22
+  frequency: 16.0
+  success: 1.0
+  mean_time: 1.168
+  start_phase: 4.712389
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 1.0]
+  - [5.497787, 1.0]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.494, 0.486]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case3:
+      success: 1.0
+      crossing_time: [0.496, 0.488]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case4:
+      success: 1.0
+      crossing_time: [0.533, 0.53]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case5:
+      success: 1.0
+      crossing_time: [0.507, 0.53]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    train:
+      success: 1.0
+      crossing_time: [3.773, 3.839]
+      attempts: [1, 1]
+      boost_time: [0.09, 0.08]
 - amplitude: 0.18
   frequency: 18.0
   success: 1.0
@@ -814,6 +855,88 @@ crossing:
       crossing_time: [4.37, 3.178]
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
+- amplitude: 0.25
+  frequency: 14.0
+  success: 1.0
+  mean_time: 1.188
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.9]
+  - [3.926991, 1.0]
+  - [4.712389, 1.0]
+  - [5.497787, 0.3]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.472, 0.462]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    case3:
+      success: 1.0
+      crossing_time: [0.472, 0.462]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    case4:
+      success: 1.0
+      crossing_time: [0.437, 0.431]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    case5:
+      success: 1.0
+      crossing_time: [0.477, 0.428]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.05]
+    train:
+      success: 1.0
+      crossing_time: [4.105, 4.136]
+      attempts: [1, 1]
+      boost_time: [0.15, 0.15]
+- amplitude: 0.22
+  frequency: 14.0
+  success: 1.0
+  mean_time: 1.223
+  start_phase: 3.926991
+  first_kick: 1.0
+  phase_scan:
+  - [0.0, 0.0]
+  - [0.785398, 0.0]
+  - [1.570796, 0.0]
+  - [2.356194, 0.0]
+  - [3.141593, 0.0]
+  - [3.926991, 1.0]
+  - [4.712389, 0.9]
+  - [5.497787, 0.9]
+  per_case:
+    case2:
+      success: 1.0
+      crossing_time: [0.475, 0.464]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    case3:
+      success: 1.0
+      crossing_time: [0.475, 0.465]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    case4:
+      success: 1.0
+      crossing_time: [0.444, 0.494]
+      attempts: [1, 1]
+      boost_time: [0.05, 0.04]
+    case5:
+      success: 1.0
+      crossing_time: [0.481, 0.478]
+      attempts: [1, 1]
+      boost_time: [0.04, 0.04]
+    train:
+      success: 1.0
+      crossing_time: [4.206, 4.244]
+      attempts: [1, 1]
+      boost_time: [0.12, 0.13]
 - amplitude: 0.18
   frequency: 20.0
   success: 1.0
@@ -856,47 +979,6 @@ crossing:
       attempts: [1, 1]
       boost_time: [0.0, 0.0]
 - amplitude: 0.22
-  frequency: 14.0
-  success: 1.0
-  mean_time: 1.245
-  start_phase: 3.926991
-  first_kick: 1.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.0]
-  - [3.926991, 1.0]
-  - [4.712389, 0.9]
-  - [5.497787, 0.8]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.475, 0.464]
-      attempts: [1, 1]
-      boost_time: [0.04, 0.04]
-    case3:
-      success: 1.0
-      crossing_time: [0.475, 0.465]
-      attempts: [1, 1]
-      boost_time: [0.04, 0.04]
-    case4:
-      success: 1.0
-      crossing_time: [0.444, 0.494]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.04]
-    case5:
-      success: 1.0
-      crossing_time: [0.481, 0.478]
-      attempts: [1, 1]
-      boost_time: [0.04, 0.04]
-    train:
-      success: 1.0
-      crossing_time: [4.206, 4.464]
-      attempts: [1, 1]
-      boost_time: [0.12, 0.13]
-- amplitude: 0.22
   frequency: 18.0
   success: 1.0
   mean_time: 1.25
@@ -909,7 +991,7 @@ crossing:
   - [2.356194, 0.0]
   - [3.141593, 0.2]
   - [3.926991, 1.0]
-  - [4.712389, 0.9]
+  - [4.712389, 1.0]
   - [5.497787, 0.0]
   per_case:
     case2:
@@ -935,47 +1017,6 @@ crossing:
     train:
       success: 1.0
       crossing_time: [4.427, 3.676]
-      attempts: [1, 1]
-      boost_time: [0.13, 0.14]
-- amplitude: 0.22
-  frequency: 16.0
-  success: 1.0
-  mean_time: 1.288
-  start_phase: 3.926991
-  first_kick: 1.0
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.0]
-  - [3.926991, 1.0]
-  - [4.712389, 1.0]
-  - [5.497787, 0.9]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [0.581, 0.579]
-      attempts: [1, 1]
-      boost_time: [0.04, 0.05]
-    case3:
-      success: 1.0
-      crossing_time: [0.585, 0.587]
-      attempts: [1, 1]
-      boost_time: [0.04, 0.05]
-    case4:
-      success: 1.0
-      crossing_time: [0.565, 0.573]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.05]
-    case5:
-      success: 1.0
-      crossing_time: [0.61, 0.581]
-      attempts: [1, 1]
-      boost_time: [0.04, 0.05]
-    train:
-      success: 1.0
-      crossing_time: [4.052, 4.17]
       attempts: [1, 1]
       boost_time: [0.13, 0.14]
 - amplitude: 0.18
@@ -1032,7 +1073,7 @@ crossing:
   - [2.356194, 0.0]
   - [3.141593, 0.0]
   - [3.926991, 1.0]
-  - [4.712389, 0.9]
+  - [4.712389, 1.0]
   - [5.497787, 0.0]
   per_case:
     case2:
@@ -1104,7 +1145,7 @@ crossing:
 - amplitude: 0.22
   frequency: 20.0
   success: 1.0
-  mean_time: 2.603
+  mean_time: 2.538
   start_phase: 3.926991
   first_kick: 0.8
   phase_scan:
@@ -1139,50 +1180,50 @@ crossing:
       boost_time: [0.04, 0.04]
     train:
       success: 1.0
-      crossing_time: [6.497, 7.364]
+      crossing_time: [6.497, 6.714]
       attempts: [1, 2]
-      boost_time: [0.13, 0.18]
-- amplitude: 0.25
-  frequency: 14.0
+      boost_time: [0.13, 0.13]
+- amplitude: 0.18
+  frequency: 22.0
   success: 0.5
-  mean_time: 0.954
-  start_phase: 4.712389
-  first_kick: 0.9
+  mean_time: 2.693
+  start_phase: 3.926991
+  first_kick: 0.8
   phase_scan:
   - [0.0, 0.0]
   - [0.785398, 0.0]
   - [1.570796, 0.0]
   - [2.356194, 0.0]
-  - [3.141593, 0.8]
+  - [3.141593, 0.4]
   - [3.926991, 0.8]
-  - [4.712389, 0.9]
-  - [5.497787, 0.3]
+  - [4.712389, 0.0]
+  - [5.497787, 0.0]
   per_case:
     case2:
       success: 1.0
-      crossing_time: [0.469, 0.459]
+      crossing_time: [1.302, 1.321]
       attempts: [1, 1]
-      boost_time: [0.04, 0.04]
+      boost_time: [0.0, 0.0]
     case3:
       success: 1.0
-      crossing_time: [0.469, 0.459]
+      crossing_time: [1.327, 1.361]
       attempts: [1, 1]
-      boost_time: [0.05, 0.04]
+      boost_time: [0.0, 0.0]
     case4:
       success: 1.0
-      crossing_time: [0.433, 0.426]
+      crossing_time: [1.529, 1.631]
       attempts: [1, 1]
-      boost_time: [0.05, 0.05]
+      boost_time: [0.0, 0.0]
     case5:
-      success: 1.0
-      crossing_time: [0.474, 0.423]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.05]
-    train:
       success: 0.5
-      crossing_time: [null, 4.974]
-      attempts: [1, 1]
-      boost_time: [0.05, 0.14]
+      crossing_time: [1.467, null]
+      attempts: [1, 3]
+      boost_time: [0.0, 0.0]
+    train:
+      success: 1.0
+      crossing_time: [6.3, 7.996]
+      attempts: [1, 2]
+      boost_time: [0.0, 0.0]
 - amplitude: 0.25
   frequency: 18.0
   success: 0.5
@@ -1224,47 +1265,6 @@ crossing:
       crossing_time: [7.596, 6.721]
       attempts: [3, 1]
       boost_time: [0.2, 0.15]
-- amplitude: 0.18
-  frequency: 22.0
-  success: 0.5
-  mean_time: 2.242
-  start_phase: 3.926991
-  first_kick: 0.7
-  phase_scan:
-  - [0.0, 0.0]
-  - [0.785398, 0.0]
-  - [1.570796, 0.0]
-  - [2.356194, 0.0]
-  - [3.141593, 0.4]
-  - [3.926991, 0.7]
-  - [4.712389, 0.0]
-  - [5.497787, 0.0]
-  per_case:
-    case2:
-      success: 1.0
-      crossing_time: [1.302, 1.321]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case3:
-      success: 1.0
-      crossing_time: [1.327, 1.361]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case4:
-      success: 1.0
-      crossing_time: [1.529, 1.631]
-      attempts: [1, 1]
-      boost_time: [0.0, 0.0]
-    case5:
-      success: 0.5
-      crossing_time: [1.467, null]
-      attempts: [1, 3]
-      boost_time: [0.0, 0.0]
-    train:
-      success: 0.5
-      crossing_time: [null, 7.996]
-      attempts: [1, 2]
-      boost_time: [0.0, 0.0]
 - amplitude: 0.2
   frequency: 22.0
   success: 0.0
