@@ -153,8 +153,9 @@ def priors_dir() -> Path:
     return repo_root() / "config" / "priors"
 
 
-def load_prior(path: str | Path) -> Prior:
-    """A prior file (a name under config/priors/ works too: 'default'), or SweepInputError."""
+def read_prior_file(path: str | Path) -> tuple[Path, Any]:
+    """The file `path` names (a name under config/priors/ works too: 'default') and its YAML,
+    or SweepInputError saying why not: the one reading of the fold and the segment priors."""
     p = Path(path)
     if not p.exists() and not p.is_absolute():
         for cand in (priors_dir() / p, priors_dir() / f"{p}.yaml"):
@@ -162,11 +163,16 @@ def load_prior(path: str | Path) -> Prior:
                 p = cand
                 break
     try:
-        data = yaml.safe_load(p.read_text())
+        return p, yaml.safe_load(p.read_text())
     except OSError as exc:
         raise SweepInputError(f"--prior {str(path)!r}: cannot read it ({exc.strerror})") from None
     except yaml.YAMLError as exc:
         raise SweepInputError(f"--prior {str(path)!r}: not valid YAML ({str(exc).splitlines()[0]})") from None
+
+
+def load_prior(path: str | Path) -> Prior:
+    """A prior file (a name under config/priors/ works too: 'default'), or SweepInputError."""
+    p, data = read_prior_file(path)
     if not isinstance(data, dict) or not isinstance(data.get("parameters", {}), dict):
         raise SweepInputError(f"--prior {str(path)!r}: expected a mapping with 'parameters: {{key: distribution}}'")
     params = data.get("parameters") or {}

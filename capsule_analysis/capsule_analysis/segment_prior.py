@@ -26,9 +26,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from .prior import Dist, _support, parse_dist, priors_dir
+from .prior import Dist, _support, parse_dist, read_prior_file
 from .sweeps import SweepInputError
 
 SEGMENT_KEYS = ("mu_factor", "substrate_E_factor", "x_c0", "v_c0", "x_r0", "v_r0", "phase0", "first_x_b")
@@ -100,18 +99,7 @@ def segment_seed(population_seed: int, i: int) -> int:
 
 def load_segment_prior(path: str | Path) -> SegmentPrior:
     """A segment prior file (or a name under config/priors/), or SweepInputError naming what is wrong."""
-    p = Path(path)
-    if not p.exists() and not p.is_absolute():
-        for cand in (priors_dir() / p, priors_dir() / f"{p}.yaml"):
-            if cand.exists():
-                p = cand
-                break
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as exc:
-        raise SweepInputError(f"--prior {str(path)!r}: cannot read it ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        raise SweepInputError(f"--prior {str(path)!r}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    p, data = read_prior_file(path)
     if not isinstance(data, dict) or not all(isinstance(data.get(k, {}) or {}, dict) for k in ("segment", "fold")):
         raise SweepInputError(f"--prior {str(path)!r}: expected a mapping with 'segment: {{key: distribution}}' "
                               f"and 'fold: {{key: distribution}}' (a segment prior, see config/priors/segment-default.yaml)")
