@@ -283,7 +283,7 @@ def test_a_second_commander_during_a_demo_is_refused_named_and_the_crossing_unaf
     timer.cancel()
     res = last_json(d)
     print(f"intruder sent {sent[0]}; demo exit {rc}; error: {res.get('error')}; refused "
-          f"{res.get('commands_refused_not_commander')}; crossed {res.get('crossed')} at {res.get('crossing_time')}")
+          f"{res.get('commands_refused_not_commander')}; crossed {res.get('crossed')} at {res.get('crossed_at')}")
     assert rc == 1, d.output(tail=40)
     assert res["intruders"] == ["/capsule_test_client"] and "/capsule_test_client" in res["error"], res
     assert res["crossed"], res

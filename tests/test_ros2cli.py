@@ -157,9 +157,14 @@ def echo_rosout(ros_procs, env):
                            env=env, name="echo")
 
 
-def far_end_of(fold: str) -> float:
+def fold_extent_of(fold: str) -> tuple[float, float]:
+    """(g_b, far end) of the fold, in x_c (the demo's own reading of the preset)."""
     from capsule_bringup.demo import fold_extents
-    return fold_extents(fold, None, {})[-1][1]
+    return fold_extents(fold, None, {})[-1]
+
+
+def far_end_of(fold: str) -> float:
+    return fold_extent_of(fold)[1]
 
 
 def sim_sent(output: str) -> dict[str, int]:
@@ -190,7 +195,7 @@ def test_demo_launch_runs_the_suite_the_capsule_crosses_and_the_bag_is_whole(ros
     # the recorder stopped last: the bag holds every message the simulator says it sent
     run = load(bag)
     assert {t: run[t].count for t in ("/capsule/state", "/capsule/state_batch", "/capsule/events")} == sim_sent(out)
-    res = outcome(next(bag.glob("*.mcap")), [far_end_of("case3")])
+    res = outcome(next(bag.glob("*.mcap")), [fold_extent_of("case3")])
     assert res["crossed"] and res["x_c_max"] > far_end_of("case3") and res["model_time"] == pytest.approx(6.0)
 
     # every node's own lines reached /rosout under the node's name

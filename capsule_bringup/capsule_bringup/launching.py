@@ -163,11 +163,11 @@ def judge_bag(bag: Path, far_ends: list[float], fold_starts: list[float], per_sa
     problems: list[str] = []
     mcap = sorted(bag.glob("*.mcap")) if bag.is_dir() else []
     try:
-        res = outcome(mcap[0] if mcap else bag, far_ends, fold_starts)
+        res = outcome(mcap[0] if mcap else bag, list(zip(fold_starts, far_ends)))
     except Exception as exc:  # noqa: BLE001 - a failed run may leave no readable state
         return [f"bag {bag}: {exc}"]
     if res["crossed"]:
-        LOG.info(f"CROSSED {len(far_ends)} fold(s); last fold passed at t = {res['crossing_time']:.3f} s "
+        LOG.info(f"CROSSED {len(far_ends)} fold(s): last crossed_at {res['crossed_at'][-1]:.3f} s "
                  f"(model), average speed {res['v_avg'] * 1e3:.2f} mm/s, boost used {res['boost_time_used']:.2f} s")
     else:
         LOG.info(f"NOT crossed (x_c reached {res['x_c_final'] * 1e3:.2f} mm; fold ends "
