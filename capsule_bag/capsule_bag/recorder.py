@@ -483,6 +483,11 @@ def record_main(args) -> int:
             failed = e
         node.destroy_node()
         rclpy.try_shutdown()
+        # the bag is closed: a further SIGINT has nothing left to stop. Ignored, not handled: at
+        # interpreter exit Python resets handled signals to their default action, and a launch's
+        # second SIGINT arriving in that last second killed a recorder that had closed its bag
+        # whole ("recorder killed by SIGINT when stopped", the fresh-clone rehearsal)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     if failed is not None:
         log.error(str(failed))
         return 1
