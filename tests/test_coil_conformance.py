@@ -1,4 +1,4 @@
-"""The coil driver conformance suite (`./capsule coil-check`, capsule_coil/conformance.py), and the
+"""The coil driver conformance suite (`./capsule coil-check`, capsule_coil/conformance/), and the
 serial_coil driver against a simulated amplifier process on a pseudo-terminal
 (capsule_coil/amplifier_sim.py): every registered driver passes every check, two broken fixture
 drivers (tests/fixtures/broken_coils.py) fail naming the check they break, and a lost amplifier

@@ -58,7 +58,7 @@ def test_capsule_coil_imports_without_numba_scipy_or_the_model():
 def test_capsule_coil_and_its_node_import_without_the_recorder():
     """A lab that installs capsule_coil for its driver gets the graph glue (capsule_graph), not
     the recorder: the driver node's module imports no capsule_bag."""
-    res = _run("import sys, capsule_coil.node, capsule_coil.ros, capsule_coil.conformance_node; "
+    res = _run("import sys, capsule_coil.node, capsule_coil.ros, capsule_coil.conformance.node; "
                "print(sorted({m.split('.')[0] for m in sys.modules if m.startswith('capsule_') and m != 'capsule_ws_env'}))")
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "['capsule_coil', 'capsule_graph', 'capsule_msgs', 'capsule_params']"

@@ -30,7 +30,7 @@ import sys
 import time
 import tty
 
-from .conformance import OneLineParser
+from .conformance.cli import OneLineParser
 
 MODEL = "capsule-amp-sim 1"
 

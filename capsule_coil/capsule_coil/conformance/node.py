@@ -1,4 +1,4 @@
-"""`./capsule coil-check --node [NAMESPACE]`: the conformance checks (conformance.py) against a
+"""`./capsule coil-check --node [NAMESPACE]`: the conformance checks (checks.py) against a
 running driver node (capsule_coil.node, `./capsule coil --driver NAME`) over ROS.
 
 The same check functions run unchanged; only the harness differs. A proxy stands for the
@@ -32,12 +32,12 @@ from rcl_interfaces.srv import GetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from .conformance import FAULTS_SEEN, RESEND, Harness, Row
-from .contract import LIMIT_PARAMETERS, CoilLimits, CommandResult, DriverState, DriverStatus, Transition, \
+from .harness import FAULTS_SEEN, RESEND, Harness, Row
+from ..contract import LIMIT_PARAMETERS, CoilLimits, CommandResult, DriverState, DriverStatus, Transition, \
     TransitionResult
-from .node import APPLIED_QOS
-from .ros import msg_pieces
-from .registry import driver_class, setting_name
+from ..node import APPLIED_QOS
+from ..ros import msg_pieces
+from ..registry import driver_class, setting_name
 from capsule_graph import qos
 from capsule_graph.ros_time import to_seconds, to_time
 
@@ -272,7 +272,7 @@ class NodeHarness(Harness):
 
 def run_node_checks(namespace: str, timeout: float = 10.0) -> tuple[list[Row], str, dict[str, Any]]:
     """Every check against the driver node at namespace; (rows, driver name, its settings)."""
-    from .conformance import run_with
+    from .checks import run_with
     own_context = not rclpy.ok()
     if own_context:
         rclpy.init()
