@@ -194,7 +194,7 @@ def test_player_short_of_a_named_node_or_a_topics_subscriber_count_plays_nothing
 
 
 def test_min_subscribers_items_give_a_count_per_played_topic():
-    from capsule_bag.player import subscriber_counts
+    from capsule_bag.play_options import subscriber_counts
 
     topics = ["/a", "/b"]
     assert subscriber_counts([], topics) == ({"/a": 1, "/b": 1}, False)

@@ -8,10 +8,15 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import fields
 
 from capsule_graph.args import split as split_ros_args
 from capsule_params import Spec
 from capsule_params.cli import Parser, option
+
+from .play_options import LIMITS, PlayOptions, flag
+
+PLAY_DEFAULTS = {f.name: f.default for f in fields(PlayOptions)}
 
 
 def _num(flag: str, lo: float | None, hi: float | None = None, unit: str = "s", *, lo_open: bool = False,
@@ -68,6 +73,16 @@ def _record_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _play_type(name: str):
+    """The argparse type of a numeric play option: its limits from play_options.LIMITS."""
+    return option(LIMITS[name], flag(name))
+
+
+def _play_num(name: str) -> dict:
+    """type and default of a numeric play option, both from play_options (LIMITS, PlayOptions)."""
+    return {"type": _play_type(name), "default": PLAY_DEFAULTS[name]}
+
+
 def _play_parser() -> argparse.ArgumentParser:
     p = Parser(prog="capsule play", description=(
         "Republish a bag with its recorded timing, streaming (bounded read-ahead). Services on "
@@ -75,14 +90,14 @@ def _play_parser() -> argparse.ArgumentParser:
         "(std_srvs/Trigger), set_paused (std_srvs/SetBool), set_rate (capsule_msgs/srv/SetRate), "
         "seek (capsule_msgs/srv/Seek), burst (capsule_msgs/srv/Burst)."))
     p.add_argument("bag", help=".mcap file or bag directory")
-    p.add_argument("-r", "--rate", type=_num("--rate", 0.0, 1000.0, unit="", lo_open=True), default=1.0,
+    p.add_argument("-r", "--rate", **_play_num("rate"),
                    help="playback rate factor")
     p.add_argument("-l", "--loop", action="store_true", help="play again from the start")
-    p.add_argument("--clock", type=_num("--clock", 0.0, 1e4, unit="Hz", lo_open=True), nargs="?", const=40.0,
+    p.add_argument("--clock", type=_play_type("clock_hz"), nargs="?", const=LIMITS["clock_hz"].default,
                    default=None, metavar="HZ",
                    help="publish /clock with bag time (log time) at HZ (default 40); the bag's own "
                         "/clock is then not played (as rosbag2)")
-    p.add_argument("--start-offset", type=_num("--start-offset", 0.0), default=0.0, metavar="S",
+    p.add_argument("--start-offset", **_play_num("start_offset"), metavar="S",
                    help="start S seconds into the bag (as rosbag2's; with --skip-to-first: after "
                         "the played topics' first message)")
     p.add_argument("--skip-to-first", action="store_true",
@@ -95,43 +110,41 @@ def _play_parser() -> argparse.ArgumentParser:
     p.add_argument("-e", "--regex", metavar="REGEX",
                    help="also play the topics matching REGEX (with --topics: either)")
     p.add_argument("-x", "--exclude", metavar="REGEX", help="do not play topics matching REGEX")
-    p.add_argument("--read-ahead-queue-size", type=_num("--read-ahead-queue-size", 1, unit="", integer=True),
-                   default=1000, metavar="N",
+    p.add_argument("--read-ahead-queue-size", **_play_num("read_ahead"), metavar="N",
                    help="messages read ahead of playback (memory bound; default 1000)")
-    p.add_argument("-d", "--delay", type=_num("--delay", 0.0), default=0.0, metavar="S",
+    p.add_argument("-d", "--delay", **_play_num("delay"), metavar="S",
                    help="wait S s (wall) before playing")
-    p.add_argument("--playback-duration", type=_num("--playback-duration", 0.0), default=0.0, metavar="S",
+    p.add_argument("--playback-duration", **_play_num("playback_duration"), metavar="S",
                    help="play only S s of the bag from the start (offset); 0: all")
-    p.add_argument("--playback-until", type=_num("--playback-until", None), default=None, metavar="T",
+    p.add_argument("--playback-until", type=_play_type("playback_until"), default=None, metavar="T",
                    help="stop at log time T [s since the epoch, as recorded], like "
                         "`ros2 bag play --playback-until-sec`")
     p.add_argument("--wait-for-recorder", nargs="?", const="capsule_recorder", default=None,
                    metavar="NODE", help="publish nothing until the recorder node (default "
                    "capsule_recorder) is matched on every played topic")
-    p.add_argument("--recorder-timeout", type=_num("--recorder-timeout", 0.0, lo_open=True), default=30.0,
+    p.add_argument("--recorder-timeout", **_play_num("recorder_timeout"),
                    metavar="S")
     p.add_argument("--wait-for-node", action="append", default=[], metavar="NODE",
                    help="publish nothing until node NODE subscribes to every played topic and is "
                         "matched on it (repeatable; --topics to play only what it takes); exit 1 "
                         "if not within --node-timeout")
-    p.add_argument("--node-timeout", type=_num("--node-timeout", 0.0, lo_open=True), default=30.0, metavar="S",
+    p.add_argument("--node-timeout", **_play_num("node_timeout"), metavar="S",
                    help="with --wait-for-node: give up after S s of wall time (default 30)")
-    p.add_argument("--wait-for-subscribers", type=_num("--wait-for-subscribers", 0.0), default=2.0, metavar="S",
+    p.add_argument("--wait-for-subscribers", **_play_num("wait_for_subscribers"), metavar="S",
                    help="before playing, wait up to S s for every topic to have a subscriber "
                         "(0: do not wait; default 2); short of a --min-subscribers that was given, "
                         "exit 1, else play anyway")
     p.add_argument("--min-subscribers", action="append", default=[], metavar="N|TOPIC:=N",
                    help="subscribers every played topic (N) or one topic (TOPIC:=N, repeatable) must "
                         "have before playing (default 1 each, not required)")
-    p.add_argument("--wait-for-all-acked", type=_num("--wait-for-all-acked", None, unit="ms", integer=True),
-                   default=5000, metavar="TIMEOUT",
+    p.add_argument("--wait-for-all-acked", **_play_num("wait_for_all_acked"), metavar="TIMEOUT",
                    help="at the end, wait until every reliable subscriber has acknowledged every "
                         "message, up to TIMEOUT ms (0: forever; negative: do not wait, rosbag2's "
                         "default; here 5000); exit 1 if not")
     p.add_argument("--realtime", action="store_true",
                    help="SCHED_FIFO for the player (timing within tens of microseconds when "
                         "other processes load every core); needs the privilege, else a warning")
-    p.add_argument("--rt-priority", type=_num("--rt-priority", 1, 99, unit="", integer=True), default=10,
+    p.add_argument("--rt-priority", **_play_num("rt_priority"),
                    metavar="PRIO")
     return p
 

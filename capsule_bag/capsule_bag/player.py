@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import gc
 import queue
-import re
 import signal
 import sys
 import threading
@@ -43,36 +42,17 @@ from capsule_graph.log import NodeLog
 from capsule_graph.qos import adapted as adapted_qos
 from capsule_graph.request import Request
 
+from capsule_graph import exits
+
+from .play_options import PlayOptions, select_topics, subscriber_counts
 from .reader import BagError, BagReader
 from .recorder import message_class, realtime_scheduling
 from . import rosbag2_format as fmt
 
+__all__ = ["Clock", "Player", "PlayOptions", "bag_summary", "play_main", "subscriber_counts"]
+
 
 LOG = NodeLog("capsule_player")   # through rclpy: console, /rosout while the node exists
-
-
-def subscriber_counts(items: list[str], topics: list[str]) -> tuple[dict[str, int], bool]:
-    """The subscribers each played topic must have before playing, from --min-subscribers items
-    (`N`: every topic; `TOPIC:=N`: that one, later items win), and whether any was given (then a
-    shortfall fails the run; else 1 each, waited for but not required). ValueError naming a bad
-    item or a topic that is not played."""
-    counts = {t: 1 for t in topics}
-    for item in items:
-        topic, sep, text = item.rpartition(":=")
-        try:
-            n = int(text)
-        except ValueError:
-            n = -1
-        if n < 0:
-            raise ValueError(f"--min-subscribers {item!r}: expected N or TOPIC:=N with N >= 0")
-        if not sep:
-            counts = {t: n for t in topics}
-        elif topic in counts:
-            counts[topic] = n
-        else:
-            raise ValueError(f"--min-subscribers {item!r}: {topic} is not a played topic "
-                             f"(played: {', '.join(topics) or 'none'})")
-    return counts, bool(items)
 
 
 class Clock:
@@ -170,21 +150,10 @@ class Player:
     read record by record up to the damage.
     """
 
-    def __init__(self, node, path, *, rate: float = 1.0, loop: bool = False,
-                 clock_hz: float | None = None, start_offset: float = 0.0,
-                 topics: list[str] | None = None, remap: dict[str, str] | None = None,
-                 start_paused: bool = False, read_ahead: int = 1000,
-                 regex: str | None = None, exclude: str | None = None,
-                 playback_duration: float = 0.0, playback_until: float | None = None,
-                 skip_to_first: bool = False) -> None:
-        if rate <= 0:
-            raise ValueError(f"--rate must be > 0, got {rate}")
-        if read_ahead < 1:
-            raise ValueError(f"--read-ahead-queue-size must be >= 1, got {read_ahead}")
-        if playback_duration < 0:
-            raise ValueError(f"--playback-duration must be >= 0, got {playback_duration}")
+    def __init__(self, node, opts: PlayOptions) -> None:
         self.node = node
-        self.path = path
+        self.opts = opts
+        self.path = path = opts.bag
         self.reader = BagReader(path)
         summary = bag_summary(path)
         self.indexed = summary is not None
@@ -197,40 +166,24 @@ class Player:
             raise BagError(f"{path}: no topic readable" +
                            (": " + "; ".join(self.contents.problems)
                             if self.contents.problems else ""))
-        try:
-            inc = re.compile(regex) if regex else None
-            exc = re.compile(exclude) if exclude else None
-        except re.error as e:
-            raise ValueError(f"topic regex {e.pattern!r}: {e}") from None
-        self.loop = loop
-        self.clock_hz = clock_hz
-        if start_offset < 0:
-            raise ValueError(f"--start-offset must be >= 0, got {start_offset}")
-        self.start_offset_ns = int(start_offset * 1e9)
+        self.loop = opts.loop
+        self.clock_hz = opts.clock_hz
+        self.start_offset_ns = int(opts.start_offset * 1e9)
         self.first = (self.contents.start or 0) + self.start_offset_ns
-        self.until_ns = None
-        self.skip_to_first = skip_to_first
-        if playback_duration > 0:
-            self.until_ns = self.first + int(playback_duration * 1e9)
-        if playback_until is not None:
-            u = int(playback_until * 1e9)
-            self.until_ns = u if self.until_ns is None else min(self.until_ns, u)
-        self.remap = dict(remap or {})
-        self.read_ahead = int(read_ahead)
-        self.clock = Clock(rate, start_paused)
+        self.until_ns = self._until(self.first)
+        self.skip_to_first = opts.skip_to_first
+        self.remap = dict(opts.remap)
+        self.read_ahead = int(opts.read_ahead)
+        self.clock = Clock(opts.rate, opts.start_paused)
         self.stop = threading.Event()
         self.published = 0
         self.pubs = {}
-        for name, info in self.contents.topics.items():
-            chosen = (topics is None and inc is None) or (topics is not None and name in topics) \
-                or (inc is not None and inc.search(name) is not None)
-            if not chosen or (exc is not None and exc.search(name)):
-                continue
-            if clock_hz and self.remap.get(name, name) == "/clock":
-                # as rosbag2: --clock is the time source; a second /clock publisher would
-                # give subscribers two clocks
-                LOG.info("--clock: the bag's /clock is not played")
-                continue
+        played, clocks = select_topics(self.contents.topics, opts.topics, opts.regex, opts.exclude, self.remap,
+                                       clock=bool(opts.clock_hz))
+        if clocks:
+            LOG.info("--clock: the bag's /clock is not played")
+        for name in played:
+            info = self.contents.topics[name]
             try:
                 cls = message_class(info["type"])
             except (ImportError, AttributeError, ValueError) as e:
@@ -239,7 +192,7 @@ class Player:
             qos = adapted_qos(fmt.load_qos(info["metadata"].get("offered_qos_profiles", "")),
                               history="keep_all_if_reliable")
             self.pubs[name] = node.create_publisher(cls, self.remap.get(name, name), qos)
-        if skip_to_first and self.pubs:
+        if opts.skip_to_first and self.pubs:
             # the played topics' first message is where playback starts (the offset counts
             # from there): a bag whose other topics begin earlier (a driver node's status
             # before the run) does not make the played ones wait for their own first message
@@ -248,12 +201,10 @@ class Player:
             self.until_ns = until
             if lead is not None:
                 self.first = lead[0] + self.start_offset_ns
-                if playback_duration > 0:
-                    self.until_ns = self.first + int(playback_duration * 1e9)
-                    if playback_until is not None:
-                        self.until_ns = min(self.until_ns, int(playback_until * 1e9))
+                if opts.playback_duration > 0:
+                    self.until_ns = self._until(self.first)
         self.clock_pub = None
-        if clock_hz:
+        if opts.clock_hz:
             from rosgraph_msgs.msg import Clock as ClockMsg
             self._clock_msg = ClockMsg
             self.clock_pub = node.create_publisher(ClockMsg, "/clock", 10)
@@ -264,6 +215,17 @@ class Player:
         self.max_queued = 0                 # the most messages ever waiting in the queue
         self._services()
 
+    def _until(self, first: int) -> int | None:
+        """The last log time to play [ns] for playback starting at `first`: --playback-duration
+        from there, --playback-until, the earlier of the two; None: to the end."""
+        until = None
+        if self.opts.playback_duration > 0:
+            until = first + int(self.opts.playback_duration * 1e9)
+        if self.opts.playback_until is not None:
+            u = int(self.opts.playback_until * 1e9)
+            until = u if until is None else min(until, u)
+        return until
+
     # -- services ---------------------------------------------------------------------------
     def _ask(self, kind: str, arg=None, timeout: float = 5.0):
         r = Request(kind, arg=arg)
@@ -273,6 +235,7 @@ class Player:
         return r.result if r.wait(timeout) else None
 
     def _services(self) -> None:
+        """rosbag2's player services on this node (module docstring), each a method below."""
         from std_srvs.srv import SetBool, Trigger
         try:
             from capsule_msgs.srv import SetRate
@@ -283,74 +246,78 @@ class Player:
         except ImportError:
             Burst = Seek = None
         n = self.node
-
-        def trig(fn, msg):
-            def cb(_req, resp):
-                fn()
-                resp.success, resp.message = True, msg()
-                return resp
-            return cb
-
-        state = lambda: ("paused" if self.clock.paused else "playing") + \
-            f" at rate {self.clock.rate:g}"   # noqa: E731
-        n.create_service(Trigger, "~/pause", trig(lambda: self.clock.set(paused=True), state))
-        n.create_service(Trigger, "~/resume", trig(lambda: self.clock.set(paused=False), state))
-        n.create_service(Trigger, "~/toggle_paused",
-                         trig(lambda: self.clock.set(paused=not self.clock.paused), state))
-
-        def set_paused(req, resp):
-            self.clock.set(paused=bool(req.data))
-            resp.success, resp.message = True, state()
-            return resp
-        n.create_service(SetBool, "~/set_paused", set_paused)
-
-        # rosbag2's IsPaused (bool paused) and GetRate (float64 rate) as std_srvs/Trigger:
-        # success = paused; message = the rate
-        def is_paused(_req, resp):
-            resp.success, resp.message = bool(self.clock.paused), state()
-            return resp
-        n.create_service(Trigger, "~/is_paused", is_paused)
-
-        def get_rate(_req, resp):
-            resp.success, resp.message = True, repr(float(self.clock.rate))
-            return resp
-        n.create_service(Trigger, "~/get_rate", get_rate)
-
-        # rosbag2's PlayNext (bool success): only while paused
-        def play_next(_req, resp):
-            got = self._ask("next")
-            resp.success = bool(got)
-            resp.message = got if isinstance(got, str) else (
-                "published the next message" if got else "not paused, or no message left")
-            return resp
-        n.create_service(Trigger, "~/play_next", play_next)
-
-        def set_rate(req, resp):
-            if not req.rate > 0:
-                resp.success, resp.message = False, f"rate must be > 0, got {req.rate}"
-            else:
-                self.clock.set(rate=float(req.rate))
-                resp.success, resp.message = True, state()
-            return resp
+        for name in ("pause", "resume", "toggle_paused", "is_paused", "get_rate", "play_next"):
+            n.create_service(Trigger, f"~/{name}", getattr(self, f"srv_{name}"))
+        n.create_service(SetBool, "~/set_paused", self.srv_set_paused)
         if SetRate is None:
             LOG.warning("capsule_msgs not importable: no ~/set_rate, ~/seek, ~/burst")
             return
-        n.create_service(SetRate, "~/set_rate", set_rate)
+        n.create_service(SetRate, "~/set_rate", self.srv_set_rate)
         if Seek is None:
             LOG.warning("capsule_msgs has no Seek/Burst (run `make setup`): no ~/seek, ~/burst")
             return
+        n.create_service(Seek, "~/seek", self.srv_seek)
+        n.create_service(Burst, "~/burst", self.srv_burst)
 
-        def seek(req, resp):        # rosbag2's Seek: builtin_interfaces/Time -> bool success
-            ns = req.time.sec * 1_000_000_000 + req.time.nanosec
-            resp.success = bool(self._ask("seek", ns))
-            return resp
-        n.create_service(Seek, "~/seek", seek)
+    def state(self) -> str:
+        """What the pause/resume answers say: `playing at rate 1` / `paused at rate 0.5`."""
+        return ("paused" if self.clock.paused else "playing") + f" at rate {self.clock.rate:g}"
 
-        def burst(req, resp):       # rosbag2's Burst: uint64 num_messages -> actually_burst
-            got = self._ask("burst", int(req.num_messages), timeout=60.0)
-            resp.actually_burst = int(got or 0)
+    def _answer(self, resp, success: bool = True):
+        resp.success, resp.message = success, self.state()
+        return resp
+
+    def srv_pause(self, _req, resp):
+        self.clock.set(paused=True)
+        return self._answer(resp)
+
+    def srv_resume(self, _req, resp):
+        self.clock.set(paused=False)
+        return self._answer(resp)
+
+    def srv_toggle_paused(self, _req, resp):
+        self.clock.set(paused=not self.clock.paused)
+        return self._answer(resp)
+
+    def srv_set_paused(self, req, resp):
+        self.clock.set(paused=bool(req.data))
+        return self._answer(resp)
+
+    # rosbag2's IsPaused (bool paused) and GetRate (float64 rate) as std_srvs/Trigger:
+    # success = paused; message = the rate
+    def srv_is_paused(self, _req, resp):
+        return self._answer(resp, bool(self.clock.paused))
+
+    def srv_get_rate(self, _req, resp):
+        resp.success, resp.message = True, repr(float(self.clock.rate))
+        return resp
+
+    def srv_play_next(self, _req, resp):
+        """rosbag2's PlayNext (bool success): only while paused."""
+        got = self._ask("next")
+        resp.success = bool(got)
+        resp.message = got if isinstance(got, str) else (
+            "published the next message" if got else "not paused, or no message left")
+        return resp
+
+    def srv_set_rate(self, req, resp):
+        if not req.rate > 0:
+            resp.success, resp.message = False, f"rate must be > 0, got {req.rate}"
             return resp
-        n.create_service(Burst, "~/burst", burst)
+        self.clock.set(rate=float(req.rate))
+        return self._answer(resp)
+
+    def srv_seek(self, req, resp):
+        """rosbag2's Seek: builtin_interfaces/Time -> bool success."""
+        ns = req.time.sec * 1_000_000_000 + req.time.nanosec
+        resp.success = bool(self._ask("seek", ns))
+        return resp
+
+    def srv_burst(self, req, resp):
+        """rosbag2's Burst: uint64 num_messages -> uint64 actually_burst (while paused)."""
+        got = self._ask("burst", int(req.num_messages), timeout=60.0)
+        resp.actually_burst = int(got or 0)
+        return resp
 
     def wait_for_subscribers(self, timeout: float, counts: dict[str, int] | int = 1,
                              settle: float = 0.2) -> list[str]:
@@ -577,45 +544,38 @@ class Player:
 
 
 def play_main(args) -> int:
+    """`./capsule play` from its parsed command line (capsule_bag.cli): the exit code."""
+    try:
+        opts = PlayOptions.from_args(args)
+    except ValueError as e:          # ParameterError included
+        print(f"play: {e}", file=sys.stderr)
+        return exits.BAD_INPUT
+    return play(opts)
+
+
+def play(opts: PlayOptions) -> int:
+    """Play as `opts` says, as the node `capsule_player`; the exit code (README, "Exit codes")."""
     from rclpy.executors import SingleThreadedExecutor
-    remap = {}
-    for r in args.remap or []:
-        src, sep, dst = r.partition(":=")
-        if not sep or not src or not dst:
-            print(f"play: --remap {r!r}: expected FROM:=TO", file=sys.stderr)
-            return 2
-        remap[src] = dst
-    if args.delay < 0:
-        print(f"play: --delay must be >= 0, got {args.delay}", file=sys.stderr)
-        return 2
-    if args.node_timeout <= 0 or args.wait_for_subscribers < 0:
-        print("play: --node-timeout must be > 0 and --wait-for-subscribers >= 0", file=sys.stderr)
-        return 2
-    if args.realtime:
+    if opts.realtime:
         # before rclpy.init: the middleware's threads inherit the policy
-        why = realtime_scheduling(args.rt_priority)
+        why = realtime_scheduling(opts.rt_priority)
         if why:
             LOG.warning(f"--realtime not applied ({why}); timing may suffer under load")
     # the reader thread must not hold the interpreter for the default 5 ms while a message
     # is due
     sys.setswitchinterval(0.0005)
     # args: none of ours are ROS arguments (a --remap A:=B must not become a global remap)
-    rclpy.init(args=[sys.argv[0], *getattr(args, "ros_args", [])],
+    rclpy.init(args=[sys.argv[0], *opts.ros_args],
                signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node("capsule_player")
     LOG.bind(node)
     try:
         try:
-            player = Player(node, args.bag, rate=args.rate, loop=args.loop,
-                            clock_hz=args.clock, start_offset=args.start_offset,
-                            topics=args.topics, remap=remap, start_paused=args.start_paused,
-                            read_ahead=args.read_ahead_queue_size, regex=args.regex,
-                            exclude=args.exclude, playback_duration=args.playback_duration,
-                            playback_until=args.playback_until, skip_to_first=args.skip_to_first)
-            counts, counts_required = subscriber_counts(args.min_subscribers, list(player.pubs))
+            player = Player(node, opts)
+            counts, counts_required = subscriber_counts(opts.min_subscribers, list(player.pubs))
         except (BagError, ValueError) as e:
             print(f"play: {e}", file=sys.stderr)
-            return 2
+            return exits.BAD_INPUT
         for p in player.contents.problems:
             LOG.warning(f"{p}; playing what is readable")
         for sig in (signal.SIGINT, signal.SIGTERM):   # stop cleanly: finish, ack, exit 0
@@ -626,7 +586,7 @@ def play_main(args) -> int:
         spinner = threading.Thread(target=ex.spin, daemon=True)
         spinner.start()
         try:
-            return _play(args, player, counts, counts_required)
+            return _play(opts, player, counts, counts_required)
         finally:
             ex.shutdown(timeout_sec=1)
             spinner.join(timeout=2)
@@ -635,50 +595,50 @@ def play_main(args) -> int:
         rclpy.try_shutdown()
 
 
-def _play(args, player: Player, counts: dict[str, int], counts_required: bool) -> int:
+def _play(opts: PlayOptions, player: Player, counts: dict[str, int], counts_required: bool) -> int:
     """The waits before playing, the playing and the exit code (the node spun elsewhere)."""
-    if args.wait_for_recorder:
+    if opts.wait_for_recorder:
         from capsule_graph.handshake import wait_for_recorder
-        short = wait_for_recorder(player.node, list(player.pubs.values()), args.wait_for_recorder,
-                                  timeout=args.recorder_timeout, stop=player.stop)
+        short = wait_for_recorder(player.node, list(player.pubs.values()), opts.wait_for_recorder,
+                                  timeout=opts.recorder_timeout, stop=player.stop)
         if short and not player.stop.is_set():
-            print(f"play: the recorder {args.wait_for_recorder} was not matched within "
-                  f"{args.recorder_timeout:g} s on {', '.join(short)}", file=sys.stderr)
-            return 1
-    for name in args.wait_for_node:
-        short = player.wait_for_node(name, args.node_timeout)
+            print(f"play: the recorder {opts.wait_for_recorder} was not matched within "
+                  f"{opts.recorder_timeout:g} s on {', '.join(short)}", file=sys.stderr)
+            return exits.FAILED
+    for name in opts.wait_for_node:
+        short = player.wait_for_node(name, opts.node_timeout)
         if player.stop.is_set():
-            return 0
+            return exits.OK
         if short:
             print(f"play: node {name} was not subscribed and matched within "
-                  f"{args.node_timeout:g} s on {', '.join(short)}; nothing played", file=sys.stderr)
-            return 1
-    if args.wait_for_subscribers > 0 or counts_required:
-        missing = player.wait_for_subscribers(args.wait_for_subscribers, counts)
+                  f"{opts.node_timeout:g} s on {', '.join(short)}; nothing played", file=sys.stderr)
+            return exits.FAILED
+    if opts.wait_for_subscribers > 0 or counts_required:
+        missing = player.wait_for_subscribers(opts.wait_for_subscribers, counts)
         if player.stop.is_set():
-            return 0
+            return exits.OK
         if missing and counts_required:
             print("play: " + ", ".join(f"{player.pubs[t].topic_name} has "
                                        f"{player.pubs[t].get_subscription_count()} of {counts[t]} "
                                        "subscribers" for t in missing)
-                  + f" after {args.wait_for_subscribers:g} s; nothing played", file=sys.stderr)
-            return 1
+                  + f" after {opts.wait_for_subscribers:g} s; nothing played", file=sys.stderr)
+            return exits.FAILED
         if missing:
-            LOG.warning(f"no subscriber matched within {args.wait_for_subscribers} s on "
+            LOG.warning(f"no subscriber matched within {opts.wait_for_subscribers} s on "
                         f"{', '.join(player.pubs[t].topic_name for t in missing)}; playing anyway")
-    if args.delay > 0:
-        player.stop.wait(args.delay)
-    print(f"PLAYING {args.bag} ({len(player.pubs)} topics)", flush=True)
-    w = args.wait_for_all_acked
+    if opts.delay > 0:
+        player.stop.wait(opts.delay)
+    print(f"PLAYING {opts.bag} ({len(player.pubs)} topics)", flush=True)
+    w = opts.wait_for_all_acked
     unacked = player.run(None if w < 0 else w / 1000.0)
-    LOG.info(f"published {player.published} messages from {args.bag} "
-             f"(read-ahead queue {args.read_ahead_queue_size}, at most {player.max_queued} waiting)")
+    LOG.info(f"published {player.published} messages from {opts.bag} "
+             f"(read-ahead queue {opts.read_ahead}, at most {player.max_queued} waiting)")
     problems = player.contents.problems or player.reader.contents.problems
     if problems:
-        print(f"play: {args.bag} is damaged: " + "; ".join(problems), file=sys.stderr)
-        return 1
+        print(f"play: {opts.bag} is damaged: " + "; ".join(problems), file=sys.stderr)
+        return exits.FAILED
     if unacked:
         print(f"play: not every subscriber acknowledged every message within {w / 1000:g} s on "
               f"{', '.join(unacked)}: they may not have it all", file=sys.stderr)
-        return 1
-    return 0
+        return exits.FAILED
+    return exits.OK
