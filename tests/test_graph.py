@@ -63,6 +63,18 @@ def test_a_summary_line_round_trips(capsys):
     assert parse_summary("SUMMARY of nothing") is None
 
 
+def test_a_publisher_whose_node_has_left_is_named_so_not_by_rmws_placeholders():
+    """rmw reports `_NODE_NAMESPACE_UNKNOWN_` / `_NODE_NAME_UNKNOWN_` for an endpoint whose node
+    has been destroyed while its process (participant) lives on: the recorder's --linger line
+    and the CONFLICT line say so in words (they printed the placeholders before)."""
+    from capsule_graph.handshake import LEFT_NODE, node_path
+    assert node_path("/", "capsule_sim") == "/capsule_sim"
+    assert node_path("/lab", "capsule_sim") == "/lab/capsule_sim"
+    assert node_path("_NODE_NAMESPACE_UNKNOWN_", "_NODE_NAME_UNKNOWN_") == LEFT_NODE
+    assert node_path("/", "_NODE_NAME_UNKNOWN_") == LEFT_NODE
+    assert "UNKNOWN" not in LEFT_NODE
+
+
 def test_exit_codes_follow_the_convention():
     from capsule_graph import exits
     assert (exits.OK, exits.FAILED, exits.BAD_INPUT) == (0, 1, 2)

@@ -65,3 +65,33 @@ def test_declare_puts_the_table_on_a_real_node_with_ranges_and_read_only():
         node.destroy_node()
     finally:
         rclpy.shutdown()
+
+
+@pytest.mark.parametrize("argv", [
+    ["-m", "capsule_sim.sim_node"],                       # ros2 run capsule_sim sim_node
+    ["-m", "capsule_coil.node"],                          # ros2 run capsule_coil coil_node
+    ["-m", "capsule_control.node"],                       # ros2 run capsule_control controller_node
+    ["tools/capsule_cli.py", "record", "--suite", "-o", "{out}"],
+    ["tools/capsule_cli.py", "play", "{bag}"],
+], ids=["sim_node", "coil_node", "controller_node", "record", "play"])
+@pytest.mark.parametrize("how", ["-p", "params-file"])
+def test_a_text_use_sim_time_is_refused_in_one_line_exit_2(argv, how, tmp_path):
+    """rclpy declares use_sim_time itself (a bool) and raised InvalidParameterTypeException with a
+    traceback, exit 1 (the recorder after creating its bag directory): one line naming it, exit
+    2, no bag. (`yes` is YAML 1.1's true for rcl, so the text here is `maybe`.)"""
+    import subprocess
+    import sys
+
+    from capsule_bag import synthetic
+    from rosproc import REPO_ROOT
+    synthetic.write_bag(tmp_path / "bag", 0.05)
+    params = tmp_path / "p.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    use_sim_time: maybe\n")
+    ros = ["--ros-args", "-p", "use_sim_time:=maybe"] if how == "-p" else ["--ros-args", "--params-file", str(params)]
+    argv = [a.format(out=tmp_path / "rec", bag=tmp_path / "bag") for a in argv]
+    r = subprocess.run([sys.executable, *argv, *ros], capture_output=True, text=True, cwd=REPO_ROOT, timeout=120)
+    out = (r.stdout + r.stderr).strip().splitlines()
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert "Traceback" not in r.stdout + r.stderr
+    assert len(out) == 1 and "use_sim_time" in out[0] and "maybe" in out[0], out
+    assert not (tmp_path / "rec").exists()

@@ -36,6 +36,7 @@ import time
 
 import rclpy
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 
 
 from capsule_graph.log import NodeLog
@@ -567,7 +568,12 @@ def play(opts: PlayOptions) -> int:
     # args: none of ours are ROS arguments (a --remap A:=B must not become a global remap)
     rclpy.init(args=[sys.argv[0], *opts.ros_args],
                signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = rclpy.create_node("capsule_player")
+    try:
+        node = rclpy.create_node("capsule_player")
+    except ParameterException as e:      # rclpy's own: use_sim_time:=maybe
+        print(f"play: refused to start: {e}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return exits.BAD_INPUT
     LOG.bind(node)
     try:
         try:

@@ -26,14 +26,15 @@ from pathlib import Path
 
 import rclpy
 from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 
 from . import rosbag2_format as fmt
-from capsule_graph import qos
+from capsule_graph import exits, qos
 from capsule_graph.log import logger
-from capsule_graph.handshake import conflict_text, second_publishers
+from capsule_graph.handshake import conflict_text, node_path, second_publishers
 from capsule_graph.liveliness import Heartbeat
 from capsule_graph.topics import SUITE_TOPICS, UNIQUE_TOPICS
 from capsule_params import repo_root
@@ -208,7 +209,7 @@ class Recorder:
 
     def producers_left(self) -> list[str]:
         """The other nodes that still publish a recorded topic (`/ns/name`), from the graph."""
-        return sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for t in self.subs
+        return sorted({node_path(i.node_namespace, i.node_name) for t in self.subs
                        for i in self.node.get_publishers_info_by_topic(t)
                        if i.node_name not in self.own_nodes})
 
@@ -407,18 +408,6 @@ def record_main(args) -> int:
             return 2
     if params:
         meta[fmt.PARAMS_RECORD] = params
-    try:
-        writer = BagWriter(out, max_duration_ns=int((args.max_duration or 0) * 1e9),
-                           max_size=int(args.max_size or 0), chunk_size=args.chunk_size,
-                           flush_interval=args.flush_interval, run_metadata=meta,
-                           reorder=args.reorder_window > 0)
-    except WriteFailed as e:            # e.g. no room even for the file's header
-        print(f"record: {e}", file=sys.stderr)
-        return 1
-    except (FileExistsError, OSError) as e:
-        print(f"record: {e}", file=sys.stderr)
-        return 2
-
     log = logger(args.node_name)   # the node's logger (console; /rosout while the node exists)
     if args.realtime:
         why = realtime_scheduling(args.rt_priority)
@@ -427,7 +416,23 @@ def record_main(args) -> int:
     # args: none of ours are ROS arguments (a --remap A:=B must not become a global remap)
     rclpy.init(args=[sys.argv[0], *getattr(args, "ros_args", [])],
                signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = rclpy.create_node(args.node_name)
+    # the node before the bag: a parameter rclpy refuses (use_sim_time:=maybe) leaves no bag
+    try:
+        node = rclpy.create_node(args.node_name)
+    except ParameterException as e:
+        print(f"record: refused to start: {e}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return exits.BAD_INPUT
+    try:
+        writer = BagWriter(out, max_duration_ns=int((args.max_duration or 0) * 1e9),
+                           max_size=int(args.max_size or 0), chunk_size=args.chunk_size,
+                           flush_interval=args.flush_interval, run_metadata=meta,
+                           reorder=args.reorder_window > 0)
+    except (WriteFailed, FileExistsError, OSError) as e:   # WriteFailed: e.g. no room for the header
+        print(f"record: {e}", file=sys.stderr)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return exits.FAILED if isinstance(e, WriteFailed) else exits.BAD_INPUT
     rec = Recorder(node, writer, topics, all_topics=args.all, exclude=args.exclude,
                    include_hidden=args.include_hidden)
     rec.reorder_window_ns = int(args.reorder_window * 1e9)

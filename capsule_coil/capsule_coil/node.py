@@ -46,6 +46,7 @@ import rclpy
 from capsule_msgs.msg import CoilApplied, CoilDriverStatus, ExcitationCommand
 from capsule_msgs.srv import DriverTransition
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
@@ -323,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         try:
             node = CoilDriverNode(namespace)
-        except ParameterError as exc:
+        except (ParameterError, ParameterException) as exc:   # rclpy's: use_sim_time not a bool
             print(f"coil driver node: refused to start: {exc}", file=sys.stderr, flush=True)
             return 2
 

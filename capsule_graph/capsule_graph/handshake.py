@@ -91,6 +91,22 @@ def wait_acked(pubs, timeout: float, abort: Callable[[], bool] | None = None) ->
     return late
 
 
+# What rmw names the node of an endpoint whose node has left the graph while its participant
+# (the process's DDS side) is still there: a node destroyed before its process exits. Its
+# publisher may still have messages in flight, so it is still a producer, but it has no name.
+UNKNOWN_NAMESPACE = "_NODE_NAMESPACE_UNKNOWN_"
+UNKNOWN_NAME = "_NODE_NAME_UNKNOWN_"
+LEFT_NODE = "a publisher whose node has left the graph"
+
+
+def node_path(namespace: str, name: str) -> str:
+    """`/ns/name` of an endpoint's node, as `ros2 node list` prints it; LEFT_NODE for one whose
+    node rmw no longer knows (never `_NODE_NAMESPACE_UNKNOWN_/_NODE_NAME_UNKNOWN_`)."""
+    if namespace == UNKNOWN_NAMESPACE or name == UNKNOWN_NAME:
+        return LEFT_NODE
+    return f"{namespace.rstrip('/')}/{name}"
+
+
 def second_publishers(node, topics: Iterable[str]) -> tuple[str, list[str]] | None:
     """The first of `topics` that has more than one publisher on the graph, with the publishing
     nodes' names; None when each has at most one. Such a topic should have one publisher per
@@ -100,7 +116,7 @@ def second_publishers(node, topics: Iterable[str]) -> tuple[str, list[str]] | No
             continue
         infos = node.get_publishers_info_by_topic(topic)
         if len(infos) > 1:
-            return topic, [f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos]
+            return topic, [node_path(i.node_namespace, i.node_name) for i in infos]
     return None
 
 

@@ -23,6 +23,7 @@ from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, CoilApplied, Excit
 from capsule_msgs.srv import ResetSimulation, StepSimulation
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -256,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         try:
             node = SimNode()
-        except ParameterError as exc:
+        except (ParameterError, ParameterException) as exc:   # rclpy's: use_sim_time not a bool
             print(f"{NODE_NAME}: refused to start: {exc}", file=sys.stderr, flush=True)
             return exits.BAD_INPUT
         loop = node.loop
