@@ -105,6 +105,38 @@ def take_domain_id(argv: list[str], keep: bool = False) -> tuple[list[str], int 
     return out, found
 
 
+class QuietPipe:
+    """stdout or stderr that a reader may stop reading (`./capsule info BAG | head -1`): at the
+    first broken pipe the stream's descriptor is pointed at /dev/null, so the command goes on
+    and ends as it would have (a demo still stops its children and closes its bag) with its own
+    exit code, and neither it nor the interpreter's last flush prints a BrokenPipeError."""
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+
+    def _broken(self) -> None:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, self._stream.fileno())
+        os.close(devnull)
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            self._broken()
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            self._broken()
+            self._stream.flush()     # what was buffered goes to /dev/null, not to the next flush
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
 def usage() -> str:
     width = max(len(n) for n in SUBCOMMANDS)
     lines = ["usage: ./capsule SUBCOMMAND [options]   (./capsule SUBCOMMAND --help for its options)",
@@ -144,4 +176,5 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
+    sys.stdout, sys.stderr = QuietPipe(sys.stdout), QuietPipe(sys.stderr)
     sys.exit(main(sys.argv[1:]))
