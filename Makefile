@@ -6,8 +6,14 @@ SHELL := /bin/bash
 # Per-test timeout in seconds (pytest-timeout); a test may ask for more with
 # @pytest.mark.timeout(N). PYTEST_ARGS passes anything else, e.g. PYTEST_ARGS='-k msgs -x';
 # naming test files there (PYTEST_ARGS='tests/test_x.py -x') runs only those.
+# PYTEST_WORKERS: pytest-xdist processes, 2 for the whole suite (one per core of the machine
+# the suite is sized for; most tests wait on real-time runs, so two overlap well), 0 (in this
+# process, as before) when files are named; --dist loadfile keeps each file on one worker, so
+# a module's fixture (one demo for several tests, one lab package installed into the venv)
+# runs once and never beside a copy of itself.
 PYTEST_TIMEOUT ?= 300
 PYTEST_ARGS ?=
+PYTEST_WORKERS ?= $(if $(filter tests/%,$(PYTEST_ARGS)),0,2)
 
 .PHONY: help setup test demo clean distclean
 
@@ -23,7 +29,8 @@ setup:
 
 test: setup
 	@source tools/env.sh && cd "$$CAPSULE_ROOT" && \
-	  python -m pytest $(if $(filter tests/%,$(PYTEST_ARGS)),,tests) -o timeout=$(PYTEST_TIMEOUT) $(PYTEST_ARGS)
+	  python -m pytest $(if $(filter tests/%,$(PYTEST_ARGS)),,tests) -o timeout=$(PYTEST_TIMEOUT) \
+	    $(if $(filter-out 0,$(PYTEST_WORKERS)),-n $(PYTEST_WORKERS) --dist loadfile) $(PYTEST_ARGS)
 
 demo: setup
 	@./capsule demo

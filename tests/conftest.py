@@ -1,9 +1,11 @@
 """Environment of a test run, shared by every suite under tests/.
 
-- Each pytest run takes a ROS_DOMAIN_ID of its own in 1..100, held by an exclusive lock file
-  in $TMPDIR/capsule-ros-domains/ for the whole run (the lock dies with the process), so
-  parallel runs, from this clone or another, never see each other's nodes.
-  CAPSULE_TEST_DOMAIN_ID=N forces a domain.
+- Each pytest process takes a ROS_DOMAIN_ID of its own in 1..100, held by an exclusive lock
+  file in $TMPDIR/capsule-ros-domains/ for the whole run (the lock dies with the process), so
+  parallel runs, from this clone or another, never see each other's nodes. Under pytest-xdist
+  (`make test` runs `-n 2`) each worker is such a process and takes its own domain; the
+  controlling process starts no node and takes none. CAPSULE_TEST_DOMAIN_ID=N forces a
+  domain: N for a single process, N + k for xdist worker gw<k>.
 - os.environ, which every child process inherits, gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
   (forced: tests never send traffic beyond loopback), no ROS_STATIC_PEERS, the Fast DDS RMW,
   ROS_LOG_DIR in a temporary directory, and NUMBA_CACHE_DIR=<repo>/.cache/numba unless set.
@@ -24,18 +26,32 @@ from rosproc import REPO_ROOT, ros_procs  # noqa: F401  (re-exported fixture)
 _state: dict[str, object] = {}
 
 
+def xdist_worker() -> int | None:
+    """k of xdist worker gw<k> for this process, None outside xdist's workers."""
+    name = os.environ.get("PYTEST_XDIST_WORKER", "")
+    return int(name[2:]) if name.startswith("gw") and name[2:].isdigit() else None
+
+
 def allocate_domain_id() -> tuple[int, IO[str] | None]:
     """A domain id no other live run holds (capsule_bringup.domains: the demo uses the same
     locks), and the open lock file that holds it."""
     forced = os.environ.get("CAPSULE_TEST_DOMAIN_ID")
     if forced:
-        return int(forced), None
+        return int(forced) + (xdist_worker() or 0), None
     from capsule_bringup.domains import allocate_domain_id as allocate
 
     return allocate()
 
 
+def _xdist_controller(config: pytest.Config) -> bool:
+    """This process hands tests to xdist workers and runs none itself."""
+    return xdist_worker() is None and bool(getattr(config.option, "numprocesses", None)) \
+        and getattr(config.option, "dist", "no") != "no"
+
+
 def pytest_configure(config: pytest.Config) -> None:
+    if _xdist_controller(config):
+        return  # each worker runs this hook for itself
     domain, lock = allocate_domain_id()
     _state["lock"] = lock  # keep the file open: closing it releases the domain
     _state["log_dir"] = tempfile.mkdtemp(prefix="capsule-ros-log-")
@@ -60,6 +76,8 @@ def pytest_unconfigure(config: pytest.Config) -> None:
 
 
 def pytest_report_header(config: pytest.Config) -> str:
+    if _xdist_controller(config):
+        return "ROS_DOMAIN_ID: one per xdist worker"
     return (f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')} "
             f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}")
 
