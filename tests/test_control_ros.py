@@ -261,13 +261,21 @@ def test_state_stream_stop_stops_commanding_and_the_watchdog_zeroes_the_coil(ros
     with lock:
         msg = status[-1].message
     assert "no /capsule/state" in msg and "stopped commanding" in msg, msg
-    time.sleep(0.3)                  # commands already in flight
+    # the clock here is the controller's own: stale, it publishes its status every 0.5 s (wall).
+    # A command sent before the first stale status may still be in flight (another topic,
+    # another writer); by the next status it has arrived. Then two more statuses, none a command.
+    def stale_statuses_after(k: int):
+        return lambda: sum(1 for m in status[k:] if m.phase == ControllerStatus.PHASE_STALE) >= 1
+
     with lock:
-        n = len(cmds)
-    time.sleep(1.5)
+        k = len(status)
+    wait_until(stale_statuses_after(k), 5, "the next stale status")
+    with lock:
+        n, k = len(cmds), len(status)
+    wait_until(lambda: len(status) >= k + 2, 5, "two more stale statuses")
     with lock:
         assert len(cmds) == n, f"{len(cmds) - n} commands while the state stream was stopped"
-        assert status[-1].phase == ControllerStatus.PHASE_STALE
+        assert all(m.phase == ControllerStatus.PHASE_STALE for m in status[k - 1:]), [m.phase_label for m in status]
     # model time advances (paused simulator stepped) with no command arriving: the driver's
     # watchdog (0.5 s) faults and the coil goes to zero. The controller is stopped first: a
     # live one takes the stepped states as the stream coming back and commands again (the
@@ -276,10 +284,14 @@ def test_state_stream_stop_stops_commanding_and_the_watchdog_zeroes_the_coil(ros
     assert rc_ctl == 0, ctl.output(tail=30)
     r = call(ros_client, StepSimulation, "sim/step", StepSimulation.Request(duration=0.8))
     assert r.success, r.message
-    wait_until(lambda: coil and coil[-1].state == CoilDriverStatus.STATE_FAULT, 10, "coil fault")
+    # the fault ramps the amplitude to zero over fault_ramp_time (0.1 s of model time): a status
+    # may come mid-ramp (seen: 0.075 N), so wait for the one at zero, still in fault
+    wait_until(lambda: coil and coil[-1].state == CoilDriverStatus.STATE_FAULT and coil[-1].applied_amplitude == 0.0,
+               10, "coil fault at zero amplitude")
     with lock:
         last = coil[-1]
+        first_fault = next(i for i, c in enumerate(coil) if c.state == CoilDriverStatus.STATE_FAULT)
+        assert all(c.state == CoilDriverStatus.STATE_FAULT for c in coil[first_fault:])
     assert "watchdog" in last.fault_reason.lower(), last.fault_reason
-    assert last.applied_amplitude == 0.0
     rc_sim = sim.stop()
     assert rc_sim == 0, sim.output(tail=30)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib.util
 
 import pytest
+import yaml
 
 from capsule_bringup.domains import allocate_domain_id
 from rosproc import REPO_ROOT
@@ -47,12 +48,13 @@ def test_a_bad_domain_id_is_one_line_exit_2(ros_procs, argv, bad, says):
 @pytest.mark.timeout(180)
 def test_a_node_started_with_domain_id_is_on_that_domain_only(ros_procs, ros_domain_id):
     """The coil driver node on another free domain D: `topic list --domain-id D` sees its
-    /coil/status, this test run's own domain has none, and `coil-check --node --domain-id D`
-    runs every check against it there (14/14, tracking included)."""
+    /coil/status, this test run's own domain has none, and `topic echo --once --domain-id D`
+    gets one of its statuses (driver sim, active). (coil-check --node ran its 14 checks here
+    before, 24 s of the driver's wall-clock timers that test_coil_conformance runs against a
+    node already; the dispatcher's one --domain-id is checked for every subcommand above.)"""
     other, lock = allocate_domain_id(exclude={ros_domain_id})
     try:
-        node = ros_procs.start([CAPSULE, "coil", "--driver", "sim", "--activate", "--domain-id", str(other),
-                                "-p", "coil.boost_window:=4.0", "-p", "coil.boost_time:=0.8"])
+        node = ros_procs.start([CAPSULE, "coil", "--driver", "sim", "--activate", "--domain-id", str(other)])
         node.wait_for_line(r"ready: driver sim", timeout=60)
         there = ros_procs.start([CAPSULE, "topic", "list", "--domain-id", str(other)])
         assert there.wait(timeout=60) == 0, there.output()
@@ -60,9 +62,10 @@ def test_a_node_started_with_domain_id_is_on_that_domain_only(ros_procs, ros_dom
         here = ros_procs.start([CAPSULE, "topic", "list"])
         assert here.wait(timeout=60) == 0, here.output()
         assert "/coil/status" not in here.lines
-        check = ros_procs.start([CAPSULE, "coil-check", "--node", "--domain-id", str(other)])
-        assert check.wait(timeout=120) == 0, check.output()
-        assert check.lines[-1] == "coil-check: 14/14 passed"
+        echo = ros_procs.start([CAPSULE, "topic", "echo", "/coil/status", "--once", "--domain-id", str(other)])
+        assert echo.wait(timeout=60) == 0, echo.output()
+        (status,) = [d for d in yaml.safe_load_all(echo.output()) if d is not None]
+        assert (status["driver"], status["state_label"]) == ("sim", "active"), status
         assert node.stop() == 0
     finally:
         lock.close()

@@ -8,9 +8,9 @@ DDS.
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from rosproc import REPO_ROOT, ros_client  # noqa: F401  (fixture)
+from rosproc import REPO_ROOT, ros_client, wait_until  # noqa: F401  (fixture)
 
 CLI = [sys.executable, str(REPO_ROOT / "tools" / "capsule_cli.py")]
 SUITE_SEQ_TOPICS = {"/capsule/state": "seq", "/capsule/state_batch": "batch_seq",
@@ -111,47 +111,68 @@ def test_replay_controller_refuses_a_missing_bag_with_exit_2(tmp_path):
     assert "nope" in p.stderr
 
 
-def _record_controller(ros_procs, tmp_path, wait: bool, sim: bool = False) -> tuple[int, str, dict]:
-    """The controller starts (alone it publishes its idle status every 0.5 s), the recorder
-    only 2 s later: a deliberately late recorder match; with `sim`, a simulator then runs 1 s
-    of case 3 (waiting for the recorder, and for the controller on state batches and driver status)."""
+def _record_controller(ros_procs, ros_client, tmp_path, wait: bool, sim: bool = False) -> tuple[int, str, dict]:
+    """The controller starts (alone it publishes its idle status every 0.5 s), the recorder only
+    once the controller is seen from outside: a deliberately late recorder match. Without
+    `wait` the recorder starts after this test's observer (BEST_EFFORT, not a recorder) has
+    received statuses 0..3; with `wait` once the observer is matched to the status publisher
+    (a status published from then on would reach it, and none does before the recorder). With
+    `sim`, a simulator then runs 1 s of case 3 (waiting for the recorder, and for the
+    controller on state batches and driver status). The recorder is stopped first with
+    --linger: it records until the controller, stopped next, has gone, so no message the
+    controller sent is missing from the tail."""
+    from capsule_graph import qos
+    from capsule_msgs.msg import ControllerStatus
+    seen: list[int] = []
+    sub = ros_client.create_subscription(ControllerStatus, "/controller/status",
+                                         lambda m: seen.append(m.seq), qos.OBSERVER)
     argv = ["./capsule", "control"] + (["--wait-for-recorder"] if wait else [])
     ctl = ros_procs.start(argv, name="control")
     ctl.wait_for_line("controller ready", timeout=60)
-    time.sleep(2.0)
+    if wait:
+        wait_until(lambda: sub.get_publisher_count() > 0, 30, "the observer matched to /controller/status")
+    else:
+        wait_until(lambda: seen and seen[-1] >= 3, 30, "idle statuses 0..3 before the recorder")
+    early = list(seen)
     bag = tmp_path / "bag"
-    rec = ros_procs.start(["./capsule", "record", "--suite", "-o", str(bag)], name="record")
+    rec = ros_procs.start(["./capsule", "record", "--suite", "--linger", "30", "-o", str(bag),
+                           "--ros-args", "--log-level", "capsule_recorder:=debug"], name="record")
     rec.wait_for_line("READY", timeout=60)
+    if not wait:   # the recorder's own word that the status is on record from here on
+        rec.wait_for_line(r"first message on /controller/status", timeout=30)
     if wait:
         ctl.wait_for_line("recorder capsule_recorder matched", timeout=30)
+        assert early == [], early     # nothing was published before the recorder came
     if sim:
         s = ros_procs.start(["./capsule", "sim", "--fold", "case3", "--duration", "1", "--fast",
                              "-p", "wait_for_recorder:=capsule_recorder", "--required-subscribers", "2",
                              "-p", "required_topics:=[capsule/state_batch, coil/status]"], name="sim")
         assert s.wait(timeout=90) == 0, s.output(tail=20)
-    time.sleep(1.5)
-    ctl.stop()
-    rec.stop()
+    rec.send_signal(signal.SIGINT)    # --linger: records on while the controller publishes
+    assert ctl.stop() == 0, ctl.output(tail=20)
+    assert rec.wait(timeout=60) == 0, rec.output(tail=20)
     info = subprocess.run([*CLI, "info", str(bag)], capture_output=True, text=True, timeout=60,
                           cwd=str(REPO_ROOT))
     return info.returncode, info.stdout + info.stderr, rosbags_read(bag)
 
 
 @pytest.mark.timeout(150)
-def test_controller_waiting_for_a_late_recorder_has_its_first_status_and_command_on_record(ros_procs, tmp_path):
-    rc, out, msgs = _record_controller(ros_procs, tmp_path, wait=True, sim=True)
+def test_controller_waiting_for_a_late_recorder_has_its_first_status_and_command_on_record(ros_procs, ros_client,
+                                                                                          tmp_path):
+    rc, out, msgs = _record_controller(ros_procs, ros_client, tmp_path, wait=True, sim=True)
     status, cmds = msgs.get("/controller/status", []), msgs.get("/coil/command", [])
     assert status and (status[0].seq, status[0].phase_label) == (0, "idle"), [s.seq for s in status]
+    assert [s.seq for s in status] == list(range(len(status)))
     assert cmds and cmds[0].seq == 0 and [c.seq for c in cmds] == list(range(len(cmds)))
     assert "cruise" in {s.phase_label for s in status}
     assert rc == 0, out
 
 
 @pytest.mark.timeout(120)
-def test_a_recorder_that_joins_late_is_named_never_lossless(ros_procs, tmp_path):
-    rc, out, msgs = _record_controller(ros_procs, tmp_path, wait=False)
+def test_a_recorder_that_joins_late_is_named_never_lossless(ros_procs, ros_client, tmp_path):
+    rc, out, msgs = _record_controller(ros_procs, ros_client, tmp_path, wait=False)
     status = msgs.get("/controller/status", [])
-    # 2 s of idle statuses at 2 Hz were published before the recorder existed
+    # idle statuses 0..3 were published (and observed) before the recorder existed
     assert status and status[0].seq >= 3, [s.seq for s in status]
     assert rc == 1 and "LATE START" in out and "/controller/status" in out, out
 

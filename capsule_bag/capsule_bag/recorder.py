@@ -243,6 +243,8 @@ class Recorder:
         self.writer.add_topic(s.topic, s.type_name, qos,
                               next((h for h in hashes if h != "INVALID"), ""))
         s.registered = True
+        # a signal for whoever waits on the bag having begun a topic (tests: a late recorder)
+        self.node.get_logger().debug(f"first message on {s.topic}: recorded from now on ({len(pubs)} publisher(s))")
 
     # -- the loop ---------------------------------------------------------------------------
     def _waitset(self):
