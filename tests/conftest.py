@@ -11,6 +11,9 @@
   ROS_LOG_DIR in a temporary directory, and NUMBA_CACHE_DIR=<repo>/.cache/numba unless set.
 - Fixtures: `ros_domain_id` (session, autouse) and `ros_procs` (tests/rosproc.py: start
   child processes and prove at teardown that they are all gone).
+- The venv is shared by the workers: each test holds it shared (rosproc.venv_lock) but those
+  marked `venv_writer` (tests/test_coil_install.py installs a lab driver into it), whose module
+  holds it exclusively while its package is installed.
 """
 from __future__ import annotations
 
@@ -21,7 +24,7 @@ from typing import IO
 
 import pytest
 
-from rosproc import REPO_ROOT, ros_procs  # noqa: F401  (re-exported fixture)
+from rosproc import REPO_ROOT, ros_procs, venv_lock  # noqa: F401  (re-exported fixture)
 
 _state: dict[str, object] = {}
 
@@ -50,6 +53,8 @@ def _xdist_controller(config: pytest.Config) -> bool:
 
 
 def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "venv_writer: the test changes the venv every test process "
+                            "uses (holds rosproc.venv_lock exclusively itself; others wait)")
     if _xdist_controller(config):
         return  # each worker runs this hook for itself
     domain, lock = allocate_domain_id()
@@ -80,6 +85,17 @@ def pytest_report_header(config: pytest.Config) -> str:
         return "ROS_DOMAIN_ID: one per xdist worker"
     return (f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')} "
             f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}")
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem):
+    """Each test holds the venv shared (rosproc.venv_lock) unless it is a `venv_writer`: outermost,
+    so that pytest-timeout's clock starts only once a writer on the other worker has finished."""
+    if item.get_closest_marker("venv_writer"):
+        yield
+        return
+    with venv_lock(exclusive=False):
+        yield
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -54,6 +54,8 @@ whatever the test needs is in place (publishers created, services up).
 """
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
 import re
 import signal
@@ -349,6 +351,31 @@ def ros_client():
         node.destroy_node()
         rclpy.shutdown(context=ctx)
         th.join(timeout=5)
+
+
+# --- the venv, shared by every test process of this tree --------------------------------------
+
+VENV_LOCK = REPO_ROOT / ".cache" / "tests-venv.lock"
+VENV_GATE = REPO_ROOT / ".cache" / "tests-venv-gate.lock"
+
+
+@contextlib.contextmanager
+def venv_lock(exclusive: bool) -> Iterator[None]:
+    """Hold the venv as a reader (shared: the test runs programs of the venv as it is) or as
+    its writer (exclusive: the test installs into it what every other process would see, e.g.
+    a lab's coil driver whose settings join every node's parameter table). conftest.py takes
+    the shared lock around each test not marked `venv_writer`, so that under pytest-xdist no
+    test runs beside a writer's change, whatever worker it is on.
+
+    A writer first closes the gate, which readers pass on their way in: flock grants a shared
+    lock whenever only shared ones are held, so without the gate a worker starting test after
+    test could keep a waiting writer out for the rest of its files."""
+    VENV_LOCK.parent.mkdir(parents=True, exist_ok=True)
+    with open(VENV_GATE, "a") as gate, open(VENV_LOCK, "a") as f:
+        fcntl.flock(gate, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        fcntl.flock(f, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        fcntl.flock(gate, fcntl.LOCK_UN)
+        yield
 
 
 def call(node, srv_type, name, request, timeout=30.0):

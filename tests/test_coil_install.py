@@ -19,14 +19,17 @@ from pathlib import Path
 
 import pytest
 
-from rosproc import REPO_ROOT
+from rosproc import REPO_ROOT, venv_lock
 
 CAPSULE = str(REPO_ROOT / "capsule")
 FIXTURE = Path(__file__).parent / "fixtures" / "lab_coil_package"
 NAME = "my_lab_lag"
 # Hang guards, not speed limits: `coil install` is ~6 s of CPU (a dozen interpreter starts, pip),
 # which took 234 s of wall time at nice 10 beside two busy loops on the shared 2 cores.
-pytestmark = pytest.mark.timeout(1500)
+# venv_writer: the lab's driver, installed into the venv, is in every process's parameter table
+# (config/sim/default.yaml's test, a bag's recorded parameters...): the module holds the venv
+# exclusively while it is installed (rosproc.venv_lock), a test on the other worker waits.
+pytestmark = [pytest.mark.timeout(1500), pytest.mark.venv_writer]
 
 
 def _run(argv: list[str], env: dict, timeout: float = 900) -> subprocess.CompletedProcess:
@@ -41,6 +44,11 @@ def _listed(env: dict) -> list[str]:
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
+    with venv_lock(exclusive=True):
+        yield from _lab(tmp_path_factory)
+
+
+def _lab(tmp_path_factory):
     where = tmp_path_factory.mktemp("lab")
     pkg = where / "my_lab_coil"
     shutil.copytree(FIXTURE, pkg, ignore=shutil.ignore_patterns("*.egg-info", "__pycache__"))
