@@ -126,3 +126,37 @@ def test_interrupted_sweep_keeps_the_points_it_finished(tmp_path):
     assert 8 <= n < 1951   # (1951 points take ~30 s here: the interrupt cannot come after the end)
     assert len(csv.read_text().splitlines()) == n + 1
     assert (out / "bifurcation.png").exists() and "PARTIAL" in stdout
+
+
+def test_the_resumable_loop_keeps_every_finished_run_and_closes_its_writer(capsys):
+    """run_resumable (the trial's and the crossing-probability sweep's loop): each finished
+    task's rows reach the writer; Ctrl-C in the middle (here task 2 raises it, one worker so the
+    order is 1, 2, 3) keeps task 1's rows, says so, returns False; the writer is closed either
+    way."""
+    import concurrent.futures as cf
+
+    from capsule_analysis.executor import run_resumable
+
+    class Writer:
+        def __init__(self):
+            self.rows, self.closed = [], False
+
+        def add(self, rows):
+            self.rows += rows
+
+        def close(self):
+            self.closed = True
+
+    def task(n):
+        if n == 2:
+            raise KeyboardInterrupt
+        return [(n, "a"), (n, "b")]
+
+    with cf.ThreadPoolExecutor(1) as ex:
+        w = Writer()
+        assert run_resumable(ex, task, [1, 3], w, total=4, initial=0, desc="t", progress=False) is True
+        assert sorted(w.rows) == [(1, "a"), (1, "b"), (3, "a"), (3, "b")] and w.closed
+        w = Writer()
+        assert run_resumable(ex, task, [1, 2, 3], w, total=6, initial=0, desc="t", progress=False) is False
+        assert w.rows[:2] == [(1, "a"), (1, "b")] and w.closed
+    assert "interrupted: keeping the" in capsys.readouterr().err

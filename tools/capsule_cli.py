@@ -8,6 +8,7 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+from capsule_graph import exits
 
 # name -> (module, one-line help). Modules are imported only when their subcommand runs.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -148,17 +149,17 @@ def usage() -> str:
 def main(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(usage())
-        return 0
+        return exits.OK
     name, rest = argv[0], argv[1:]
     if name not in SUBCOMMANDS:
         print(f"capsule: unknown subcommand {name!r}\n\n{usage()}", file=sys.stderr)
-        return 2
+        return exits.BAD_INPUT
     if name in DOMAIN_SUBCOMMANDS or name in OWN_DOMAIN_OPTION:
         try:
             rest, domain = take_domain_id(rest, keep=name in OWN_DOMAIN_OPTION)
         except BadDomain as exc:
             print(f"capsule {name}: {exc}", file=sys.stderr)
-            return 2
+            return exits.BAD_INPUT
         if domain is not None and name in DOMAIN_SUBCOMMANDS:
             os.environ["ROS_DOMAIN_ID"] = str(domain)
     target = next((m for (n, opt), m in OPTION_ROUTES.items() if n == name and opt in rest), SUBCOMMANDS[name][0])
@@ -172,7 +173,7 @@ def main(argv: list[str]) -> int:
     except KeyboardInterrupt:
         # SIGINT is how a ROS node is asked to stop: a node that got it late (inside its own
         # shutdown) has still stopped cleanly. Any other command was interrupted.
-        return 0 if name in NODE_SUBCOMMANDS else 130
+        return exits.OK if name in NODE_SUBCOMMANDS else exits.INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ from capsule_bag.loader import Run, load
 from capsule_bag.msgdefs import mode_label
 from capsule_bag.reader import BagError
 from capsule_model.analysis import FoldCrossing, crossing_events, format_crossing
+from capsule_graph import exits
 
 STATE_TYPES = ("capsule_msgs/msg/CapsuleStateBatch", "capsule_msgs/msg/CapsuleState")
 STATUS_TYPE = "capsule_msgs/msg/ControllerStatus"
@@ -249,7 +250,7 @@ def main(argv: list[str]) -> int:
             folds = fold_extents({"fold": a.fold_train or a.fold})
         except (ParameterError, ValueError, OSError) as e:
             print(f"analyze: {e}", file=sys.stderr)
-            return 2
+            return exits.BAD_INPUT
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BagWarning)
         try:
@@ -257,13 +258,13 @@ def main(argv: list[str]) -> int:
             sm = summarize(run, a.merge_gap, folds)
         except BagError as e:
             print(f"analyze: {e}", file=sys.stderr)
-            return 2
+            return exits.BAD_INPUT
         except (ParameterError, ValueError) as e:   # recorded simulator parameters it refuses
             print(f"analyze: {a.bag}: recorded simulator parameters: {e}", file=sys.stderr)
-            return 2
+            return exits.BAD_INPUT
     if a.json:
         print(json.dumps(sm.to_json()))
-        return 1 if run.problems else 0
+        return exits.FAILED if run.problems else exits.OK
     print(format_summary(sm))
     bag = Path(a.bag)
     out = Path(a.out) if a.out else bag.with_name(bag.stem + "_analysis")
@@ -272,5 +273,5 @@ def main(argv: list[str]) -> int:
     if run.problems:
         print(f"analyze: {a.bag} is damaged, analysed what is readable: "
               + "; ".join(run.problems), file=sys.stderr)
-        return 1
-    return 0
+        return exits.FAILED
+    return exits.OK

@@ -17,8 +17,7 @@ import numpy as np
 
 from capsule_model.params import ParameterError, validate_excitation
 from capsule_model.presets import FOLD_NAMES, load_fold
-
-EXIT_USAGE = 2
+from capsule_graph import exits
 
 
 def main(argv: list[str]) -> int:
@@ -32,9 +31,9 @@ def main(argv: list[str]) -> int:
             return _continue(rest)
     except (SweepInputError, ParameterError) as exc:
         print(f"capsule {name}: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return exits.BAD_INPUT
     print(f"capsule: no such analysis subcommand {name!r}", file=sys.stderr)
-    return EXIT_USAGE
+    return exits.BAD_INPUT
 
 
 def _model(fold_name: str):
@@ -170,7 +169,7 @@ def _sweep(args: list[str]) -> int:
         crossing_map_png(g, png, title + ("" if complete else " (partial)"), curve)
     print(f"{'complete' if complete else 'PARTIAL'}: {len(writer.results)} points in {wall:.1f} s; "
           f"wrote {writer.npz_path}, {out / 'points.csv'}, {out / 'poincare.csv'}, {png}")
-    return 0 if complete else 130
+    return exits.OK if complete else exits.INTERRUPTED
 
 
 def _continue(args: list[str]) -> int:
@@ -271,7 +270,7 @@ def _continue(args: list[str]) -> int:
     else:
         for sp in special:
             print(f"{sp.type} at A = {sp.amplitude * 1e3:.4f} mN (V_avg = {sp.v_avg * 1e3:.4f} mm/s)")
-    return 0
+    return exits.OK
 
 
 def C_settings(transient):

@@ -8,6 +8,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing as mp
 import os
+import sys
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator, Sequence
 
@@ -76,6 +77,30 @@ def run_all(executor: cf.Executor, fn: Callable, items: Sequence[Any],
         for fut in futures:
             fut.cancel()
         raise
+
+
+def run_resumable(executor: cf.Executor, fn: Callable, tasks: Sequence[Any], writer, *, total: int, initial: int,
+                  desc: str, progress: bool = True, mininterval: float = 0.5) -> bool:
+    """Run fn(task) for every task under a progress bar, each finished task's rows into `writer`
+    (a runs.csv writer: rows on disk as they come, so the same command resumes from them), then
+    close the writer. True when every task finished; False on Ctrl-C, said on stderr, the
+    finished rows kept. (The trial's and the crossing-probability sweep's loop.)"""
+    from tqdm import tqdm
+
+    try:
+        with tqdm(total=total, initial=initial, desc=desc, unit="run", disable=not progress,
+                  mininterval=mininterval, dynamic_ncols=True) as bar:
+            def on_result(_i, rows):
+                writer.add(rows)
+                bar.update(len(rows))
+            run_all(executor, fn, tasks, on_result)
+        return True
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: keeping the {len(writer.rows)} runs finished (rerun the same command to resume)",
+              file=sys.stderr)
+        return False
+    finally:
+        writer.close()
 
 
 def run_sweep(tasks: Sequence, executor: cf.Executor, writer, desc: str = "sweep",

@@ -30,6 +30,7 @@ import numpy as np
 import yaml
 
 from capsule_model.params import CapsuleParams, Fold, FoldFit
+from capsule_graph import exits
 
 X0 = 12.66e-3           # [m] fold centre the nodes are computed at (Table 2's x_b); lookups shift
 STEP = 0.05e-3          # [m] F_x tabulation step at the nodes: fit_geometry's
@@ -281,12 +282,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{len(rows)} folds: table max error {max(rel):.2%} of peak (median {np.median(rel):.2%}); "
                   f"the exact Eq. 15 fit's own {max(rel_ex):.2%} (median {np.median(rel_ex):.2%}); "
                   f"lookup median {np.median([r[4] for r in rows]) * 1e3:.2f} ms; {time.perf_counter() - t0:.0f} s")
-            return 0
+            return exits.OK
         table = build(ex)
     table.save(table_path())
     print(f"wrote {table_path()} ({len(list(itertools.product(*GRID.values())))} nodes) in "
           f"{time.perf_counter() - t0:.0f} s")
-    return 0
+    return exits.OK
 
 
 if __name__ == "__main__":

@@ -35,6 +35,8 @@ from capsule_coil.contract import Command, send
 from capsule_control.crossing_map import MAP_INPUTS, CrossingEntry, CrossingMap, FlatPoint, inputs_hash
 from capsule_control.params import repo_root
 
+from capsule_graph import exits
+
 from .executor import open_executor
 from .sweeps import SweepInputError
 
@@ -218,7 +220,7 @@ def main(argv: list[str]) -> int:
         cmap = compute(args.workers, progress=lambda s: print(s, file=sys.stderr), scheduler=args.scheduler)
     except SweepInputError as exc:
         print(f"crossing-map: {exc}", file=sys.stderr)
-        return 2
+        return exits.BAD_INPUT
     from capsule_model import CapsuleParams
 
     cmap.meta = {
@@ -246,7 +248,7 @@ def main(argv: list[str]) -> int:
         print(f"A = {e.amplitude:.3f} N  f = {e.frequency:4.1f} Hz  kick phase {e.start_phase:.2f} rad  "
               f"success {e.success:.0%}  first kick {e.first_kick:.0%}  mean crossing time {e.mean_time:.2f} s")
     print(f"wrote {args.output}")
-    return 0
+    return exits.OK
 
 
 if __name__ == "__main__":

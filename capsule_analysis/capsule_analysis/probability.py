@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from capsule_graph import exits
+
 from .prior import Prior
 from .sweeps import SweepInputError
 
@@ -316,14 +318,12 @@ def add_parser(sub) -> None:
 
 def sweep_cli(a, argv: list[str], client: Any = None) -> int:
     """Run the sweep parsed into `a`; 0 complete, 130 interrupted (runs kept, resumable)."""
-    import sys
     import time
 
     from capsule_control.params import repo_root
     from capsule_model.params import validate_excitation
-    from tqdm import tqdm
 
-    from .executor import open_executor, run_all
+    from .executor import open_executor, run_resumable
     from .prior import load_prior
     from .sweeps import parse_range
 
@@ -369,22 +369,10 @@ def sweep_cli(a, argv: list[str], client: Any = None) -> int:
     writer = RunWriter(out, meta, fresh=a.fresh)
     tasks = plan(settings, excitations, int(a.samples), writer.done)
     total = len(excitations) * int(a.samples)
-    complete = False
     t0 = time.perf_counter()
-    try:
-        with open_executor(a.scheduler, a.workers, client=client, timeout=a.scheduler_timeout) as ex, \
-                tqdm(total=total, initial=min(writer.resumed, total), desc=f"crossing-probability {settings.fold}",
-                     unit="run", disable=a.no_progress, mininterval=0.5, dynamic_ncols=True) as bar:
-            def on_result(_i, rows):
-                writer.add(rows)
-                bar.update(len(rows))
-            run_all(ex, run_prob_task, tasks, on_result)
-        complete = True
-    except KeyboardInterrupt:
-        print(f"\ninterrupted: keeping the {len(writer.rows)} runs finished (rerun the same command to resume)",
-              file=sys.stderr)
-    finally:
-        writer.close()
+    with open_executor(a.scheduler, a.workers, client=client, timeout=a.scheduler_timeout) as ex:
+        complete = run_resumable(ex, run_prob_task, tasks, writer, total=total, initial=min(writer.resumed, total),
+                                 desc=f"crossing-probability {settings.fold}", progress=not a.no_progress)
     wall = time.perf_counter() - t0
     table = aggregate([r for r in writer.rows if _key(r[0], r[1], r[2], r[3]) in
                        {_key(*e, i) for e in excitations for i in range(int(a.samples))}], excitations)
@@ -397,4 +385,4 @@ def sweep_cli(a, argv: list[str], client: Any = None) -> int:
     print(f"{'complete' if complete else 'PARTIAL'}: {len(writer.rows)} runs ({writer.resumed} resumed) in "
           f"{wall:.1f} s{f', {n_err} failed integrations' if n_err else ''}; wrote {out / 'crossing_probability.csv'}, "
           f"{out / 'runs.csv'}, {out / 'crossing_probability.png'}")
-    return 0 if complete else 130
+    return exits.OK if complete else exits.INTERRUPTED

@@ -47,6 +47,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
+from capsule_graph import exits
 
 COMMAND_FIELDS = ("amplitude", "frequency", "ramp_time", "start_phase", "burst_time")
 
@@ -366,7 +367,7 @@ def main(argv: list[str]) -> int:
         name, sep, text = item.partition(":=")
         if not sep:
             print(f"replay-controller: -p {item!r}: expected NAME:=VALUE", file=sys.stderr)
-            return 2
+            return exits.BAD_INPUT
         overrides[name] = yaml.safe_load(text)
     try:
         sc = load_scenario(a.bag)
@@ -376,9 +377,9 @@ def main(argv: list[str]) -> int:
         rr = rerun(sc, overrides)
     except ScenarioError as exc:
         print(f"replay-controller: {exc}", file=sys.stderr)
-        return 2
+        return exits.BAD_INPUT
     except KeyboardInterrupt:
-        return 130
+        return exits.INTERRUPTED
     rec_row, new_row = recorded.row(), rr.outcome.row()
     report = {"bag": str(a.bag), "overrides": overrides, "recorded": rec_row, "closed_loop": new_row,
               "identical": rec_row == new_row, "diverged": rr.diverged_at, "latency_chunks": rr.latency_chunks,
@@ -386,7 +387,7 @@ def main(argv: list[str]) -> int:
               "shadow_driver_mismatch_at": rr.shadow_mismatch}
     if a.json:
         print(json.dumps(report))
-        return 0
+        return exits.OK
     print(f"replay-controller: {a.bag}: the recorded scenario re-run without ROS"
           + (f", controller changed: {overrides}" if overrides else ", controller unchanged"))
     d = rr.diverged_at
@@ -405,4 +406,4 @@ def main(argv: list[str]) -> int:
     for k in rec_row:
         print(f"  {k:{width}}  {_fmt(rec_row[k]):>24}  {_fmt(new_row[k]):>24}")
     print("replay-controller: outcomes " + ("identical" if report["identical"] else "differ"))
-    return 0
+    return exits.OK

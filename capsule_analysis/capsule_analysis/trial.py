@@ -40,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from capsule_graph import exits
+
 from .segment_prior import SEED_STRIDE, Segment, SegmentPrior, load_segment_prior, segment_seed
 from .sweeps import SweepInputError
 
@@ -637,7 +639,7 @@ def main(argv: list[str], bag_writer=None, client: Any = None) -> int:
         return _main(args, bag_writer, client)
     except (SweepInputError, ParameterError) as exc:
         print(f"capsule trial: {exc}", file=sys.stderr)
-        return 2
+        return exits.BAD_INPUT
 
 
 def _limits() -> tuple[float, float, float]:
@@ -650,10 +652,8 @@ def _limits() -> tuple[float, float, float]:
 def _main(args: list[str], bag_writer=None, client: Any = None) -> int:
     import time
 
-    from tqdm import tqdm
-
     from .cli import _out_dir
-    from .executor import open_executor, run_all
+    from .executor import open_executor, run_resumable
 
     a = parser().parse_args(args)
     strategies = check_args(a)
@@ -685,7 +685,7 @@ def _main(args: list[str], bag_writer=None, client: Any = None) -> int:
                 print(json.dumps({k: row[k] for k in RUN_COLUMNS}))
             if a.bag:
                 print(f"trial: wrote {a.bag}", file=sys.stderr)
-            return 0
+            return exits.OK
         meta = {"command": "capsule trial " + " ".join(args), "prior": prior.to_json(), "folds": int(a.folds),
                 "seed": int(a.seed), "fold_budget_s": s.fold_budget, "controller_map": a.controller_map,
                 "probability_map": a.probability_map, "late_commands": s.late, "open_loop": ol,
@@ -694,20 +694,9 @@ def _main(args: list[str], bag_writer=None, client: Any = None) -> int:
         seeds = [(i, segment_seed(a.seed, i)) for i in range(int(a.population))]
         tasks = plan(s, strategies, seeds, writer.done)
         total = len(strategies) * len(seeds)
-        complete = False
-        try:
-            with tqdm(total=total, initial=total - sum(len(t) for t in tasks), desc="trial", unit="run",
-                      disable=a.no_progress, mininterval=1.0, dynamic_ncols=True) as bar:
-                def on_result(_i, rows):
-                    writer.add(rows)
-                    bar.update(len(rows))
-                run_all(ex, run_trial_task, tasks, on_result)
-            complete = True
-        except KeyboardInterrupt:
-            print(f"\ninterrupted: keeping the {len(writer.rows)} runs finished (rerun the same command to resume)",
-                  file=sys.stderr)
-        finally:
-            writer.close()
+        complete = run_resumable(ex, run_trial_task, tasks, writer, total=total,
+                                 initial=total - sum(len(t) for t in tasks), desc="trial",
+                                 progress=not a.no_progress, mininterval=1.0)
     wall = time.perf_counter() - t0
     wanted = {(n, sd) for n in strategies for _, sd in seeds}
     rows = [r for r in writer.rows if (r["strategy"], int(r["seed"])) in wanted]
@@ -721,5 +710,5 @@ def _main(args: list[str], bag_writer=None, client: Any = None) -> int:
           f"wrote {out / 'runs.csv'}, {out / 'strategies.csv'}, {out / 'strategies.md'}, {out / 'trial.png'}")
     n_err = sum(r["errors"] for r in table)
     if not complete:
-        return 130
-    return 1 if n_err else 0
+        return exits.INTERRUPTED
+    return exits.FAILED if n_err else exits.OK

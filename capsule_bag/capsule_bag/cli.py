@@ -14,6 +14,8 @@ from capsule_graph.args import split as split_ros_args
 from capsule_params import Spec
 from capsule_params.cli import Parser, option
 
+from capsule_graph import exits
+
 from .play_options import LIMITS, PlayOptions, flag
 
 PLAY_DEFAULTS = {f.name: f.default for f in fields(PlayOptions)}
@@ -151,7 +153,7 @@ def _play_parser() -> argparse.ArgumentParser:
 
 def _bag_error(cmd: str, e: Exception) -> int:
     print(f"{cmd}: {e}", file=sys.stderr)
-    return 2
+    return exits.BAD_INPUT
 
 
 def info_main(argv: list[str]) -> int:
@@ -167,21 +169,21 @@ def info_main(argv: list[str]) -> int:
         return _bag_error("info", e)
     if info.problems and not sum(info.contents.counts.values()):   # nothing readable: as analyze says
         print(f"info: {a.bag}: no message readable: {info.problems[0]}", file=sys.stderr)
-        return 2
+        return exits.BAD_INPUT
     print(format_info(info))
     if info.problems:
         print(f"info: {a.bag} is damaged: {info.problems[0]}", file=sys.stderr)
-        return 1
+        return exits.FAILED
     if info.gaps:
         print(f"info: {a.bag}: messages missing (gaps in {', '.join(info.gaps)})",
               file=sys.stderr)
-        return 1
+        return exits.FAILED
     if info.late_starts:
         print(f"info: {a.bag}: the recording starts after the first messages of "
               f"{', '.join(info.late_starts)} (counters not from 0: the recorder joined late)",
               file=sys.stderr)
-        return 1
-    return 0
+        return exits.FAILED
+    return exits.OK
 
 
 def bag_main(argv: list[str]) -> int:
@@ -199,13 +201,13 @@ def bag_main(argv: list[str]) -> int:
         return _bag_error("bag recover", e)
     except OutputError as e:          # e.g. the disk is full: the run failed, nothing left
         print(f"bag recover: {e}", file=sys.stderr)
-        return 1
+        return exits.FAILED
     for r in reports:
         state = "was complete" if r["source_complete"] and not r["problems"] else \
             "was damaged: " + "; ".join(r["problems"])
         print(f"bag recover: {r['source']} {state}; {r['messages']} messages recovered")
     print(f"bag recover: wrote {out}")
-    return 0
+    return exits.OK
 
 
 def main(argv: list[str]) -> int:
@@ -218,7 +220,7 @@ def main(argv: list[str]) -> int:
         a.ros_args = ros_args
         if not a.topics and not a.all and not a.suite:
             print("record: give topics, --suite or -a", file=sys.stderr)
-            return 2
+            return exits.BAD_INPUT
         from .recorder import record_main
         return record_main(a)
     if name == "play":
@@ -231,7 +233,7 @@ def main(argv: list[str]) -> int:
     if name == "bag":
         return bag_main(rest)
     print(f"capsule_bag: unknown subcommand {name!r}", file=sys.stderr)
-    return 2
+    return exits.BAD_INPUT
 
 
 def record_entry() -> int:
@@ -248,7 +250,7 @@ def _node_entry(name: str) -> int:
     try:
         return main([name, *sys.argv[1:]])
     except KeyboardInterrupt:   # SIGINT during shutdown: the node has stopped
-        return 0
+        return exits.OK
 
 
 if __name__ == "__main__":

@@ -407,7 +407,7 @@ def record_main(args) -> int:
             params[f"file:{pf}"] = Path(pf).read_text()
         except OSError as e:
             print(f"record: parameter file {pf}: {e.strerror}", file=sys.stderr)
-            return 2
+            return exits.BAD_INPUT
     if params:
         meta[fmt.PARAMS_RECORD] = params
     log = logger(args.node_name)   # the node's logger (console; /rosout while the node exists)
@@ -497,7 +497,7 @@ def record_main(args) -> int:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     if failed is not None:
         log.error(str(failed))
-        return 1
+        return exits.FAILED
     seq = writer.seq.summary()
     gaps = {t: s["gaps"] for t, s in seq.items() if s["gaps"]}
     counts = ", ".join(f"{t} {x.info.count}" for t, x in writer.topics.items())
@@ -510,5 +510,5 @@ def record_main(args) -> int:
     if rec.conflicts:
         log.error(f"run INVALID: CONFLICT on {', '.join(sorted(rec.conflicts))} (a second publisher "
                   "on the domain)")
-        return 1
-    return 0
+        return exits.FAILED
+    return exits.OK

@@ -282,9 +282,9 @@ def main(argv: list[str] | None = None) -> int:
         for t, c in counts.items():
             print(f"PUBLISHED {t} {c}", flush=True)
         print(f"DONE acked={acked} wall={time.perf_counter() - t_wall0:.3f}", flush=True)
-        return 0 if acked else 4
+        return exits.OK if acked else exits.FAILED
     except KeyboardInterrupt:
-        return 130
+        return exits.INTERRUPTED
     finally:
         ex.shutdown(timeout_sec=1)
         spinner.join(timeout=2)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+from capsule_graph import exits
 
 
 class CoilCheckRefused(ValueError):
@@ -27,7 +28,7 @@ def precheck(py: str, cli: str, driver: str, coil_params: list[str], cwd: str) -
     CoilCheckRefused with coil-check's one line when it refuses the driver or a setting."""
     r = subprocess.run([py, cli, "coil-check", "--driver", driver, "--json", *check_sets(coil_params)],
                        capture_output=True, text=True, cwd=cwd)
-    if r.returncode == 2 or not r.stdout.strip().startswith("{"):
+    if r.returncode == exits.BAD_INPUT or not r.stdout.strip().startswith("{"):
         raise CoilCheckRefused((r.stderr.strip() or r.stdout.strip() or f"coil-check exit {r.returncode}")
                                .splitlines()[-1])
     res = json.loads(r.stdout)

@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from capsule_graph import topics as T
+from capsule_graph import exits, topics as T
 from capsule_graph.topics import required_topics
 from capsule_params import Spec, repo_root
 from capsule_params.cli import Parser, load_yaml, option
@@ -118,24 +118,24 @@ def demo_main(argv: list[str]) -> int:
             from capsule_coil.registry import INSTALL_HINT
             print(f"demo: --external-coil {a.external_coil!r}: allowed one of {', '.join(drivers())}; "
                   f"{INSTALL_HINT}", file=sys.stderr)
-            return 2
+            return exits.BAD_INPUT
 
     sim_params = {}
     for item in a.sim_param:
         k, sep, v = item.partition(":=")
         if not sep:
             print(f"demo: --sim-param {item!r}: expected NAME:=VALUE", file=sys.stderr)
-            return 2
+            return exits.BAD_INPUT
         sim_params[k] = load_yaml(v)
     try:
         extents = fold_extents(a.fold, a.fold_train, sim_params)
     except Exception as exc:  # noqa: BLE001 - refuse before starting anything
         print(f"demo: {exc}", file=sys.stderr)
-        return 2
+        return exits.BAD_INPUT
     if not extents:
         print(f"demo: refused: {a.fold_train or a.fold!r} has no fold; the demo shows a capsule "
               "crossing folds (use --fold case2..case5, preset@x_b, or --fold-train FILE)", file=sys.stderr)
-        return 2
+        return exits.BAD_INPUT
     a.sim_params = sim_params
     far_ends = [fe for _, fe in extents]
     # the controller's parameters are checked before anything starts
@@ -145,9 +145,9 @@ def demo_main(argv: list[str]) -> int:
     py = sys.executable
     chk = subprocess.run([py, CLI, "control", *ctl_args, "--check"], capture_output=True, text=True,
                          cwd=str(repo_root()))
-    if chk.returncode != 0:
+    if chk.returncode != exits.OK:
         print((chk.stderr or chk.stdout).strip(), file=sys.stderr)
-        return 2
+        return exits.BAD_INPUT
     from capsule_control.node import load_values, parse_args as control_args
     from capsule_control.params import state_topic
     a.control_state_topic = state_topic(load_values(control_args(ctl_args)[0]))   # checked just above
@@ -158,7 +158,7 @@ def demo_main(argv: list[str]) -> int:
             a.coil_check = precheck(py, CLI, a.external_coil, a.coil_param, str(repo_root()))
         except CoilCheckRefused as exc:
             print(f"demo: --external-coil {a.external_coil}: {exc}", file=sys.stderr)
-            return 2
+            return exits.BAD_INPUT
     duration = a.duration or default_duration(len(far_ends))
     if a.output:
         bag = Path(a.output)
@@ -182,7 +182,7 @@ def demo_main(argv: list[str]) -> int:
             domain, lock = allocate_domain_id()
         except RuntimeError as exc:
             print(f"demo: {exc}", file=sys.stderr)
-            return 1
+            return exits.FAILED
     else:
         domain = a.domain_id
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
@@ -300,7 +300,7 @@ def demo_main(argv: list[str]) -> int:
         print(json.dumps(res), flush=True)
     if sup.interrupted is not None:
         return 128 + sup.interrupted
-    return 1 if error is not None else 0
+    return exits.FAILED if error is not None else exits.OK
 
 
 def _applied_until(bag: Path) -> float | None:

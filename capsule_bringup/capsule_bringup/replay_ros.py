@@ -244,7 +244,7 @@ def _run(sup: Supervisor, a: argparse.Namespace, live: Path, params: Path, playe
         return None
     if c is None:
         return "the player still playing after its wall budget"
-    if c is not play or play.returncode != 0:
+    if c is not play or play.returncode != exits.OK:
         return died(c)
     end = time.monotonic() + END_TIMEOUT
     while not watch.done.wait(0.1):

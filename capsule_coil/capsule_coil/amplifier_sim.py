@@ -30,6 +30,8 @@ import sys
 import time
 import tty
 
+from capsule_graph import exits
+
 from .conformance.cli import OneLineParser
 
 MODEL = "capsule-amp-sim 1"
@@ -173,7 +175,7 @@ def serve(args: argparse.Namespace) -> int:
             os.write(master, (reply + "\n").encode("ascii", "replace"))
     os.close(master)
     os.close(slave)
-    return 0
+    return exits.OK
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -28,6 +28,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from capsule_graph import exits
+
 PREFIX = "coil"
 HEADER = ("# Lab coil driver packages installed with `./capsule coil install PATH`; tools/setup.sh\n"
           "# re-installs each (pip install -e) into a new venv. One absolute path a line.\n")
@@ -94,26 +96,26 @@ def _norm(name: str | None) -> str:
 def install(path_arg: str) -> int:
     path = Path(path_arg).expanduser().resolve()
     if not path.is_dir():
-        return _fail(f"install {path_arg}: no such directory", 2)
+        return _fail(f"install {path_arg}: no such directory", exits.BAD_INPUT)
     if not ((path / "setup.py").is_file() or (path / "pyproject.toml").is_file()):
-        return _fail(f"install {path_arg}: not a Python package (no setup.py or pyproject.toml)", 2)
+        return _fail(f"install {path_arg}: not a Python package (no setup.py or pyproject.toml)", exits.BAD_INPUT)
     dist = _dist_name(path)
     if dist is None:
-        return _fail(f"install {path_arg}: cannot read the package's name (python setup.py --name failed)", 2)
+        return _fail(f"install {path_arg}: cannot read the package's name (python setup.py --name failed)", exits.BAD_INPUT)
     others = [p for p in recorded() if p != path]
     _write(others + [path])
     r = _setup()
     if r.returncode != 0:
         _write(others)
         err = [ln for ln in (r.stderr + r.stdout).splitlines() if ln.strip()]
-        return _fail(f"install {path}: {err[-1] if err else f'tools/setup.sh exit {r.returncode}'}", 1)
+        return _fail(f"install {path}: {err[-1] if err else f'tools/setup.sh exit {r.returncode}'}", exits.FAILED)
     mine = {n: v for n, v in installed_entry_points().items() if _norm(v[1]) == _norm(dist)}
     if not mine:
         _write(others)
         subprocess.run([sys.executable, "-m", "pip", "uninstall", "-y", "-q", dist], capture_output=True)
         return _fail(f"install {path}: {dist} declares no `capsule_coil.drivers` entry point, so no run would "
                      "find a driver in it (setup.py: entry_points={\"capsule_coil.drivers\": "
-                     "[\"NAME = module:Class\"]}): uninstalled again", 1)
+                     "[\"NAME = module:Class\"]}): uninstalled again", exits.FAILED)
     # the registry's own rules (loads, `name` equals the entry-point name): what a run will see
     check = subprocess.run([sys.executable, "-c", "from capsule_coil.registry import drivers; "
                             "print(' '.join(drivers()))"], capture_output=True, text=True)
@@ -122,7 +124,7 @@ def install(path_arg: str) -> int:
         state = "found by the registry" if name in found else f"NOT usable: {check.stderr.strip()}"
         print(f"{PREFIX}: driver {name} = {value} (distribution {dist}) from {path}: {state}", flush=True)
     print(f"{PREFIX}: recorded in {record_file()} (make setup re-installs it)", flush=True)
-    return 0 if all(n in found for n in mine) else 1
+    return exits.OK if all(n in found for n in mine) else exits.FAILED
 
 
 def uninstall(path_arg: str) -> int:
@@ -131,14 +133,14 @@ def uninstall(path_arg: str) -> int:
     name = _dist_name(path) if path.is_dir() else path_arg
     if _norm(name) not in dists or _norm(name) == "capsule-coil":
         return _fail(f"uninstall {path_arg}: not an installed lab driver package (installed: "
-                     f"{', '.join(sorted(v for k, v in dists.items() if k != 'capsule-coil')) or 'none'})", 2)
+                     f"{', '.join(sorted(v for k, v in dists.items() if k != 'capsule-coil')) or 'none'})", exits.BAD_INPUT)
     r = subprocess.run([sys.executable, "-m", "pip", "uninstall", "-y", "--disable-pip-version-check", str(name)],
                        capture_output=True, text=True)
     _write([p for p in recorded() if p != path and not (p.is_dir() and _norm(_dist_name(p)) == _norm(name))])
     if r.returncode != 0:
-        return _fail(f"uninstall {name}: pip failed: {r.stderr.strip()}", 1)
+        return _fail(f"uninstall {name}: pip failed: {r.stderr.strip()}", exits.FAILED)
     print(f"{PREFIX}: uninstalled {name}; removed from {record_file()}", flush=True)
-    return 0
+    return exits.OK
 
 
 def _dist_name(path: Path) -> str | None:
@@ -163,13 +165,13 @@ def show() -> int:
         name = _dist_name(p) if p.is_dir() else None
         drivers = sorted(n for n, v in eps.items() if name and _norm(v[1]) == _norm(name))
         print(f"{p}: {name or 'MISSING'}; drivers {', '.join(drivers) or 'none installed'}")
-    return 0
+    return exits.OK
 
 
 def main(argv: list[str]) -> int:
     verb, args = argv[0], argv[1:]
     if verb in ("install", "uninstall") and len(args) != 1:
-        return _fail(f"usage: ./capsule coil {verb} PATH", 2)
+        return _fail(f"usage: ./capsule coil {verb} PATH", exits.BAD_INPUT)
     if verb == "install":
         return install(args[0])
     if verb == "uninstall":

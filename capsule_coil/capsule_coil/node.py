@@ -59,7 +59,7 @@ from .commander import CommandAdmission, refuse, take_over_message
 from .contract import LIMIT_PARAMETERS, DriverState, Transition, send
 from .registry import INSTALL_HINT, driver_specs, drivers, limits_and_settings, make_driver, parameter_table, \
     setting_name
-from capsule_graph import qos
+from capsule_graph import exits, qos
 from capsule_graph.log import NodeLog
 from capsule_graph.handshake import conflict_text, second_publishers, wait_acked, wait_for_recorder
 
@@ -303,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
         i = args.index("--namespace")
         if i + 1 >= len(args):
             print("coil driver node: --namespace needs a value", file=sys.stderr)
-            return 2
+            return exits.BAD_INPUT
         namespace = "/" + args[i + 1].strip("/")
         del args[i:i + 2]
     activate = "--activate" in args
@@ -318,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # rcl refuses an unreadable params file here
         print(f"coil driver node: cannot start: {exc}", file=sys.stderr)
-        return 2
+        return exits.BAD_INPUT
     node = None
     stop = []
     try:
@@ -326,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
             node = CoilDriverNode(namespace)
         except (ParameterError, ParameterException) as exc:   # rclpy's: use_sim_time not a bool
             print(f"coil driver node: refused to start: {exc}", file=sys.stderr, flush=True)
-            return 2
+            return exits.BAD_INPUT
 
         def on_signal(signum, frame) -> None:
             stop.append(signum)
@@ -339,7 +339,7 @@ def main(argv: list[str] | None = None) -> int:
             if short:
                 print(f"coil driver node: gave up after 60 s waiting for the recorder {recorder} on "
                       f"{', '.join(short)}", file=sys.stderr, flush=True)
-                return 1
+                return exits.FAILED
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         if activate:   # like the simulator's coil.auto_activate
@@ -349,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
             if node.lifecycle_state() != "active":   # e.g. serial_coil without coil.serial_coil.port
                 print(f"coil driver node: refused to start: --activate: {node._message} (lifecycle "
                       f"{node.lifecycle_state()})", file=sys.stderr, flush=True)
-                return 2
+                return exits.BAD_INPUT
         clock = "/clock (use_sim_time)" if node.sim_time else "monotonic"
         log(f"ready: driver {node.driver_name}, namespace {namespace}, clock {clock}; lifecycle "
             f"{node.lifecycle_state()}: configure and activate it ({namespace}/{NODE_NAME}/change_state "
@@ -364,15 +364,15 @@ def main(argv: list[str] | None = None) -> int:
                     conflict_at = now   # ends 1 s later: the other publisher sees this one too
             elif conflict_at is not None and now - conflict_at >= 1.0:
                 node.trigger_shutdown()
-                return 1
+                return exits.FAILED
         node.trigger_shutdown()
         drained = drain(node, abort=lambda: len(stop) > 1)   # a second signal: no more waiting
         log(f"stopped by {signal.Signals(stop[0]).name}: {node.applied_seq} applied messages, "
             f"{node.status_seq} status, driver {node.driver.state.label}; {node.admission.summary()}"
             + ("" if drained else "; NOT every message acknowledged by its subscribers (exit 1)"))
-        return 0 if drained else 1
+        return exits.OK if drained else exits.FAILED
     except (KeyboardInterrupt, ExternalShutdownException):
-        return 130
+        return exits.INTERRUPTED
     finally:
         if node is not None:
             node.destroy_node()

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from capsule_params.cli import Parser
+from capsule_graph import exits
 
 
 def main(argv: list[str]) -> int:
@@ -37,20 +38,20 @@ def main(argv: list[str]) -> int:
     if a.driver not in drivers():
         print(f"coil: --driver {a.driver}: no such driver installed (installed: {', '.join(drivers())}); "
               f"{INSTALL_HINT}", flush=True)
-        return 2
+        return exits.BAD_INPUT
     ros = ["--ros-args", "-p", f"driver:={a.driver}"]
     for f in a.params:
         if not Path(f).is_file():   # before rcl, whose refusal is a parser location, not a reason
             why = "a directory, not a parameter file" if Path(f).is_dir() else "no such file"
             print(f"coil: --params {f}: {why}", file=sys.stderr, flush=True)
-            return 2
+            return exits.BAD_INPUT
         ros += ["--params-file", f]
     if a.use_sim_time:
         ros += ["-p", "use_sim_time:=true"]
     for p in a.param:
         if ":=" not in p:
             print(f"coil: -p {p}: expected NAME:=VALUE", flush=True)
-            return 2
+            return exits.BAD_INPUT
         ros += ["-p", p]
     from .node import main as node_main  # ROS imports only when running
     return node_main(["coil_node", "--namespace", a.namespace, *(["--activate"] if a.activate else []),

@@ -44,7 +44,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from capsule_coil.ros import command_to_msg
-from capsule_graph import qos
+from capsule_graph import exits, qos
 from capsule_graph.args import parameters as ros_parameters
 from capsule_graph.args import split as split_ros_args
 from capsule_graph.log import NodeLog
@@ -339,7 +339,7 @@ def main(argv: list[str] | None = None) -> int:
         ctrl = build_controller(values)
     except (ParameterError, ValueError) as exc:
         print(f"{NODE_NAME}: refused to start: {exc}", file=sys.stderr, flush=True)
-        return 2
+        return exits.BAD_INPUT
     if args.check:
         cr = ctrl.cruise_command
         print(f"{NODE_NAME}: parameters and map OK; cruise A = {cr.amplitude:.3f} N, f = {cr.frequency:.1f} Hz"
@@ -347,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
         stale = staleness(ctrl.map, repo_root())
         print(f"{NODE_NAME}: {stale or 'crossing map is current (inputs hash matches)'}")
         print_kicks(ctrl)
-        return 0
+        return exits.OK
     # SIGINT / SIGTERM only set a flag; the loop below then stops spinning and shuts down in
     # order. (rclpy's own handler shuts the context down under a running executor, which can
     # make spin() raise from inside a take.)
@@ -364,11 +364,11 @@ def main(argv: list[str] | None = None) -> int:
             short = wait_for_recorder(node, [node.pub_cmd, node.pub_status], args.wait_for_recorder,
                                       timeout=args.recorder_timeout, stop=stop)
             if stop.is_set():
-                return 0
+                return exits.OK
             if short:
                 print(f"{NODE_NAME}: gave up after {args.recorder_timeout:g} s waiting for the recorder "
                       f"{args.wait_for_recorder} on {', '.join(short)}", file=sys.stderr, flush=True)
-                return 1
+                return exits.FAILED
             log(f"recorder {args.wait_for_recorder} matched on /coil/command and /controller/status")
         node.listen()
         executor = SingleThreadedExecutor()
@@ -386,7 +386,7 @@ def main(argv: list[str] | None = None) -> int:
         # child itself) must not land in the interpreter's teardown, where SIGINT is fatal again
         # (exit -2; measured: controller_node, 2 of 3 stops with SIGINTs 20 ms apart)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return 0
+    return exits.OK
 
 
 if __name__ == "__main__":

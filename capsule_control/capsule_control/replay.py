@@ -32,7 +32,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from capsule_graph import topics as T
+from capsule_graph import exits, topics as T
 
 COMMAND_FIELDS = ("amplitude", "frequency", "ramp_time", "start_phase", "burst_time")
 INPUTS = tuple(t.name for t in (T.STATE, T.STATE_BATCH, T.COIL_STATUS, T.CONTROLLER_STATUS))
@@ -275,11 +275,11 @@ def main(argv: list[str]) -> int:
     if a.over_ros:
         print("replay-controller: --over-ros is a bring-up: run it as ./capsule replay-controller BAG --over-ros",
               file=sys.stderr)
-        return 2
+        return exits.BAD_INPUT
     if a.closed_loop:   # the re-run needs the model and the simulator's runner, which this package must not import
         print("replay-controller: --closed-loop is run by `./capsule replay-controller` "
               "(capsule_analysis.replay_closed_loop)", file=sys.stderr)
-        return 2
+        return exits.BAD_INPUT
     return run(a)
 
 
@@ -289,12 +289,12 @@ def run(a: argparse.Namespace) -> int:
         rep = replay(a.bag, parse_overrides(a.param))
     except ReplayError as exc:
         print(f"replay-controller: {exc}", file=sys.stderr)
-        return 2
+        return exits.BAD_INPUT
     except KeyboardInterrupt:
-        return 130
+        return exits.INTERRUPTED
     print_report(rep, a.bag, a.json)
     if rep["damaged"]:
         print(f"replay-controller: {a.bag} is damaged, replayed what is readable: {'; '.join(rep['damaged'])}",
               file=sys.stderr)
-        return 1
-    return 0 if rep["identical"] else 1
+        return exits.FAILED
+    return exits.OK if rep["identical"] else exits.FAILED

@@ -20,6 +20,7 @@ import argparse
 import math
 import sys
 
+from capsule_graph import exits
 
 from .graph import BadInput, DEFAULT_SPIN_TIME, DEFAULT_TIMEOUT, DEFAULT_TRUNCATE, Refused, Ros, _Parser
 from .lifecycle import lifecycle_get, lifecycle_list, lifecycle_nodes, lifecycle_set
@@ -201,12 +202,12 @@ def main(argv: list[str]) -> int:
             ros.close()
     except BadInput as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
-        return 2
+        return exits.BAD_INPUT
     except Refused as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
-        return 1
+        return exits.FAILED
     except KeyboardInterrupt:
-        return 0 if args is not None and (cmd, args.verb) in STREAMING else 130
+        return exits.OK if args is not None and (cmd, args.verb) in STREAMING else exits.INTERRUPTED
     except BrokenPipeError:  # `topic echo ... | head`
         sys.stderr.close()
-        return 0
+        return exits.OK

@@ -1,7 +1,7 @@
 """`lifecycle nodes | get | list | set` (lifecycle_msgs), as ros2cli prints them."""
 from __future__ import annotations
 
-
+from capsule_graph import exits
 
 from .graph import BadInput, Refused, Ros, full_node_name
 
@@ -22,7 +22,7 @@ def lifecycle_nodes(ros: Ros, a) -> int:
                    if s.endswith("/get_state") and "lifecycle_msgs/srv/GetState" in t)
     for n in nodes:
         print(n)
-    return 0
+    return exits.OK
 
 
 def _state(ros: Ros, a):
@@ -40,13 +40,13 @@ def _transitions(ros: Ros, a, all_: bool = False):
 def lifecycle_get(ros: Ros, a) -> int:
     s = _state(ros, a)
     print(f"{s.label} [{s.id}]")
-    return 0
+    return exits.OK
 
 
 def lifecycle_list(ros: Ros, a) -> int:
     for t in _transitions(ros, a, a.all):
         print(f"- {t.transition.label} [{t.transition.id}]\n\tStart: {t.start_state.label}\n\tGoal: {t.goal_state.label}")
-    return 0
+    return exits.OK
 
 
 def lifecycle_set(ros: Ros, a) -> int:
@@ -65,6 +65,6 @@ def lifecycle_set(ros: Ros, a) -> int:
     if not resp.success:
         raise Refused("Transitioning failed")
     print("Transitioning successful")
-    return 0
+    return exits.OK
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import re
 
+from capsule_graph import exits
 
 from .graph import Ros, full_node_name, hidden
 
@@ -13,10 +14,10 @@ def node_list(ros: Ros, a) -> int:
     names = sorted({full_node_name(ns, n) for ns, n in nodes if a.all or not hidden(full_node_name(ns, n))})
     if a.count_nodes:
         print(len(names))
-        return 0
+        return exits.OK
     for n in names:
         print(n)
-    return 0
+    return exits.OK
 
 
 def node_info(ros: Ros, a) -> int:
@@ -56,6 +57,6 @@ def node_info(ros: Ros, a) -> int:
         print(f"  {title}:")
         for topic, t in entries:
             print(f"    {topic}: {t}")
-    return 0
+    return exits.OK
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 import re
 from typing import Any
 
+from capsule_graph import exits
+
 from .convert import ConversionError, parse_yaml, to_yaml
 from .graph import BadInput, Refused, Ros, full_node_name, scalar_text
 
@@ -54,7 +56,7 @@ def param_list(ros: Ros, a) -> int:
         types = dict(zip(names, resp.types))
     for n in names:
         print(f"  {n} (type: {PARAM_TYPE_NAMES.get(types[n], 'not set')})" if a.param_type else f"  {n}")
-    return 0
+    return exits.OK
 
 
 def _get_values(ros: Ros, a, names: list[str]):
@@ -74,7 +76,7 @@ def param_get(ros: Ros, a) -> int:
     elif isinstance(v, str):
         text = v
     print(text if a.hide_type else f"{PARAM_LABELS[values[0].type]} {text}")
-    return 0
+    return exits.OK
 
 
 def to_parameter_value(value: Any, current_type: int | None, text: str):
@@ -129,7 +131,7 @@ def param_set(ros: Ros, a) -> int:
     if not r.successful:
         raise Refused("Set parameter failed" + (f": {r.reason}" if r.reason else ""))
     print("Set parameter successful")
-    return 0
+    return exits.OK
 
 
 def param_dump(ros: Ros, a) -> int:
@@ -152,7 +154,7 @@ def param_dump(ros: Ros, a) -> int:
         else:
             cur[parts[-1]] = param_value(v)
     print(to_yaml({full: {"ros__parameters": tree}}), end="")
-    return 0
+    return exits.OK
 
 
 def param_describe(ros: Ros, a) -> int:
@@ -174,6 +176,6 @@ def param_describe(ros: Ros, a) -> int:
         print(f"    Min value: {r.from_value}\n    Max value: {r.to_value}" + (f"\n    Step: {r.step}" if r.step else ""))
     if d.additional_constraints:
         print(f"    {d.additional_constraints}")
-    return 0
+    return exits.OK
 
 

@@ -1,6 +1,7 @@
 """`service list | type | call`, request and response as YAML."""
 from __future__ import annotations
 
+from capsule_graph import exits
 
 from .convert import to_dict, to_yaml
 from .graph import Ros, absolute, build, check_type, hidden, lookup, yaml_arg
@@ -13,17 +14,17 @@ def service_list(ros: Ros, a) -> int:
     names = sorted(n for n in services if a.include_hidden_services or not hidden(n))
     if a.count_services:
         print(len(names))
-        return 0
+        return exits.OK
     for n in names:
         print(f"{n} [{', '.join(services[n])}]" if a.show_types else n)
-    return 0
+    return exits.OK
 
 
 def service_type(ros: Ros, a) -> int:
     name = absolute(a.service, "service")
     for t in ros.find_service(name, a.timeout):
         print(t)
-    return 0
+    return exits.OK
 
 
 def service_call(ros: Ros, a) -> int:
@@ -38,6 +39,6 @@ def service_call(ros: Ros, a) -> int:
     response = ros.call(cls, name, request, a.timeout)
     print("response:")
     print(to_yaml(to_dict(response)), end="", flush=True)
-    return 0
+    return exits.OK
 
 

@@ -8,6 +8,8 @@ import time
 from collections import deque
 from typing import Any
 
+from capsule_graph import exits
+
 from .convert import ConversionError, get_field, to_csv, to_dict, to_yaml, type_name
 from .graph import (BadInput, Refused, Ros, absolute, build, check_type, hash_str, hidden, lookup,
                     qos_lines, scalar_text, yaml_arg)
@@ -23,7 +25,7 @@ def topic_list(ros: Ros, a) -> int:
         print(f"{name} [{', '.join(topics[name])}]" if a.show_types else name)
     if a.count_topics:
         print(len(topics))
-    return 0
+    return exits.OK
 
 
 def topic_info(ros: Ros, a) -> int:
@@ -52,7 +54,7 @@ def topic_info(ros: Ros, a) -> int:
             print("QoS profile:")
             print("\n".join(qos_lines(i.qos_profile)))
             print()
-    return 0
+    return exits.OK
 
 
 def _subscribe_target(ros: Ros, a, depth: int, observer: bool = False):
@@ -132,7 +134,7 @@ def topic_hz(ros: Ros, a) -> int:
                       f"std dev: {std:.5f}s window: {len(periods)}", flush=True)
             new[0] = 0
         if now >= end:
-            return 0
+            return exits.OK
 
 
 def _size_str(n: float) -> str:
@@ -172,7 +174,7 @@ def topic_bw(ros: Ros, a) -> int:
                       f"min: {_size_str(min(sizes))} max: {_size_str(max(sizes))}", flush=True)
             new[0] = 0
         if now >= end:
-            return 0
+            return exits.OK
 
 
 
@@ -212,7 +214,7 @@ def topic_echo(ros: Ros, a) -> int:
     ros.node.create_subscription(cls, name, cb, qos)
     while not done[0]:
         ros.spin(0.1)
-    return 0
+    return exits.OK
 
 
 def topic_pub(ros: Ros, a) -> int:
@@ -253,7 +255,7 @@ def topic_pub(ros: Ros, a) -> int:
         ros.spin(max(0.0, next_t - time.monotonic()))
     pub.wait_for_all_acked(Duration(seconds=a.timeout))
     ros.spin(a.keep_alive)
-    return 0
+    return exits.OK
 
 
 def _commander_check(ros: Ros, topic: str, msg_type: str, take_over: bool, timeout: float) -> str | None:

@@ -33,6 +33,8 @@ def _amplitude(a: argparse.Namespace) -> float:
 
 
 def main(argv: list[str]) -> int:
+    # exit codes by number here: 0, 1, 2 are capsule_graph.exits' OK, FAILED, BAD_INPUT, which
+    # this pure package may not import (tests/test_layout.py: the model imports capsule_params only)
     name, rest = argv[0], argv[1:]
     try:
         if name == "classify":

@@ -21,6 +21,8 @@ from capsule_coil.contract import Piece
 from capsule_graph.log import summary
 from capsule_graph.request import Request
 
+from capsule_graph import exits
+
 from .external_coil import ChunkPieces, chunk_pieces, take_pieces
 from .pacing import Pacer
 from .sim_config import PARAMETERS, SimConfig, build_config
@@ -84,7 +86,7 @@ class SimLoop:
         self.paused = c["start_paused"]
         self.stop_requested = threading.Event()
         self.drain = True
-        self.exit_code = 0
+        self.exit_code = exits.OK
         self.wake = threading.Condition()
         self._requests: list[SimRequest] = []   # queued for the simulation thread
         self._taken: list[SimRequest] = []      # taken by it, being handled
@@ -111,7 +113,7 @@ class SimLoop:
 
     def fail(self) -> None:
         """The run ends as failed (a required subscriber given up, a conflict)."""
-        self.exit_code = 1
+        self.exit_code = exits.FAILED
 
     def add_pieces(self, pieces: list[Piece]) -> None:
         """coil.driver external: pieces the driver node published, in its order."""
@@ -179,7 +181,7 @@ class SimLoop:
             self._loop()
         except Exception as exc:  # the node must not hang with a dead simulation thread
             self.log(f"simulation stopped by an error: {exc!r}")
-            self.exit_code = 1
+            self.exit_code = exits.FAILED
             raise
         finally:
             self._close_requests()

@@ -16,6 +16,8 @@ from capsule_model.presets import repo_root
 from capsule_params import Spec
 from capsule_params.cli import Parser, option
 
+from capsule_graph import exits
+
 from .sim_config import PARAMETERS
 
 
@@ -32,7 +34,7 @@ def resolve_params(path: str) -> Path:
 
 def _refuse(msg: str) -> SystemExit:
     print(msg, file=sys.stderr, flush=True)
-    return SystemExit(2)  # bad input: the one exit-code convention (README)
+    return SystemExit(exits.BAD_INPUT)  # bad input: the one exit-code convention (README)
 
 
 def check_params_file(path: Path) -> None:

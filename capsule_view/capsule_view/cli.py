@@ -9,7 +9,7 @@ then import the layout config/foxglove/capsule.json. Exit codes: 0 stopped by SI
 """
 from __future__ import annotations
 
-from capsule_graph import topics as T
+from capsule_graph import exits, topics as T
 from capsule_graph.args import split as split_ros_args
 from capsule_graph.log import NodeLog
 
@@ -50,7 +50,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _fail(msg: str) -> int:
     print(f"{PREFIX}: {msg}", file=sys.stderr, flush=True)
-    return 2
+    return exits.BAD_INPUT
 
 
 def _geometry_from_args(a):
@@ -131,7 +131,7 @@ def bag_main(a) -> int:
         _wait_for_signal(stop)
     finally:
         player.stop(t)
-    return 0
+    return exits.OK
 
 
 LOG = NodeLog("capsule_view")   # the live bridge logs through rclpy (console, /rosout)
@@ -182,7 +182,7 @@ def live_main(a) -> int:
         n = bridge.ch.counts
         LOG.info(f"stopped; sent {n.get('/view/scene', 0)} scenes, "
                  f"{n.get('/view/state', 0)} plot samples from {bridge.batches} batches")
-        return 0
+        return exits.OK
     finally:
         stop.set()
         if bridge is not None:
@@ -218,7 +218,7 @@ def entry() -> int:
     try:
         return main(["view", *sys.argv[1:]])
     except KeyboardInterrupt:
-        return 0
+        return exits.OK
 
 
 if __name__ == "__main__":

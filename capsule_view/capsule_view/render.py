@@ -3,7 +3,7 @@ sends, with matplotlib: `python -m capsule_view.render BAG T OUT.png [--fold SPE
 Used for the README screenshot, where the Foxglove app itself cannot run."""
 from __future__ import annotations
 
-from capsule_graph import topics as T
+from capsule_graph import exits, topics as T
 
 import sys
 
@@ -77,7 +77,7 @@ def main(argv: list[str]) -> int:
     x0 = sample["x_c"]
     render(sc.capsule_scene(sample, controller_phase=phase, commanded=cmd),
            sc.intestine_scene(folds, x0 - 0.04, x0 + 0.03), out, (x0 - 0.035, x0 + 0.02))
-    return 0
+    return exits.OK
 
 
 if __name__ == "__main__":
