@@ -1,4 +1,5 @@
-"""The player: republish a bag's raw CDR messages with their recorded (log-time) timing.
+"""The player: republish a bag's raw CDR messages with their recorded (log-time) timing, as a
+PlayOptions (play_options.py: the options, their limits, the topic filter) asks.
 
 Playback time is an affine function of wall time, re-anchored on pause, resume and rate
 change, so none of them makes the timeline jump. The player thread sleeps until each message's
