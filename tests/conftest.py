@@ -87,6 +87,17 @@ def pytest_report_header(config: pytest.Config) -> str:
             f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}")
 
 
+# The longest files first (--durations of a -n 2 run): xdist hands files out in collection
+# order, so a long file collected last would run alone at the end while the other worker idles.
+LONG_FILES = ("test_faults.py", "test_control_ros.py", "test_view.py", "test_ros2cli.py", "test_coil_install.py",
+              "test_inspect.py", "test_sim_node.py", "test_trial.py")
+
+
+def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items: list) -> None:
+    rank = {name: k for k, name in enumerate(LONG_FILES)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))   # stable: a file's order kept
+
+
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)
 def pytest_runtest_protocol(item: pytest.Item, nextitem):
     """Each test holds the venv shared (rosproc.venv_lock) unless it is a `venv_writer`: outermost,
