@@ -20,7 +20,7 @@ import time
 
 import pytest
 
-from rosproc import REPO_ROOT, call, ros_client, wait_until  # noqa: F401  (fixture)
+from rosproc import REPO_ROOT, ProcessTracker, call, ros_client, wait_until  # noqa: F401  (fixture)
 
 
 BUDGET = 6.0        # [s] model time for one fold (see the module docstring)
@@ -28,7 +28,10 @@ TRAIN_BUDGET = 8.0  # [s] model time for the train of three folds
 
 
 def demo(ros_procs, tmp_path, *args: str, timeout: float = 150) -> dict:
-    bag = tmp_path / "bag"
+    return run_demo(ros_procs, tmp_path / "bag", *args, timeout=timeout)
+
+
+def run_demo(ros_procs, bag, *args: str, timeout: float = 150) -> dict:
     p = ros_procs.start(["./capsule", "demo", "--json", "-o", str(bag), *args], name="demo")
     rc = p.wait(timeout=timeout)
     assert rc == 0, p.output(tail=60)
@@ -41,6 +44,18 @@ def demo(ros_procs, tmp_path, *args: str, timeout: float = 150) -> dict:
     rep = json.loads(rp.lines[-1])
     assert rep["divergence"] is None and rep["replayed_commands"] == rep["recorded_commands"] > 0, rep
     return res
+
+
+@pytest.fixture(scope="module")
+def case3_run(tmp_path_factory):
+    """One real-time demo of case 3 over the one-fold budget, judged by three tests (the
+    crossing, the crossing events by name, the closed-loop replay): (outcome, bag directory)."""
+    procs = ProcessTracker()
+    bag = tmp_path_factory.mktemp("case3") / "bag"
+    try:
+        yield run_demo(procs, bag, "--fold", "case3", "--duration", f"{BUDGET:g}"), bag
+    finally:
+        procs.close()
 
 
 def assert_crossed_all(res: dict, n_folds: int) -> None:
@@ -56,8 +71,11 @@ def assert_crossed_all(res: dict, n_folds: int) -> None:
 
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("case", ["case2", "case3", "case4", "case5"])
-def test_closed_loop_crosses_each_table2_fold_and_continues(ros_procs, tmp_path, case):
-    res = demo(ros_procs, tmp_path, "--fold", case, "--duration", f"{BUDGET:g}")
+def test_closed_loop_crosses_each_table2_fold_and_continues(ros_procs, tmp_path, case, request):
+    if case == "case3":
+        res, _ = request.getfixturevalue("case3_run")
+    else:
+        res = demo(ros_procs, tmp_path, "--fold", case, "--duration", f"{BUDGET:g}")
     print(f"CROSS {case}: crossed_at {res['crossed_at']} s, boost {res['boost_time_used']:.3f} s")
     assert_crossed_all(res, 1)
     assert res["crossed_at"][-1] < BUDGET
@@ -92,7 +110,7 @@ def test_closed_loop_crosses_a_train_of_three_mixed_folds_end_to_end(ros_procs, 
 
 
 @pytest.mark.timeout(150)
-def test_demo_analyze_and_controller_give_the_same_crossing_events_by_name(ros_procs, tmp_path):
+def test_demo_analyze_and_controller_give_the_same_crossing_events_by_name(ros_procs, case3_run):
     """One demo bag, three readers, one set of names (capsule_model.analysis.CROSSING_EVENTS):
     the demo's outcome, `./capsule analyze --json` and the controller's own status text give the
     same engaged_at and cleared_at; demo and analyze the same crossed_at, time_to_cross and
@@ -105,7 +123,7 @@ def test_demo_analyze_and_controller_give_the_same_crossing_events_by_name(ros_p
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    res = demo(ros_procs, tmp_path, "--fold", "case3", "--duration", "5")
+    res, bag = case3_run
     (fc,) = res["crossings"]
     p = ros_procs.start(["./capsule", "analyze", res["bag"], "--json"], name="analyze")
     assert p.wait(timeout=120) == 0, p.output(tail=20)
@@ -116,7 +134,7 @@ def test_demo_analyze_and_controller_give_the_same_crossing_events_by_name(ros_p
     assert fc["contact"][-1]["left"] == "forward"
 
     t, x, status = [], [], []
-    with AnyReader([tmp_path / "bag"], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
         for c, _lt, raw in r.messages([c for c in r.connections
                                        if c.topic in ("/capsule/state_batch", "/controller/status")]):
             m = r.deserialize(raw, c.msgtype)
@@ -141,7 +159,7 @@ def test_demo_analyze_and_controller_give_the_same_crossing_events_by_name(ros_p
 
 
 @pytest.mark.timeout(240)
-def test_closed_loop_replay_reproduces_the_recorded_outcome_and_shows_a_changed_kick(ros_procs, tmp_path):
+def test_closed_loop_replay_reproduces_the_recorded_outcome_and_shows_a_changed_kick(ros_procs, case3_run):
     """`replay-controller BAG --closed-loop`: with nothing changed, every command and every
     chunk of samples is the recording's and the outcome row is identical; with kick_time 50 ms
     (80 ms recorded) the commands differ from the kick on and both outcomes are printed, the
@@ -150,7 +168,7 @@ def test_closed_loop_replay_reproduces_the_recorded_outcome_and_shows_a_changed_
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    res = demo(ros_procs, tmp_path, "--fold", "case3", "--duration", "5")
+    res, bag = case3_run
 
     def closed_loop(*extra: str) -> dict:
         p = ros_procs.start(["./capsule", "replay-controller", res["bag"], "--closed-loop", "--json", *extra],
@@ -161,13 +179,13 @@ def test_closed_loop_replay_reproduces_the_recorded_outcome_and_shows_a_changed_
     same = closed_loop()
     assert same["identical"] and same["diverged"] is None, same
     assert same["recorded"] == same["closed_loop"] and same["recorded"]["crossed"]
-    assert same["identical_sample_chunks"] == 500          # 5 s of 10 ms chunks, bit for bit
+    assert same["identical_sample_chunks"] == round(BUDGET / 0.01)   # every 10 ms chunk, bit for bit
     # (shadow_driver_mismatch_at: where the shadow driver could not be given the recorded commands
     # so that its pieces are the recorded ones; reported, it matters only after a change. Seen once
     # in 3 runs, at the kick: a limit of the inference, see replay_closed_loop's docstring)
 
     n_cmd, energy = 0, 0.0
-    with AnyReader([tmp_path / "bag"], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
         for c, _lt, raw in r.messages([c for c in r.connections if c.topic in ("/coil/command", "/coil/applied")]):
             m = r.deserialize(raw, c.msgtype)
             if c.topic == "/coil/command":
