@@ -514,7 +514,11 @@ async def _churn(url: str, n: int) -> list[str]:
     async def one(i: int) -> None:
         name = SUBPROTOCOL if i % 2 else OLD_SUBPROTOCOL
         try:
-            ws = await websockets.connect(url, subprotocols=[name], max_size=None, open_timeout=20)
+            # max_queue=None: a client that stops calling recv() with 16 messages unread has
+            # websockets stop reading the socket, so its close() never sees the server end the
+            # connection and waits out close_timeout (10 s each, 20 s of this test, measured)
+            ws = await websockets.connect(url, subprotocols=[name], max_size=None, open_timeout=20,
+                                          max_queue=None)
             if ws.subprotocol != name:
                 problems.append(f"client {i}: subprotocol {ws.subprotocol}")
             seen = 0
