@@ -183,6 +183,12 @@ def test_driver_node_sigterm_exits_0_and_leaves_nothing(ros_procs):
     coil.send_signal(signal.SIGTERM)
     assert coil.wait(timeout=20) == 0, coil.output()
     assert any("stopped by SIGTERM" in ln for ln in coil.lines)
+    from capsule_graph.log import parse_summary
+    (s,) = [f for ln in coil.lines if (f := parse_summary(ln))]     # exactly one closing account
+    # nobody commanded it; its /coil/status ran at status_rate the whole time (at least the first one)
+    assert (s["node"], s["exit_code"], s["drained"], s["commander"], s["commands_refused"], s["conflict"]) == \
+        ("driver", 0, True, "", 0, ""), s
+    assert s["status"] >= 1 and s["applied"] >= 0 and s["driver_state"], s
     assert not coil.survivors()
 
 
@@ -229,5 +235,8 @@ def test_simulator_starved_by_a_killed_driver_node_runs_on_at_zero_force(ros_pro
     assert m and float(m.group(1)) == pytest.approx(0.55, abs=1e-9), out[-3000:]
     assert out.count("no /coil/applied up to") == 1   # said once
     assert "stopped at t = 2.000000 s" in out
-    n = int(re.search(r"coil external: (\d+) chunk\(s\) at zero force", out).group(1))
-    assert n == 30   # every chunk from 0.5 s to 2 s, and none before the kill
+    from capsule_graph.log import parse_summary
+    (s,) = [f for line in out.splitlines() if (f := parse_summary(line))]
+    # every chunk from 0.5 s to 2 s (30 of 0.05 s), and none before the kill, where the driver's pieces end
+    assert s["zero_force_chunks"] == 30 and s["model_time"] == pytest.approx(2.0, abs=1e-12), s
+    assert s["zero_force_from"] == pytest.approx(0.5, abs=1e-12) and s["applied_until"] == pytest.approx(0.5, abs=1e-12)

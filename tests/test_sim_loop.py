@@ -78,6 +78,9 @@ class RecordingPort:
     def finish(self, drain: bool) -> None:
         self.drained = drain
 
+    def account(self) -> dict:
+        return {"conflict": ""}
+
     def kind(self, k: str) -> list[tuple]:
         return [e for e in self.log if e[0] == k]
 
@@ -115,6 +118,8 @@ def test_a_fast_run_publishes_every_state_clock_and_batch_in_model_time_order(ca
     assert len(summary) == 1 and summary[0]["node"] == "capsule_sim"
     assert summary[0]["state"] == 201 and summary[0]["batches"] == 4 and summary[0]["zero_force_chunks"] == 0
     assert summary[0]["model_time"] == pytest.approx(0.2) and summary[0]["exit_code"] == 0
+    # the in-process driver's pieces cover the whole run; the port's own fields are in the same line
+    assert summary[0]["applied_until"] == pytest.approx(0.2) and summary[0]["conflict"] == ""
 
 
 def _running(loop):

@@ -33,7 +33,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from . import rosbag2_format as fmt
 from capsule_graph import exits, qos
-from capsule_graph.log import logger
+from capsule_graph.log import logger, summary
 from capsule_graph.handshake import conflict_text, node_path, second_publishers
 from capsule_graph.liveliness import Heartbeat
 from capsule_graph.topics import SUITE_TOPICS, UNIQUE_TOPICS
@@ -495,8 +495,11 @@ def record_main(args) -> int:
         # second SIGINT arriving in that last second killed a recorder that had closed its bag
         # whole ("recorder killed by SIGINT when stopped", the fresh-clone rehearsal)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+    conflict = "; ".join(rec.conflicts[t] for t in sorted(rec.conflicts))
     if failed is not None:
         log.error(str(failed))
+        summary(args.node_name, exit_code=exits.FAILED, conflict=conflict, closed=False, bag=str(writer.path),
+                messages={t: x.info.count for t, x in writer.topics.items()})
         return exits.FAILED
     seq = writer.seq.summary()
     gaps = {t: s["gaps"] for t, s in seq.items() if s["gaps"]}
@@ -510,5 +513,7 @@ def record_main(args) -> int:
     if rec.conflicts:
         log.error(f"run INVALID: CONFLICT on {', '.join(sorted(rec.conflicts))} (a second publisher "
                   "on the domain)")
-        return exits.FAILED
-    return exits.OK
+    code = exits.FAILED if rec.conflicts else exits.OK
+    summary(args.node_name, exit_code=code, conflict=conflict, closed=True, bag=str(writer.path),
+            messages={t: x.info.count for t, x in writer.topics.items()}, gaps={t: len(g) for t, g in gaps.items()})
+    return code

@@ -175,6 +175,11 @@ class CommandAdmission:
         self._former, self._gid = self._gid, None
         return former
 
+    def account(self) -> dict:
+        """The gate's account for the node's SUMMARY line (capsule_graph.log.FIELDS)."""
+        g = self.gate
+        return {"commander": g.commander, "commands_refused": g.refused, "intruders": dict(g.intruders)}
+
     def summary(self) -> str:
         g = self.gate
         who = ", ".join(f"{n} ({k})" for n, k in g.intruders.items())

@@ -60,7 +60,7 @@ from .contract import LIMIT_PARAMETERS, DriverState, Transition, send
 from .registry import INSTALL_HINT, driver_specs, drivers, limits_and_settings, make_driver, parameter_table, \
     setting_name
 from capsule_graph import exits, qos
-from capsule_graph.log import NodeLog
+from capsule_graph.log import NodeLog, summary
 from capsule_graph.handshake import conflict_text, second_publishers, wait_acked, wait_for_recorder
 
 from .ros import command_from_msg, pieces_msg, status_to_msg
@@ -283,15 +283,25 @@ def drain(node: CoilDriverNode, timeout: float = 10.0, abort=None) -> bool:
     return not late
 
 
-def conflict(node: CoilDriverNode) -> bool:
+def conflict(node: CoilDriverNode) -> str:
     """Another publisher of this node's /coil/status or /coil/applied on the domain (a second
     driver node, or a simulator with its coil in-process): two coils would answer one
-    controller and the simulator would integrate both. Says so (CONFLICT) and returns True."""
+    controller and the simulator would integrate both. Says so and returns the CONFLICT text
+    ("" when there is none)."""
     found = second_publishers(node, [node.status_pub.topic_name, node.applied_pub.topic_name])
-    if found:
-        LOG.error(conflict_text(*found, "another coil driver serves this domain and the runs would mix; stopping "
-                          "(run FAILED). Use another ROS_DOMAIN_ID (./capsule demo picks a free one)."))
-    return found is not None
+    if not found:
+        return ""
+    text = conflict_text(*found, "another coil driver serves this domain and the runs would mix; stopping "
+                         "(run FAILED). Use another ROS_DOMAIN_ID (./capsule demo picks a free one).")
+    LOG.error(text)
+    return text
+
+
+def account(node: CoilDriverNode, exit_code: int, conflict: str = "", drained: bool = False) -> int:
+    """The node's closing SUMMARY line (capsule_graph.log.FIELDS); returns `exit_code`."""
+    summary(NODE_NAME, exit_code=exit_code, conflict=conflict, applied=node.applied_seq, status=node.status_seq,
+            driver_state=node.driver.state.label, drained=drained, **node.admission.account())
+    return exit_code
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -354,23 +364,24 @@ def main(argv: list[str] | None = None) -> int:
         log(f"ready: driver {node.driver_name}, namespace {namespace}, clock {clock}; lifecycle "
             f"{node.lifecycle_state()}: configure and activate it ({namespace}/{NODE_NAME}/change_state "
             f"or {namespace}/transition)")
-        next_check, conflict_at = 0.0, None
+        next_check, conflict_at, clash = 0.0, None, ""
         while not stop:
             executor.spin_once(timeout_sec=0.05)
             now = time.monotonic()
             if conflict_at is None and now >= next_check:
                 next_check = now + 0.5
-                if conflict(node):
+                clash = conflict(node)
+                if clash:
                     conflict_at = now   # ends 1 s later: the other publisher sees this one too
             elif conflict_at is not None and now - conflict_at >= 1.0:
                 node.trigger_shutdown()
-                return exits.FAILED
+                return account(node, exits.FAILED, clash)
         node.trigger_shutdown()
         drained = drain(node, abort=lambda: len(stop) > 1)   # a second signal: no more waiting
         log(f"stopped by {signal.Signals(stop[0]).name}: {node.applied_seq} applied messages, "
             f"{node.status_seq} status, driver {node.driver.state.label}; {node.admission.summary()}"
             + ("" if drained else "; NOT every message acknowledged by its subscribers (exit 1)"))
-        return exits.OK if drained else exits.FAILED
+        return account(node, exits.OK if drained else exits.FAILED, drained=drained)
     except (KeyboardInterrupt, ExternalShutdownException):
         return exits.INTERRUPTED
     finally:

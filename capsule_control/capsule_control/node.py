@@ -47,7 +47,7 @@ from capsule_coil.ros import command_to_msg
 from capsule_graph import exits, qos
 from capsule_graph.args import parameters as ros_parameters
 from capsule_graph.args import split as split_ros_args
-from capsule_graph.log import NodeLog
+from capsule_graph.log import NodeLog, summary
 from capsule_graph.handshake import wait_for_recorder
 from capsule_graph.ros_time import split, to_seconds, to_time
 
@@ -134,6 +134,13 @@ class ControllerNode(Node):
         if stale:
             log(stale)
         log("controller ready")
+
+    def account(self, exit_code: int) -> int:
+        """The node's closing SUMMARY line (capsule_graph.log.FIELDS); returns `exit_code`."""
+        s = self.ctrl.status()
+        summary(NODE_NAME, exit_code=exit_code, commands=self._seq_cmd, statuses=self._seq_status,
+                folds_crossed=s.folds_crossed, phase=s.phase_label)
+        return exit_code
 
     def listen(self) -> None:
         """Subscribe to the inputs. Called once the node may act on them (after the recorder
@@ -364,11 +371,11 @@ def main(argv: list[str] | None = None) -> int:
             short = wait_for_recorder(node, [node.pub_cmd, node.pub_status], args.wait_for_recorder,
                                       timeout=args.recorder_timeout, stop=stop)
             if stop.is_set():
-                return exits.OK
+                return node.account(exits.OK)
             if short:
                 print(f"{NODE_NAME}: gave up after {args.recorder_timeout:g} s waiting for the recorder "
                       f"{args.wait_for_recorder} on {', '.join(short)}", file=sys.stderr, flush=True)
-                return exits.FAILED
+                return node.account(exits.FAILED)
             log(f"recorder {args.wait_for_recorder} matched on /coil/command and /controller/status")
         node.listen()
         executor = SingleThreadedExecutor()
@@ -376,6 +383,7 @@ def main(argv: list[str] | None = None) -> int:
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
         executor.shutdown()
+        return node.account(0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

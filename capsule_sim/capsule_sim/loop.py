@@ -69,6 +69,7 @@ class Port(Protocol):
     def client(self) -> tuple[float, float]: ...      # newest command stamp [s] and its wall arrival time
     def conflict(self) -> bool: ...                   # True: the run must end (another run on the domain)
     def finish(self, drain: bool) -> None: ...        # drain the lossless publishers
+    def account(self) -> dict[str, Any]: ...          # the graph side's SUMMARY fields (conflict, commander gate)
 
 
 class SimLoop:
@@ -94,6 +95,8 @@ class SimLoop:
         self._in_flight = 0                     # sim/* calls not yet answered (executor thread only)
         self._pieces: list[Piece] = []          # external: received from /coil/applied, not yet integrated
         self._starved = False                   # external: integrating with zero force (no pieces in time)
+        self.applied_until: float | None = None  # end of the last driver piece integrated
+        self.zero_force_from: float | None = None   # where the first chunk at zero force began
         self._ahead: Chunk | None = None        # integrated, not yet published
         self._next_status = 0.0
         self.counts = {"state": 0, "batch": 0, "events": 0, "clock": 0, "late": 0, "blocked": 0, "dropped": 0,
@@ -267,8 +270,12 @@ class SimLoop:
                     break
                 self.wake.wait(0.005)
         out, zero_force = chunk_pieces(chunk, self.runner.driver.limits.frequency_min, phase)
+        if chunk.pieces:
+            self.applied_until = chunk.reached
         if zero_force:
             self.counts["zero_force"] += 1
+            if self.zero_force_from is None:
+                self.zero_force_from = self.runner.t
             if not self._starved:
                 why = "before a stop" if self.stop_requested.is_set() and time.monotonic() <= deadline \
                     else f"within {horizon:g} s (the driver's watchdog horizon)"
@@ -293,6 +300,8 @@ class SimLoop:
             chunk = self.runner.step(t1, self._external_pieces(t1) if t1 > self.runner.t else [])
         else:
             chunk = self.runner.step(self.runner.next_boundary(limit))
+            if chunk.pieces:
+                self.applied_until = chunk.pieces[-1].t1
         self.timing["integrate"] += time.perf_counter() - t0
         return chunk
 
@@ -427,8 +436,9 @@ class SimLoop:
         self.log(f"since start-up {wall:.3f} s wall: " + ", ".join(f"{k} {v:.3f} s" for k, v in self.timing.items()))
         # the same account as one machine-readable line (a supervisor reads this, not the log text)
         summary("capsule_sim", model_time=self.runner.t, exit_code=self.exit_code, external_coil=self.external,
-                zero_force_chunks=c["zero_force"], state=c["state"], batches=c["batch"], events=c["events"],
+                zero_force_chunks=c["zero_force"], zero_force_from=self.zero_force_from,
+                applied_until=self.applied_until, state=c["state"], batches=c["batch"], events=c["events"],
                 clock=c["clock"], late=c["late"], blocked=c["blocked"], dropped=c["dropped"],
-                longest_stall=round(self.max_stall, 6), wall=round(wall, 3))
+                longest_stall=round(self.max_stall, 6), wall=round(wall, 3), **self.port.account())
 
     max_stall = 0.0   # longest wall time one publish stayed blocked [s] (the port sets it)

@@ -96,7 +96,7 @@ class SimNode(Node):
         self.create_service(ResetSimulation, "sim/reset", self._on_reset, callback_group=services)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.stuck: set[str] = set()   # topics whose subscriber stopped acknowledging
-        self._next_conflict_check = 0.0
+        self._next_conflict_check, self._conflict = 0.0, ""     # the CONFLICT text, once said
         self._conflict_stop_at: float | None = None
 
     # --- services and callbacks (executor thread) --------------------------------------------
@@ -204,10 +204,8 @@ class SimNode(Node):
         return self.coil.client_time, self.coil.client_wall
 
     def conflict(self) -> bool:
-        """Another publisher of the simulator's own topics on this domain: two runs mix (each
-        controller would command both coils, each recorder record both capsules). Checked
-        every 0.5 s of wall time; said once; the run ends as failed 1 s later (not at once, so
-        that the other simulator sees the conflict too before this one's publishers vanish)."""
+        """Another publisher of our topics on this domain (two runs would mix, each controller commanding both coils):
+        checked every 0.5 s of wall time, said once; the run fails 1 s later, so the other simulator sees it too."""
         now = time.monotonic()
         if self._conflict_stop_at is not None:
             return now >= self._conflict_stop_at
@@ -216,11 +214,18 @@ class SimNode(Node):
         self._next_conflict_check = now + 0.5
         found = second_publishers(self, [p.topic_name for p in (self.state_pub, self.batch_pub, self.events_pub)])
         if found:
-            LOG.error(conflict_text(*found, "another simulator runs on this domain and the runs would mix; "
-                                    "stopping (run FAILED). Use another ROS_DOMAIN_ID (./capsule demo picks a free one)."))
+            self._conflict = conflict_text(*found, "another simulator runs on this domain and the runs would mix; "
+                                           "stopping (run FAILED). Use another ROS_DOMAIN_ID (./capsule demo picks "
+                                           "a free one).")
+            LOG.error(self._conflict)
             self.loop.fail()
             self._conflict_stop_at = now + 1.0
         return False
+
+    def account(self) -> dict:   # the SUMMARY fields of the graph side: conflict, the in-process coil's gate
+        own = {} if self.external else {"applied": self.applied_seq, "status": self.coil.status_seq,
+                                        **self.coil.admission.account()}
+        return {"conflict": self._conflict, **own}
 
     def finish(self, drain: bool) -> None:
         if not self.external:
@@ -280,8 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         while sim_thread.is_alive():
             executor.spin_once(timeout_sec=0.05)
         sim_thread.join()
-        # replies still to be sent (a step that reached the duration, requests refused at the
-        # stop): the executor resumes their coroutines, which send them
+        # replies still to be sent (a step that reached the duration, requests refused at the stop): their coroutines
         end = time.monotonic() + 1.0
         while loop.unanswered() and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from capsule_graph import exits, topics as T
 from capsule_graph.args import split as split_ros_args
-from capsule_graph.log import NodeLog
+from capsule_graph.log import NodeLog, summary
 
 import argparse
 import signal
@@ -182,6 +182,7 @@ def live_main(a) -> int:
         n = bridge.ch.counts
         LOG.info(f"stopped; sent {n.get('/view/scene', 0)} scenes, "
                  f"{n.get('/view/state', 0)} plot samples from {bridge.batches} batches")
+        summary("capsule_view", exit_code=exits.OK, scenes=n.get("/view/scene", 0), plot_samples=n.get("/view/state", 0))
         return exits.OK
     finally:
         stop.set()
