@@ -18,6 +18,7 @@
   <exec_depend>capsule_analysis</exec_depend>  <!-- ./capsule trial: the virtual trial, with a bag -->
   <exec_depend>capsule_msgs</exec_depend>  <!-- demo: reads /coil/applied (CoilApplied) from the bag -->
   <exec_depend>rclpy</exec_depend>  <!-- liveness: the supervisor listens to ~/alive -->
+  <exec_depend>ament_index_python</exec_depend>  <!-- demo: a child's executable, found as ros2 run finds it -->
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>launch</exec_depend>  <!-- launch/*.launch.py and launching.py -->

@@ -159,7 +159,7 @@ def echo_rosout(ros_procs, env):
 
 def fold_extent_of(fold: str) -> tuple[float, float]:
     """(g_b, far end) of the fold, in x_c (the demo's own reading of the preset)."""
-    from capsule_bringup.demo import fold_extents
+    from capsule_bringup.runbag import fold_extents
     return fold_extents(fold, None, {})[-1]
 
 
@@ -168,17 +168,19 @@ def far_end_of(fold: str) -> float:
 
 
 def sim_sent(output: str) -> dict[str, int]:
-    m = re.search(r"\[capsule_sim\]: stopped at t = [\d.]+ s model time: (\d+) state, (\d+) batches", output)
-    assert m, output[-3000:]
-    return {"/capsule/state": int(m.group(1)), "/capsule/state_batch": int(m.group(2)),
-            "/capsule/events": int(m.group(2))}
+    """What the simulator's SUMMARY line (on the launch's output as `[sim-N] SUMMARY {...}`) says it sent."""
+    from capsule_graph.log import parse_summary
+    s = [f for line in output.splitlines() if (f := parse_summary(line)) and f["node"] == "capsule_sim"]
+    assert len(s) == 1, output[-3000:]
+    return {"/capsule/state": s[0]["state"], "/capsule/state_batch": s[0]["batches"],
+            "/capsule/events": s[0]["batches"]}
 
 
 @pytest.mark.timeout(420)
 def test_demo_launch_runs_the_suite_the_capsule_crosses_and_the_bag_is_whole(ros2_env, ros_procs, tmp_path):
     from capsule_bag.info import bag_info
     from capsule_bag.loader import load
-    from capsule_bringup.demo import outcome
+    from capsule_bringup.runbag import outcome
     from capsule_graph.topics import required_topics
 
     echo = echo_rosout(ros_procs, ros2_env)
@@ -188,7 +190,7 @@ def test_demo_launch_runs_the_suite_the_capsule_crosses_and_the_bag_is_whole(ros
     assert launch.wait(timeout=360) == 0, launch.output(tail=60)
     out = launch.output()
     assert "[capsule_bringup]: run OK: sim ran its duration" in out, out[-3000:]
-    assert "[capsule_bringup]: the bag holds every message the simulator sent" in out
+    assert "[capsule_bringup]: the bag holds every message the run's nodes sent" in out
 
     info = bag_info(bag)
     assert info.lossless(required_topics()) == (True, [])
@@ -221,7 +223,7 @@ def test_demo_launch_with_the_controller_killed_ends_names_it_and_keeps_the_bag_
     # has seen the controller's status; the kill ends it long before
     launch = ros_procs.start(["ros2", "launch", "capsule_bringup", "demo.launch.py", "fold:=case3",
                               "duration:=30.0", f"output:={bag}"], env=ros2_env, name="launch")
-    pid = int(launch.wait_for_line(r"\[controller-\d+\]: process started with pid \[(\d+)\]", timeout=120).group(1))
+    pid = int(launch.wait_for_line(r"\[control-\d+\]: process started with pid \[(\d+)\]", timeout=120).group(1))
     launch.wait_for_line(r"\[capsule_sim\]: running \(", timeout=120)
     # mid-run: the controller has published its status, so it is in the bag's record
     r = ros2(ros2_env, "topic", "echo", "--once", "/controller/status",
@@ -230,7 +232,7 @@ def test_demo_launch_with_the_controller_killed_ends_names_it_and_keeps_the_bag_
     os.kill(pid, signal.SIGKILL)
     assert launch.wait(timeout=240) == 1, launch.output(tail=60)
     failed = [ln for ln in launch.lines if "run FAILED: " in ln]
-    assert failed and f"controller (pid {pid}) killed by SIGKILL" in failed[-1], launch.output(tail=40)
+    assert failed and f"control (pid {pid}) killed by SIGKILL" in failed[-1], launch.output(tail=40)
     info = bag_info(bag)
     assert info.lossless(required_topics()) == (True, [])
     assert info.seq["/controller/status"]["count"] > 0

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import signal
 import time
-from pathlib import Path
 
 from launch import LaunchContext
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
@@ -82,6 +81,8 @@ def demo_options(context: LaunchContext) -> plan.DemoOptions:
 
 
 def node_action(c: plan.Child) -> Node:
+    if c.module:   # not a ROS executable (the demo's simulated amplifier): no launch argument asks for one
+        raise ValueError(f"{c.name}: python -m {c.module} is not a ROS node for launch")
     return Node(package=c.package, executable=c.executable, exec_name=c.name,
                 arguments=list(c.arguments), ros_arguments=c.ros_arguments or None,
                 output="screen", sigterm_timeout=f"{c.stop_timeout:g}")
@@ -103,7 +104,7 @@ def supervised(children: list[plan.Child], finish) -> list:
                             stopping=context.is_shutdown)
         out = []
         if "shutdown" in todo:
-            reason = watch.end or watch.failures[0]
+            reason = watch.end or watch.cut
             (LOG.info if watch.end else LOG.error)(f"ending the run: {reason}")
             out.append(EmitEvent(event=Shutdown(reason=reason)))
         if "stop_recorder" in todo:
@@ -128,83 +129,17 @@ def supervised(children: list[plan.Child], finish) -> list:
     return handlers + list(actions.values())
 
 
-def new_bag_dir(output: str, prefix: str) -> Path:
-    """The run's bag directory: `output` (relative: to the suite's tree, as ./capsule demo -o),
-    or bags/PREFIX-<time>, reserved by mkdir so that two runs started in one second never share one."""
-    from capsule_params import repo_root
-
-    if output:
-        bag = Path(output)
-        return bag if bag.is_absolute() else repo_root() / bag
-    stem = repo_root() / "bags" / time.strftime(f"{prefix}-%Y%m%d-%H%M%S")
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    for k in range(1, 1000):
-        bag = stem if k == 1 else stem.with_name(f"{stem.name}-{k}")
-        try:
-            bag.mkdir()
-            return bag
-        except FileExistsError:
-            continue
-    raise RuntimeError(f"no free bag directory {stem}-N")
-
-
-def judge_bag(bag: Path, far_ends: list[float], fold_starts: list[float], per_sample_state: bool,
-              external: bool, sim: dict | None) -> list[str]:
-    """Log what the run did (from the bag, as ./capsule demo says it) and return the run's
-    problems: the bag's sequence check, and against the simulator's SUMMARY (`sim`): every
-    message it sent is in the bag (a lost tail has no gap to see), and with an external driver
-    no chunk integrated at zero force."""
-    from capsule_bag.info import bag_info
-    from capsule_graph import topics as T
-    from capsule_graph.topics import required_topics
-
-    from .demo import _applied_until, outcome
-
-    problems: list[str] = []
-    mcap = sorted(bag.glob("*.mcap")) if bag.is_dir() else []
-    try:
-        res = outcome(mcap[0] if mcap else bag, list(zip(fold_starts, far_ends)))
-    except Exception as exc:  # noqa: BLE001 - a failed run may leave no readable state
-        return [f"bag {bag}: {exc}"]
-    if res["crossed"]:
-        LOG.info(f"CROSSED {len(far_ends)} fold(s): last crossed_at {res['crossed_at'][-1]:.3f} s "
-                 f"(model), average speed {res['v_avg'] * 1e3:.2f} mm/s, boost used {res['boost_time_used']:.2f} s")
-    else:
-        LOG.info(f"NOT crossed (x_c reached {res['x_c_final'] * 1e3:.2f} mm; fold ends "
-                 f"{far_ends[-1] * 1e3:.2f} mm); average speed {res['v_avg'] * 1e3:.2f} mm/s")
-    try:
-        info = bag_info(bag)
-        ok, why = info.lossless(required_topics(per_sample_state=per_sample_state))
-    except Exception as exc:  # noqa: BLE001
-        return [f"sequence check impossible: {exc}"]
-    checked = ", ".join(f"{t} {s['count']} msgs" for t, s in info.seq.items())
-    if ok:
-        LOG.info(f"sequence check complete, no message lost ({checked})")
-    else:
-        problems.append("the bag fails its sequence check: " + "; ".join(why))
-    if sim is None:
-        problems.append("the simulator left no SUMMARY line: what it sent is unknown")
-    else:
-        # the simulator counts batches, and publishes one event array per batch
-        sent = {T.STATE_BATCH.name: sim["batches"], T.EVENTS.name: sim["batches"],
-                **({T.STATE.name: sim["state"]} if per_sample_state else {})}
-        short = {t: (info.seq[t]["count"] if t in info.seq else 0, n) for t, n in sent.items()
-                 if (info.seq[t]["count"] if t in info.seq else 0) != n}
-        if short:
-            problems.append("the bag does not hold what the simulator sent: " + ", ".join(
-                f"{t} {got} of {n}" for t, (got, n) in short.items()))
+def say_bag(res: dict, said: str, far_ends: list[float]) -> None:
+    """What the run did, from its bag, logged as ./capsule demo says it."""
+    if "x_c_final" in res:
+        if res["crossed"]:
+            LOG.info(f"CROSSED {len(far_ends)} fold(s): last crossed_at {res['crossed_at'][-1]:.3f} s (model), "
+                     f"average speed {res['v_avg'] * 1e3:.2f} mm/s, boost used {res['boost_time_used']:.2f} s")
         else:
-            LOG.info("the bag holds every message the simulator sent (" + ", ".join(
-                f"{t} {n}" for t, n in sent.items()) + ")")
-        if external and sim.get("zero_force_chunks"):
-            problems.append(f"the simulator integrated {sim['zero_force_chunks']} chunk(s) at zero force "
-                            "(the driver node's pieces not in within its watchdog horizon)")
-    if external:
-        end, until = res.get("model_time"), _applied_until(bag)
-        if end is not None and (until is None or until < end - 1e-9):
-            problems.append(f"/coil/applied on record ends at t = {until} s, the run at {end:g} s")
-    LOG.info(f"bag {mcap[0] if mcap else bag}")
-    return problems
+            LOG.info(f"NOT crossed (x_c reached {res['x_c_final'] * 1e3:.2f} mm; fold ends "
+                     f"{far_ends[-1] * 1e3:.2f} mm); average speed {res['v_avg'] * 1e3:.2f} mm/s")
+    LOG.info(said)
+    LOG.info(f"bag {res['bag']}")
 
 
 def demo_actions(context: LaunchContext) -> list:
@@ -213,7 +148,7 @@ def demo_actions(context: LaunchContext) -> list:
     from capsule_control.node import load_values, parse_args as control_args
     from capsule_control.params import state_topic
 
-    from .demo import fold_extents
+    from .runbag import fold_extents, read_bag
 
     import yaml
 
@@ -229,19 +164,23 @@ def demo_actions(context: LaunchContext) -> list:
         topic = state_topic(load_values(control_args(ctl)[0]))
     except Exception as exc:  # noqa: BLE001 - refuse before starting anything, in one line
         raise RuntimeError(f"demo.launch.py: refused: {exc}") from None
-    far_ends, fold_starts = [fe for _, fe in extents], [gb for gb, _ in extents]
+    far_ends = [fe for _, fe in extents]
     duration = o.duration or plan.default_duration(len(far_ends))
-    bag = new_bag_dir(LaunchConfiguration("output").perform(context).strip(), "launch")
+    bag = plan.new_bag_dir(LaunchConfiguration("output").perform(context).strip(), "launch")
     children = plan.demo_children(o, str(bag), duration, topic)
     LOG.info(f"recording to {bag}; {duration:g} s of model time ({'fast' if o.fast else 'real time'}), "
              f"folds end at {', '.join(f'{x * 1e3:.1f} mm' for x in far_ends)}")
 
     def finish(watch: plan.RunWatch) -> None:
         per_sample = sim_values.get("state_rate", 1.0) != 0
-        problems = judge_bag(bag, far_ends, fold_starts, per_sample, bool(o.external_coil),
-                             watch.summaries.get("sim"))
-        verdict = watch.verdict(problems)
-        if watch.failed or problems:
+        res, check, said = read_bag(bag, extents, per_sample, bool(o.external_coil))
+        say_bag(res, said, far_ends)
+        outcome = watch.outcome(check, external_coil=bool(o.external_coil))
+        verdict = watch.verdict(outcome)
+        if outcome.sent and not any(p.startswith("the bag does not hold") for p in outcome.problems):
+            LOG.info("the bag holds every message the run's nodes sent ("
+                     + ", ".join(f"{t} {n}" for t, n in outcome.sent.items()) + ")")
+        if not outcome.ok:
             LOG.error(verdict)
             raise RuntimeError(verdict)     # launch's exit status 1 (see the module docstring)
         LOG.info(verdict)
