@@ -48,7 +48,7 @@ from capsule_graph import exits, qos
 from capsule_graph.args import parameters as ros_parameters
 from capsule_graph.args import split as split_ros_args
 from capsule_graph.log import NodeLog, summary
-from capsule_graph.handshake import wait_for_recorder
+from capsule_graph.handshake import wait_acked, wait_for_recorder
 from capsule_graph.ros_time import split, to_seconds, to_time
 
 from .crossing_map import CrossingMap, load_probability_map, staleness
@@ -360,8 +360,13 @@ def main(argv: list[str] | None = None) -> int:
     # make spin() raise from inside a take.)
     rclpy.init(args=["capsule_control", *ros_args], signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
+    signals: list[int] = []
+
+    def on_signal(signum, _frame) -> None:
+        signals.append(signum)
+        stop.set()
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+        signal.signal(sig, on_signal)
     node = None
     try:
         node = ControllerNode(values, node_params)
@@ -383,7 +388,14 @@ def main(argv: list[str] | None = None) -> int:
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
         executor.shutdown()
-        return node.account(0)
+        # Before the node goes, every subscriber has acknowledged every command and status
+        # (RELIABLE KEEP_ALL): a process that exits with samples in flight loses them, a tail no
+        # sequence gap shows (fast demos' bags lacked 88 of 260 /controller/status, and 535 of
+        # 626 /coil/command, when the controller was stopped at stale). A second signal: no more waiting.
+        late = wait_acked((node.pub_cmd, node.pub_status), 10.0, abort=lambda: len(signals) > 1)
+        for topic in late:
+            log(f"{topic}: subscribers did not acknowledge everything (exit 1)")
+        return node.account(1 if late else 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
