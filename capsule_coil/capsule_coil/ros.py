@@ -165,6 +165,10 @@ class CoilEndpoint:
         self.status_pub.publish(m)
         self.status_seq += 1
 
+    def account(self) -> dict:
+        """The endpoint's fields of its node's SUMMARY line (capsule_graph.log.FIELDS)."""
+        return {"status": self.status_seq, **self.admission.account()}
+
 
 class NoEndpoint:
     """The endpoint of a simulator whose driver runs as its own node (coil.driver external): the
@@ -184,3 +188,6 @@ class NoEndpoint:
 
     def publish_status(self, driver, t: float) -> None:
         pass
+
+    def account(self) -> dict:
+        return {}

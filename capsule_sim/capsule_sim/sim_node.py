@@ -215,17 +215,14 @@ class SimNode(Node):
         found = second_publishers(self, [p.topic_name for p in (self.state_pub, self.batch_pub, self.events_pub)])
         if found:
             self._conflict = conflict_text(*found, "another simulator runs on this domain and the runs would mix; "
-                                           "stopping (run FAILED). Use another ROS_DOMAIN_ID (./capsule demo picks "
-                                           "a free one).")
+                                           "stopping (run FAILED). Use another ROS_DOMAIN_ID (a demo picks one).")
             LOG.error(self._conflict)
             self.loop.fail()
             self._conflict_stop_at = now + 1.0
         return False
 
-    def account(self) -> dict:   # the SUMMARY fields of the graph side: conflict, the in-process coil's gate
-        own = {} if self.external else {"applied": self.applied_seq, "status": self.coil.status_seq,
-                                        **self.coil.admission.account()}
-        return {"conflict": self._conflict, **own}
+    def account(self) -> dict:   # the SUMMARY fields of the graph side: conflict, the in-process coil's
+        return {"conflict": self._conflict, "applied": self.applied_seq, **self.coil.account()}   # external: applied 0
 
     def finish(self, drain: bool) -> None:
         if not self.external:
