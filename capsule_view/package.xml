@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>capsule_graph</exec_depend>
+  <exec_depend>capsule_params</exec_depend>  <!-- the one-line option parser (capsule_params.cli) -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>capsule_msgs</exec_depend>
   <exec_depend>capsule_model</exec_depend>  <!-- fold shapes and presets -->

@@ -508,6 +508,22 @@ BAD_VALUES = [
     ("sweep --amplitude 1e9 (np.float64 in the line)",
      ["sweep", "crossing-probability", "--fold", "case3", "--amplitude", "1e9", "--frequency", "45", "--samples", "3"],
      "= 1000000000.0: allowed [0, 10] N"),
+    # a negative number after an option is its value (capsule_params.cli.NegativeValues): argparse
+    # took '-3' for an option where the parser has one like it (topic pub -1), and '-1e9', '-inf'
+    # everywhere, and said "expected one argument", naming neither
+    ("topic pub -t -3 ('expected one argument')", ["topic", "pub", "/x", "std_msgs/msg/Empty", "-t", "-3"],
+     "-t/--times: must be > 0: '-3'"),
+    ("topic pub --rate -inf", ["topic", "pub", "/x", "std_msgs/msg/Empty", "--rate", "-inf"], "--rate: must be > 0: '-inf'"),
+    ("demo --duration -1e9", ["demo", "--duration", "-1e9", "-o", "{out}"], "--duration: '-1e9': allowed (0, 1e+07] s"),
+    ("sim --duration -inf", ["sim", "--duration", "-inf"], "--duration: '-inf': allowed [0, 1e+07] s"),
+    ("play --rate -1e9", ["play", "{bag}", "--rate", "-1e9"], "--rate: '-1e9': allowed (0, 1000]"),
+    ("record --max-duration -inf", ["record", "--suite", "--max-duration", "-inf", "-o", "{out}"],
+     "--max-duration: '-inf': allowed [0, inf) s"),
+    ("classify --amplitude -1e9", ["classify", "--amplitude", "-1e9", "--frequency", "30"],
+     "amplitude = -1000000000.0: allowed [0, 10] N"),
+    ("sweep --amplitude -inf",
+     ["sweep", "crossing-probability", "--fold", "case3", "--amplitude", "-inf", "--frequency", "45", "--samples", "3"],
+     "--amplitude: '-inf'"),
 ]
 
 

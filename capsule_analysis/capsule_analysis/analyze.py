@@ -13,7 +13,6 @@ because the events need the model's fold geometry.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from dataclasses import dataclass, field
@@ -26,6 +25,7 @@ from capsule_bag.msgdefs import mode_label
 from capsule_bag.reader import BagError
 from capsule_model.analysis import FoldCrossing, crossing_events, format_crossing
 from capsule_graph import exits
+from capsule_params.cli import Parser
 
 STATE_TYPES = ("capsule_msgs/msg/CapsuleStateBatch", "capsule_msgs/msg/CapsuleState")
 STATUS_TYPE = "capsule_msgs/msg/ControllerStatus"
@@ -230,7 +230,7 @@ def figures(run: Run, sm: Summary, out: Path) -> list[Path]:
 
 def main(argv: list[str]) -> int:
     """argv[0] is the subcommand name."""
-    p = argparse.ArgumentParser(prog="./capsule analyze", description=__doc__.split("\n")[0])
+    p = Parser(prog="./capsule analyze", description=__doc__.split("\n")[0])
     p.add_argument("bag")
     p.add_argument("--out", help="directory for the PNGs (default: <bag>_analysis)")
     p.add_argument("--merge-gap", type=float, default=0.05, metavar="S",

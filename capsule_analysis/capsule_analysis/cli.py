@@ -18,6 +18,7 @@ import numpy as np
 from capsule_model.params import ParameterError, validate_excitation
 from capsule_model.presets import FOLD_NAMES, load_fold
 from capsule_graph import exits
+from capsule_params.cli import Parser
 
 
 def main(argv: list[str]) -> int:
@@ -89,7 +90,7 @@ def _sweep(args: list[str]) -> int:
     from .plotting import bifurcation_png, crossing_map_png
     from .sweeps import PointSettings, ResultWriter, SweepInputError, load_results, parse_range
 
-    p = argparse.ArgumentParser(prog="capsule sweep", description="Parameter sweeps of the model.")
+    p = Parser(prog="capsule sweep", description="Parameter sweeps of the model.")
     sub = p.add_subparsers(dest="kind", required=True)
     b = sub.add_parser("bifurcation", help="Poincare v_r, P-l-m-n and V_avg over A at fixed f (Figs. 3, 6-8)")
     b.add_argument("--frequency", type=float, required=True, help="excitation frequency [Hz]")
@@ -178,7 +179,7 @@ def _continue(args: list[str]) -> int:
     from .sweeps import SweepInputError, parse_range, settle
     from capsule_model.dynamics import Model
 
-    p = argparse.ArgumentParser(prog="capsule continue",
+    p = Parser(prog="capsule continue",
                                 description="Periodic orbits of the hybrid model followed in A from the orbit "
                                             "direct simulation reaches from rest at (A, f); special points.")
     p.add_argument("--frequency", type=float, required=True, help="excitation frequency [Hz]")

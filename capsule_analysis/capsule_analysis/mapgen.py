@@ -23,7 +23,6 @@ Regenerate: ./capsule crossing-map            (about 2.5 min on 2 cores)
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 import sys
@@ -34,6 +33,7 @@ import numpy as np
 from capsule_coil.contract import Command, send
 from capsule_control.crossing_map import MAP_INPUTS, CrossingEntry, CrossingMap, FlatPoint, inputs_hash
 from capsule_control.params import repo_root
+from capsule_params.cli import Parser
 
 from capsule_graph import exits
 
@@ -210,7 +210,7 @@ def compute(workers: int = 2, progress=print, sim: dict | None = None, scheduler
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="./capsule crossing-map", description=__doc__.split("\n\n")[0])
+    ap = Parser(prog="./capsule crossing-map", description=__doc__.split("\n\n")[0])
     ap.add_argument("-o", "--output", default=str(repo_root() / "config" / "crossing_map.yaml"))
     ap.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
     ap.add_argument("--scheduler", default=None, metavar="ADDRESS",

@@ -35,7 +35,6 @@ it, a bad -p).
 """
 from __future__ import annotations
 
-import argparse
 import copy
 import json
 import math
@@ -48,6 +47,7 @@ from typing import Any
 
 import numpy as np
 from capsule_graph import exits
+from capsule_params.cli import Parser
 
 COMMAND_FIELDS = ("amplitude", "frequency", "ramp_time", "start_phase", "burst_time")
 
@@ -354,7 +354,7 @@ def main(argv: list[str]) -> int:
     when --closed-loop is given (capsule_control.replay owns the subcommand otherwise)."""
     import yaml
 
-    ap = argparse.ArgumentParser(prog="./capsule replay-controller BAG --closed-loop",
+    ap = Parser(prog="./capsule replay-controller BAG --closed-loop",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("bag", help="bag directory or .mcap file")
     ap.add_argument("--closed-loop", action="store_true", required=True)

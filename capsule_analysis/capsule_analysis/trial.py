@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from capsule_graph import exits
+from capsule_params.cli import Parser
 
 from .segment_prior import SEED_STRIDE, Segment, SegmentPrior, load_segment_prior, segment_seed
 from .sweeps import SweepInputError
@@ -552,9 +553,8 @@ def plan(settings: TrialSettings, strategies: list[str], seeds: list[tuple[int, 
 # --- ./capsule trial --------------------------------------------------------------------------
 
 def parser():
-    import argparse
 
-    p = argparse.ArgumentParser(prog="capsule trial", description=__doc__.split("\n\n")[0])
+    p = Parser(prog="capsule trial", description=__doc__.split("\n\n")[0])
     p.add_argument("--prior", default="segment-default",
                    help="segment prior YAML (a file, or a name in config/priors/; default segment-default)")
     p.add_argument("--folds", type=int, default=10, help="folds per segment N (default 10)")

@@ -157,7 +157,7 @@ def _bag_error(cmd: str, e: Exception) -> int:
 
 
 def info_main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="capsule info",
+    p = Parser(prog="capsule info",
                                 description="What `ros2 bag info` prints, plus sequence gaps.")
     p.add_argument("bag")
     a = p.parse_args(argv)
@@ -187,7 +187,7 @@ def info_main(argv: list[str]) -> int:
 
 
 def bag_main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="capsule bag", description="Bag maintenance.")
+    p = Parser(prog="capsule bag", description="Bag maintenance.")
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("recover", help="rewrite a damaged bag, keeping every complete chunk")
     r.add_argument("bag")

@@ -36,6 +36,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from capsule_msgs.msg import CapsuleState, CapsuleStateBatch, CoilDriverStatus, ControllerStatus, ExcitationCommand
 from capsule_params import NODE_PARAMETERS, declare, overrides, split_node_parameters
+from capsule_params.cli import Parser
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -287,7 +288,7 @@ def print_kicks(ctrl: FoldCrossingController, shown: int = 5) -> None:
 
 
 def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
-    ap = argparse.ArgumentParser(prog="./capsule control", description="the fold-crossing controller node")
+    ap = Parser(prog="./capsule control", description="the fold-crossing controller node")
     ap.add_argument("--params", metavar="FILE", action="append", default=[],
                     help="controller parameter file (ROS layout; later files win); default config/controller.yaml")
     ap.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE", help="one parameter")

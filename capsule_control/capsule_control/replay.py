@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from capsule_graph import exits, topics as T
+from capsule_params.cli import Parser
 
 COMMAND_FIELDS = ("amplitude", "frequency", "ramp_time", "start_phase", "burst_time")
 INPUTS = tuple(t.name for t in (T.STATE, T.STATE_BATCH, T.COIL_STATUS, T.CONTROLLER_STATUS))
@@ -211,7 +212,7 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
 def parser() -> argparse.ArgumentParser:
     """The command line of `./capsule replay-controller` (offline, and --over-ros, which
     capsule_bringup.replay_ros runs: a bring-up, which this package may not import)."""
-    ap = argparse.ArgumentParser(prog="./capsule replay-controller", description=__doc__.split("\n\n")[0])
+    ap = Parser(prog="./capsule replay-controller", description=__doc__.split("\n\n")[0])
     ap.add_argument("bag", help="bag directory or .mcap file")
     ap.add_argument("-p", "--param", action="append", default=[], metavar="NAME:=VALUE",
                     help="override a recorded controller parameter (repeatable)")

@@ -9,6 +9,8 @@ import re
 import time
 from typing import Any, Callable
 
+from capsule_params.cli import NegativeValues
+
 from .convert import (ConversionError, TypeLookupError, from_dict, get_interface, parse_yaml, to_yaml,
                       type_name)
 
@@ -30,7 +32,7 @@ class Refused(Exception):
     """Exit 1 with this one line: the request was well formed, the target said no."""
 
 
-class _Parser(argparse.ArgumentParser):
+class _Parser(NegativeValues, argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage + line)
         raise BadInput(f"{message} (see {self.prog} --help)")
 

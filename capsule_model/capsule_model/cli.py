@@ -10,6 +10,8 @@ import sys
 
 import numpy as np
 
+from capsule_params.cli import Parser
+
 from .analysis import classify
 from .dynamics import EVENT_NAMES, MODE_NAMES, IntegrationError, Model, initial_state, simulate
 from .params import ParameterError
@@ -54,7 +56,7 @@ def main(argv: list[str]) -> int:
 
 
 def _classify(args: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="capsule classify",
+    p = Parser(prog="capsule classify",
                                 description="Classify the steady motion from rest at (A, f) as P-l-m-n.")
     _excitation_args(p)
     _fold_arg(p)
@@ -81,7 +83,7 @@ def _classify(args: list[str]) -> int:
 
 
 def _simulate(args: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="capsule simulate", description="Integrate the model, write an .npz.")
+    p = Parser(prog="capsule simulate", description="Integrate the model, write an .npz.")
     _excitation_args(p)
     _fold_arg(p)
     p.add_argument("--duration", type=float, default=5.0, help="model time [s] (default 5)")
@@ -108,7 +110,7 @@ def _simulate(args: list[str]) -> int:
 
 
 def _fit(args: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="capsule fit-folds",
+    p = Parser(prog="capsule fit-folds",
                                 description="Tabulate F_x (Eq. 14) for Table 2's folds, fit F_b (Eq. 15), "
                                             "write config/folds.yaml.")
     p.add_argument("--step", type=float, default=0.02e-3, help="x_c grid step [m] (default 2e-5)")

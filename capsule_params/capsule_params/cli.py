@@ -70,8 +70,42 @@ def option(spec: Spec, flag: str) -> Callable[[str], Any]:
     return parse
 
 
-class Parser(argparse.ArgumentParser):
-    """argparse with a refusal of one line (`prog: what was wrong (see prog --help)`), exit 2."""
+def negative_values_attached(parser: argparse.ArgumentParser, argv: list[str]) -> list[str]:
+    """argv with each option that takes one value joined to a negative number after it
+    (`-t -3` -> `-t=-3`), so that the option's type refuses the value by name.
+
+    argparse reads a token after an option as its value only if it does not look like an
+    option: `-1e9`, `-inf` and `-.5` always look like one, and `-3` does too in a parser that has
+    a numeric option of its own (`topic pub -1`): argparse then said "expected one argument",
+    naming neither the value nor what is allowed."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        tok = argv[i]
+        if tok == "--":
+            return out + argv[i:]
+        act = parser._option_string_actions.get(tok)   # noqa: SLF001 - argparse's own table of its options
+        if act is not None and act.nargs is None and i + 1 < len(argv) and argv[i + 1].startswith("-") \
+                and number(argv[i + 1]) is not None:
+            out.append(f"{tok}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(tok)
+        i += 1
+    return out
+
+
+class NegativeValues:
+    """argparse mixin: a negative number after an option is its value (negative_values_attached)."""
+
+    def parse_known_args(self, args=None, namespace=None):  # noqa: ANN001, ANN201 - argparse's signature
+        argv = sys.argv[1:] if args is None else list(args)
+        return super().parse_known_args(negative_values_attached(self, argv), namespace)  # type: ignore[misc]
+
+
+class Parser(NegativeValues, argparse.ArgumentParser):
+    """argparse with a refusal of one line (`prog: what was wrong (see prog --help)`), exit 2,
+    and a negative number after an option taken as its value (NegativeValues)."""
 
     def error(self, message: str) -> NoReturn:
         print(f"{self.prog}: {message} (see {self.prog} --help)", file=sys.stderr)

@@ -19,12 +19,13 @@ import sys
 import threading
 import time
 from pathlib import Path
+from capsule_params.cli import Parser
 
 PREFIX = "view"
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="capsule view", description=__doc__.split("\n\n")[0],
+    p = Parser(prog="capsule view", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bag", nargs="?", help="a recorded run (.mcap file or bag directory)")
     p.add_argument("--live", action="store_true", help="bridge the running suite instead of a bag")

@@ -12,6 +12,7 @@ from dataclasses import asdict
 from typing import Iterable
 
 from capsule_graph import exits
+from capsule_params.cli import NegativeValues
 
 from ..contract import ParameterError
 from .checks import run_checks
@@ -42,7 +43,7 @@ def table(rows: list[Row]) -> str:
     return "\n".join(lines)
 
 
-class OneLineParser(argparse.ArgumentParser):
+class OneLineParser(NegativeValues, argparse.ArgumentParser):
     """Bad usage is one line naming what was wrong, exit 2 (argparse would print its usage block)."""
 
     def error(self, message: str):  # type: ignore[override]
