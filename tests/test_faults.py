@@ -431,8 +431,11 @@ def test_a_required_part_sigstopped_mid_demo_fails_the_run_named_by_its_liveline
     escalated to SIGKILL; a frozen recorder was named by the simulator once a queue filled).
     The demo ends the run as failed with an error that starts with the frozen part and says its
     liveliness lapsed; the coil is at zero 0.6 s after the last command (watchdog 0.5 s + fault
-    ramp 0.1 s); the bag reads whole (after `bag recover` where the recorder was frozen); no
-    process is left (the fixture proves it). Wall and model times are printed for the note."""
+    ramp 0.1 s); the bag reads whole (after `bag recover` where the recorder was frozen) and,
+    where the recorder lives, holds every state and batch the simulator says it published (its
+    SUMMARY line: the stop lost no tail, which no sequence gap would show); no process is left
+    (the fixture proves it). Wall and model times are printed for the note; the 5 s bound is
+    bench/freeze_exit.py's (no wall-clock assertion in a test)."""
     import subprocess
     from mcap_ros2.reader import read_ros2_messages
     bag = tmp_path / "bag"
@@ -467,6 +470,12 @@ def test_a_required_part_sigstopped_mid_demo_fails_the_run_named_by_its_liveline
     assert info.returncode == 0, info.stdout + info.stderr   # info exits 1 on any gap or late start
     counts = read_with_rosbags(mcap)
     assert counts.get("/capsule/state_batch", 0) > 0
+    if part != "record":
+        from capsule_graph.log import parse_summary
+        sim = [f for ln in demo.lines if ln.startswith("[sim] ") and (f := parse_summary(ln)) is not None]
+        assert len(sim) == 1, demo.output(tail=40)
+        assert (counts.get("/capsule/state", 0), counts["/capsule/state_batch"]) == \
+            (sim[0]["state"], sim[0]["batches"]), (counts, sim[0])
     msgs: dict[str, list] = {"/coil/applied": [], "/coil/command": []}
     for m in read_ros2_messages(mcap, topics=list(msgs)):
         msgs[m.channel.topic].append(m.ros_msg)

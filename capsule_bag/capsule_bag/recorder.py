@@ -35,7 +35,7 @@ from . import rosbag2_format as fmt
 from capsule_graph import exits, qos
 from capsule_graph.log import logger
 from capsule_graph.handshake import conflict_text, node_path, second_publishers
-from capsule_graph.liveliness import Heartbeat
+from capsule_graph.liveliness import announce
 from capsule_graph.topics import SUITE_TOPICS, UNIQUE_TOPICS
 from capsule_params import repo_root
 from .writer import BagWriter, WriteFailed
@@ -131,6 +131,7 @@ class Recorder:
         self.out = out
         self.ready = False
         self.stop = False
+        self.stop_now = False   # SIGTERM or a second SIGINT: no final fetch of parameters
         self.received = 0
         self.first_take = self.last_take = 0.0     # monotonic times of the first/last take
         self._ws = None
@@ -256,7 +257,6 @@ class Recorder:
 
     DRAIN_LIMIT = 100_000
     reorder_window_ns = 50_000_000     # see spin(); 14.8 ms was the worst disorder measured
-    heartbeat: Heartbeat | None = None
 
     def drain(self, limit: int = DRAIN_LIMIT) -> int:
         """Take every message waiting on every subscription (up to `limit` in all)."""
@@ -315,8 +315,6 @@ class Recorder:
         t_end = None if stop_after is None else time.monotonic() + stop_after
         next_graph = 0.0
         while not self.stop:
-            if self.heartbeat is not None:
-                self.heartbeat.beat()   # from this loop: a stuck take or write lapses it too
             now = time.monotonic()
             if t_end is not None and now >= t_end:
                 break
@@ -438,7 +436,7 @@ def record_main(args) -> int:
     rec = Recorder(node, writer, topics, all_topics=args.all, exclude=args.exclude,
                    include_hidden=args.include_hidden)
     rec.reorder_window_ns = int(args.reorder_window * 1e9)
-    rec.heartbeat = Heartbeat(node)   # ~/alive (capsule_graph.liveliness): a supervisor finds a frozen recorder by it
+    rec.alive = announce(node)   # ~/alive (capsule_graph.liveliness): a supervisor finds a frozen recorder by it
 
     rec.linger = args.linger
     rec.own_nodes.add(args.node_name + "_params")
@@ -450,6 +448,9 @@ def record_main(args) -> int:
         if signum == signal.SIGINT and rec.linger > 0 and rec.linger_since is None:
             rec.linger_since = time.monotonic()
         else:
+            # stop now (SIGTERM, a second SIGINT): without the final fetch of parameters, which
+            # waits on a node that cannot answer (a frozen part the demo has killed: 0.5 s)
+            rec.stop_now = signum == signal.SIGTERM or rec.stop or rec.linger_since is not None
             rec.stop = True
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
@@ -466,8 +467,9 @@ def record_main(args) -> int:
         if pnode is not None:
             rec.watch_parameters(args.node_params, pnode)
         rec.spin(stop_after=args.stop_after)
-        if pnode is not None:      # final values of the nodes still running
+        if pnode is not None:
             rec._watcher.join(timeout=10)
+        if pnode is not None and not rec.stop_now:      # final values of the nodes still running
             # only those on the graph (one that has left would cost the whole timeout), and a short
             # timeout: their values are on record from the first fetch, and a node killed a moment
             # ago stays on the graph while it cannot answer (a frozen part the demo killed)

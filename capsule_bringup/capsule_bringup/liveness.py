@@ -1,9 +1,9 @@
 """The supervisor's ears on the run's ROS graph: which required part stopped asserting its
-liveliness (`~/alive`, capsule_graph.liveliness.Heartbeat), and the model time the run had reached.
+liveliness (`~/alive`, capsule_graph.liveliness), and the model time the run had reached.
 
 A node of its own (its own rclpy context on the run's domain, spun by a thread of its own)
 subscribes to each part's `~/alive` with the same lease; rclpy's liveliness-changed event says
-when a writer that was alive is not any more (a SIGSTOPped or stuck part), and `on_lost(name,
+when a writer that was alive is not any more (a SIGSTOPped part: its process stopped running), and `on_lost(name,
 why)` tells the supervisor. A part that exits cleanly goes from alive to gone, not to "not
 alive": that is its exit, which the supervisor sees as a process. /clock gives the model time
 of the loss for the error text.
@@ -30,6 +30,8 @@ class LivenessWatch:
 
         self.model_time: float | None = None
         self._lost: set[str] = set()
+        self._alive: set[str] = set()
+        self._alive_cond = threading.Condition()
         self._ctx = rclpy.Context()
         rclpy.init(context=self._ctx, domain_id=domain_id,
                    signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -38,11 +40,15 @@ class LivenessWatch:
             topic = alive_topic(fqn)
 
             def changed(info, name=name, topic=topic) -> None:
+                if info.alive_count_change > 0:
+                    with self._alive_cond:
+                        self._alive.add(name)
+                        self._alive_cond.notify_all()
                 if info.not_alive_count_change > 0 and name not in self._lost:
                     self._lost.add(name)
                     at = f" (model time {self.model_time:.3f} s)" if self.model_time is not None else ""
                     on_lost(name, f"{name} froze: its liveliness on {topic} (lease {qos.LIVELINESS_LEASE:g} s) "
-                                  f"lapsed{at}; stopped, or its loop stuck")
+                                  f"lapsed{at}: its process stopped running")
             self.node.create_subscription(Empty, topic, lambda _m: None, qos.LIVELINESS,
                                           event_callbacks=SubscriptionEventCallbacks(liveliness=changed))
 
@@ -53,6 +59,11 @@ class LivenessWatch:
         self._ex.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name="liveness", daemon=True)
         self._thread.start()
+
+    def wait_alive(self, name: str, timeout: float) -> bool:
+        """Whether part `name` has been heard alive (within `timeout` s)."""
+        with self._alive_cond:
+            return self._alive_cond.wait_for(lambda: name in self._alive, timeout)
 
     def _spin(self) -> None:
         while self._ctx.ok():

@@ -27,6 +27,8 @@ import threading
 import time
 from typing import Sequence
 
+from capsule_graph.log import parse_summary
+
 PR_SET_PDEATHSIG = 1
 
 
@@ -36,6 +38,13 @@ def _pdeathsig_sigterm() -> None:
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
     except Exception:  # noqa: BLE001 - not Linux: the process group stop still applies
         pass
+
+
+def _say(line: str) -> None:
+    """One line on stderr in one write: print() writes the line and its newline apart, and the
+    lines of two threads (a child's echo, the supervisor's steps) ran into one another."""
+    sys.stderr.write(line + "\n")
+    sys.stderr.flush()
 
 
 def describe_exit(rc: int | None) -> str:
@@ -62,6 +71,7 @@ class Child:
         self.t_exit: float | None = None
         self.stopping = False  # set when the supervisor asked it to stop
         self.unasked = False   # it ended without being asked to
+        self.t_summary: float | None = None   # when it printed its closing `SUMMARY {json}` line
         self.p = subprocess.Popen(self.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                   start_new_session=True, env=env, cwd=cwd, bufsize=1,
                                   preexec_fn=_pdeathsig_sigterm)
@@ -84,8 +94,11 @@ class Child:
             with self.cond:
                 self.lines.append(line)
                 self.cond.notify_all()
+            if self.t_summary is None and parse_summary(line) is not None:
+                self.t_summary = time.monotonic()
+                self.sup._notify()
             if self.echo:
-                print(f"[{self.name}] {line}", file=sys.stderr, flush=True)
+                _say(f"[{self.name}] {line}")
         with self.cond:
             self.cond.notify_all()
 
@@ -121,24 +134,50 @@ class Child:
         when = f" {self.t_exit - self.sup.t0:.1f} s after the start" if self.t_exit is not None else ""
         return f"{self.name} (pid {self.pid}) {describe_exit(self.returncode)}{when}"
 
+    @property
+    def done(self) -> bool:
+        """It has exited, or said its closing SUMMARY line: it publishes nothing more, what is
+        left is its process's exit (about 1 s for a node process here, most of it after
+        Python's atexit: not worth waiting for before the next step of a stop)."""
+        return self.t_exit is not None or self.t_summary is not None
+
+    def send(self, sig: signal.Signals) -> None:
+        """`sig` to its process group (nothing if it has exited)."""
+        self.stopping = True
+        if self.p.poll() is not None:
+            return
+        try:
+            os.killpg(self.p.pid, sig)
+        except ProcessLookupError:
+            return
+        self.sup.log(f"{self.name}: {sig.name}")
+
     def stop(self, sigint_timeout: float = 10.0, kill: bool = False) -> int:
         """SIGINT to its process group, then SIGTERM, then SIGKILL (`kill`: SIGKILL at once, for
         a frozen child, which would take no other signal); returns the exit code."""
         self.stopping = True
-        steps = ((signal.SIGKILL, 3.0),) if kill else \
-            ((signal.SIGINT, sigint_timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0))
-        for sig, t in steps:
+        steps = (signal.SIGKILL,) if kill else (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
+        t0 = time.monotonic()
+        for k, sig in enumerate(steps):
             if self.p.poll() is not None:
                 break
+            self.send(sig)
             try:
-                os.killpg(self.p.pid, sig)
-            except ProcessLookupError:
-                break
-            try:
-                self.p.wait(t)
+                self.p.wait(sigint_timeout if k == 0 and not kill else 3.0)
             except subprocess.TimeoutExpired:
                 continue
-        rc = self.p.wait()
+        return self.reap(t0)
+
+    def reap(self, t0: float | None = None, timeout: float = 5.0) -> int:
+        """Its exit code, once it has exited (SIGKILL after `timeout`: it was told to stop and
+        said it was done, but did not exit); whatever it left in its group goes with it."""
+        try:
+            rc = self.p.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.send(signal.SIGKILL)
+            rc = self.p.wait()
+        if t0 is not None:
+            self.sup.log(f"{self.name}: {describe_exit(rc)}, {time.monotonic() - t0:.2f} s after its stop began")
         try:  # anything the child left in its group goes with it
             os.killpg(self.p.pid, signal.SIGKILL)
         except (ProcessLookupError, PermissionError):
@@ -156,6 +195,13 @@ class Supervisor:
         self.frozen: list[tuple[str, str]] = []   # (child name, why): alive by pid, not by what it does
         self._cond = threading.Condition()
         self._expected: set[str] = set()
+
+    def log(self, text: str) -> None:
+        """A step of the supervisor's own (a freeze found, a stop signal sent, a child's exit),
+        echoed with the children's output and stamped with the time since the bring-up began
+        (bench/freeze_exit.py reads them)."""
+        if self.echo:
+            _say(f"[supervisor] {time.monotonic() - self.t0:.3f} s: {text}")
 
     def start(self, name: str, argv: Sequence[str], role: str = "producer") -> Child:
         c = Child(self, name, argv, role, self.env, self.cwd, self.echo)
@@ -190,13 +236,14 @@ class Supervisor:
     def mark_frozen(self, name: str, why: str) -> None:
         """A running child stopped showing it is alive (its liveliness lapsed: SIGSTOP, a stuck
         loop): the run ends as failed, that child first. Ignored for a child that has ended or
-        is being stopped (its heartbeat may lapse on the way out)."""
+        is being stopped (its liveliness may lapse on the way out)."""
         c = next((c for c in self.children if c.name == name), None)
         if c is None or c.stopping or c.t_exit is not None:
             return
         with self._cond:
             self.frozen.append((name, why))
             self._cond.notify_all()
+        self.log(f"{name}: frozen ({why})")
         for ch in self.children:
             with ch.cond:
                 ch.cond.notify_all()
@@ -225,16 +272,46 @@ class Supervisor:
 
     def stop_all(self) -> dict[str, int]:
         """Stop every child still running: producers in reverse start order, then recorders.
-        Returns each child's exit code."""
+        Returns each child's exit code.
+
+        After a freeze (the run has failed; issue 23: the demo exits within 5 s of the stop),
+        the frozen part is SIGKILLed first, the other producers get SIGINT all at once and each
+        is done when it exits or says its SUMMARY, SIGTERM after FREEZE_GRACE (their drains wait
+        for the killed part's acknowledgements, which never come, until a second signal:
+        capsule_graph.handshake.wait_acked), then the recorder gets SIGTERM (stop now: take what
+        has arrived and close the bag; its final fetch of parameters would wait on the killed
+        part), and every process is reaped at the end."""
         frozen = {n for n, _ in self.frozen}
-        order = [c for c in self.children if c.name in frozen] + \
-                [c for c in reversed(self.children) if c.role != "recorder" and c.name not in frozen] + \
-                [c for c in self.children if c.role == "recorder" and c.name not in frozen]
-        # after a freeze the others get 0.5 s from SIGINT to SIGTERM: a producer's drain waits for
-        # the killed part's acknowledgements until its second signal (capsule_coil.ros.wait_acked);
-        # a live recorder acknowledges within milliseconds
-        grace = 0.5 if frozen else 10.0
-        return {c.name: c.stop(sigint_timeout=grace, kill=c.name in frozen) for c in order}
+        if not frozen:
+            order = [c for c in reversed(self.children) if c.role != "recorder"] + \
+                    [c for c in self.children if c.role == "recorder"]
+            return {c.name: c.stop(sigint_timeout=10.0) for c in order}
+        t0 = time.monotonic()
+        running = [c for c in self.children if c.p.poll() is None]
+        for c in self.children:
+            if c.name in frozen:
+                c.send(signal.SIGKILL)
+        producers = [c for c in self.children if c.name not in frozen and c.role != "recorder"]
+        for sig, wait in ((signal.SIGINT, self.FREEZE_GRACE), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            for c in producers:
+                if not c.done:
+                    c.send(sig)
+            self._wait_until(lambda: all(c.done for c in producers), wait)
+        recorders = [c for c in self.children if c.role == "recorder" and c.name not in frozen]
+        for sig, wait in ((signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            for c in recorders:
+                if c.t_exit is None:
+                    c.send(sig)
+            self._wait_until(lambda: all(c.t_exit is not None for c in recorders), wait)
+        return {c.name: c.reap(t0 if c in running else None) for c in self.children}
+
+    FREEZE_GRACE = 0.5   # [s] from SIGINT to SIGTERM for the live producers after a freeze
+
+    def _wait_until(self, cond, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        with self._cond:
+            while not cond() and time.monotonic() < end:
+                self._cond.wait(min(0.05, max(0.0, end - time.monotonic())))
 
     def pgids(self) -> list[int]:
         return [c.pid for c in self.children]

@@ -76,16 +76,22 @@ def wait_acked(pubs, timeout: float, abort: Callable[[], bool] | None = None) ->
     `pubs` (RELIABLE KEEP_ALL), within one deadline of `timeout` s for all of them (a dead
     subscriber costs it once); the names of the topics not acknowledged in time. A process
     that exits with samples in flight loses them, a tail no sequence gap shows. `abort`
-    (checked every 0.1 s) gives up at once: a SIGKILLed reader stays matched until Fast DDS's
-    participant lease runs out (a frozen controller killed by the demo cost the whole 10 s)."""
+    (checked every 0.1 s) gives up at once, on every publisher not yet acknowledged: a SIGKILLed
+    reader stays matched until Fast DDS's participant lease runs out (a frozen controller killed
+    by the demo cost the whole 10 s), and giving up one publisher at a time cost 0.1 s each
+    (0.43 s from the second signal to the simulator's SUMMARY with five publishers)."""
     end = time.monotonic() + timeout
     late = []
     for pub in pubs:
         while pub.get_subscription_count():
+            if abort is not None and abort():
+                if not pub.wait_for_all_acked(Duration(seconds=0)):
+                    late.append(pub.topic_name)
+                break
             left = max(0.0, end - time.monotonic())
             if pub.wait_for_all_acked(Duration(seconds=min(left, 0.1) if abort is not None else left)):
                 break
-            if left <= 0.0 or (abort is not None and abort()):
+            if left <= 0.0:
                 late.append(pub.topic_name)
                 break
     return late

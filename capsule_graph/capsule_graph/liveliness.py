@@ -2,20 +2,28 @@
 so that a frozen part is found within about a second by a supervisor, whether or not a queue
 has filled.
 
-Each required part (controller, recorder, coil driver node) asserts liveliness on its node's
-`~/alive` (qos.LIVELINESS: MANUAL_BY_TOPIC, so only the part's own loop asserts it and a stuck
-loop lapses as a SIGSTOPped process does) every ALIVE_PERIOD; a watcher with the same lease
-hears through rclpy's liveliness-changed event that it stopped. Measured here: a SIGSTOPped
-publisher's 0.5 s lease lapsed 0.53 s after the stop; a clean exit is "gone", not "not alive".
+Each required part (controller, recorder, coil driver node) has a publisher on its node's
+`~/alive` (`announce(node)`) with AUTOMATIC liveliness (qos.LIVELINESS): Fast DDS asserts it
+from its own native thread, every 2/3 of the lease (rmw_fastrtps's announcement period), so a
+part is alive while its process runs, with no Python in the way. A watcher with the same lease
+hears through rclpy's liveliness-changed event that it stopped: a SIGSTOPped part lapses
+between a third of a lease and a lease after the stop. A clean exit is "gone", not "not alive".
 The topic carries no message.
+
+Why not MANUAL_BY_TOPIC, asserted by the part (what this was): asserted from the executor or the
+recorder's take loop, an assertion waited for whatever callback or write ran before it, and a
+live controller on a machine at load 19 went 0.5 s without one: the demo called it frozen.
+Asserted from a thread of its own every 0.1 s, it still waits for the GIL: in 10 loaded demos
+(bench/freeze_exit.py --live 10 --busy 2, load 9-11) the recorder's thread went 0.427 s without
+an assertion once (from its take loop before: up to 0.388 s in 10 demos at load 5-8). What it
+gives up: a live process whose Python loop is stuck is not found by its liveliness (by its
+silence: the controller's commands stop and the coil's watchdog takes it to zero, a recorder
+that takes nothing back-pressures the simulator).
 """
 from __future__ import annotations
 
-import time
-
 from .qos import LIVELINESS
 
-ALIVE_PERIOD = 0.1       # [s] five assertions per lease: one late callback does not lapse it
 ALIVE_TOPIC = "~/alive"
 
 
@@ -24,28 +32,7 @@ def alive_topic(node_fqn: str) -> str:
     return f"{node_fqn.rstrip('/')}/alive"
 
 
-class Heartbeat:
-    """`~/alive` of `node`: `beat()` from the part's work loop (asserts at most every
-    ALIVE_PERIOD), or `on_timer(node)` for a node spun by an executor (a steady-clock timer, so
-    that a paused /clock does not read as a freeze)."""
-
-    def __init__(self, node) -> None:
-        from std_msgs.msg import Empty
-        self.pub = node.create_publisher(Empty, ALIVE_TOPIC, LIVELINESS)
-        self._next = 0.0
-
-    def beat(self) -> None:
-        now = time.monotonic()
-        if now >= self._next:
-            self._next = now + ALIVE_PERIOD
-            self.pub.assert_liveliness()
-
-    @classmethod
-    def on_timer(cls, node) -> "Heartbeat":
-        """The first assertion comes with the executor's first spin, not before: a node that
-        blocks before it spins (waiting for the recorder) is not yet alive, rather than alive
-        and then lapsed (under load a controller's wait read as a freeze)."""
-        from rclpy.clock import Clock, ClockType
-        hb = cls(node)
-        node.create_timer(ALIVE_PERIOD, hb.pub.assert_liveliness, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        return hb
+def announce(node):
+    """The publisher of `node`'s `~/alive` (kept by the node: its existence is the assertion)."""
+    from std_msgs.msg import Empty
+    return node.create_publisher(Empty, ALIVE_TOPIC, LIVELINESS)
