@@ -190,6 +190,11 @@ def demo_main(argv: list[str]) -> int:
     if a.coil_check is not None:
         from .coil_check import describe
         say(describe(a.coil_check))
+    # what judges the bag once the run ends (the analysis and the model: 1.8 s to import at load
+    # 8), imported before the children start rather than after a stop (issue 23: the demo exits
+    # within 5 s of a freeze; bench/freeze_exit.py)
+    import capsule_analysis.analyze  # noqa: F401
+    import capsule_bag.info  # noqa: F401
     sup = Supervisor(env=env, cwd=str(repo_root()), echo=a.verbose)
     sup.install_signals()
     error: str | None = None
