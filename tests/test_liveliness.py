@@ -1,11 +1,11 @@
-"""A required part is alive while its process runs and found frozen once it stops (issue 23):
-its `~/alive` (capsule_graph.liveliness, AUTOMATIC liveliness asserted by Fast DDS's own thread)
-as the demo's watcher hears it (capsule_bringup.liveness.LivenessWatch), over DDS between real
-processes.
+"""A required part is alive while its loop runs, also through a long pass of it, and found
+frozen once it is stopped or its loop is stuck (issue 23): its `~/alive`
+(capsule_graph.liveliness: MANUAL_BY_TOPIC, asserted by a thread of its own while the loop
+beats) as the demo's watcher hears it (capsule_bringup.liveness.LivenessWatch), over DDS between
+real processes.
 
-The race this closes: a live part was called frozen when its liveliness, asserted from Python,
-waited longer than the lease (a controller at load 19). The starved extreme is a part whose
-Python holds the GIL: one C call that never lets go of it, longer than the lease.
+The race this closes: a live part was called frozen when its liveliness, asserted from its
+executor, waited longer than the lease behind its other callbacks (a controller at load 19).
 """
 from __future__ import annotations
 
@@ -14,55 +14,81 @@ import signal
 import subprocess
 import threading
 
-from capsule_graph import qos
+from capsule_graph import liveliness, qos
 
 PART = r"""
-import sys, time
+import select, sys, time
 import rclpy
-from capsule_graph.liveliness import announce
+from capsule_graph.liveliness import Heartbeat
 rclpy.init()
-node = rclpy.create_node("capsule_test_part")
-alive = announce(node)
+node = rclpy.create_node(sys.argv[1])
+hb = Heartbeat(node)
 print("READY", flush=True)
-sys.stdin.readline()
-t = time.monotonic(); sum(range(10 ** 6)); per = (time.monotonic() - t) / 10 ** 6
-t = time.monotonic()
-sum(range(int(LEASE * 3 / per)))   # one C call: the GIL held throughout, no Python thread runs
-print(f"HELD {time.monotonic() - t:.3f}", flush=True)
-sys.stdin.readline()
+while True:
+    hb.beat()                      # the part's work loop
+    if not select.select([sys.stdin], [], [], 0.05)[0]:
+        continue
+    cmd = sys.stdin.readline().strip()
+    if cmd == "busy":              # one pass of the loop longer than a lease (pure Python: the GIL
+        t = time.monotonic()       # changes hands every 5 ms, as in any long callback)
+        while time.monotonic() - t < __BUSY__:
+            pass
+        print(f"BUSY {time.monotonic() - t:.3f}", flush=True)
+    elif cmd == "stuck":           # the loop blocks: no more beats
+        print("STUCK", flush=True)
+        sys.stdin.readline()
+    else:
+        break
 """
+BUSY = 1.5 * qos.LIVELINESS_LEASE   # longer than a lease, shorter than liveliness.STUCK_AFTER
 
 
-def test_a_part_holding_the_gil_stays_alive_and_a_sigstopped_one_is_found_frozen(ros_procs):
+def _part(ros_procs, name: str):
+    p = ros_procs.start_python(["-c", PART.replace("__BUSY__", repr(BUSY)), name], name=name, stdin=subprocess.PIPE)
+    p.wait_for_line(r"READY", timeout=60)
+    return p
+
+
+def _say(p, line: str) -> None:
+    p.popen.stdin.write(line + "\n")
+    p.popen.stdin.flush()
+
+
+def test_a_long_loop_pass_stays_alive_and_a_stopped_or_stuck_part_is_found_frozen(ros_procs):
     from capsule_bringup.liveness import LivenessWatch
-    lost: list[tuple[str, str]] = []
-    lapsed = threading.Event()
+    assert qos.LIVELINESS_LEASE < BUSY < liveliness.STUCK_AFTER
+    lost: dict[str, str] = {}
+    cond = threading.Condition()
 
     def on_lost(name: str, why: str) -> None:
-        lost.append((name, why))
-        lapsed.set()
+        with cond:
+            lost[name] = why
+            cond.notify_all()
 
-    part = ros_procs.start_python(["-c", PART.replace("LEASE", repr(qos.LIVELINESS_LEASE))], name="part",
-                                  stdin=subprocess.PIPE)
-    part.wait_for_line(r"READY", timeout=60)
-    watch = LivenessWatch(int(os.environ["ROS_DOMAIN_ID"]), {"part": "/capsule_test_part"}, on_lost)
+    busy, stopped = _part(ros_procs, "capsule_test_busy"), _part(ros_procs, "capsule_test_stopped")
+    watch = LivenessWatch(int(os.environ["ROS_DOMAIN_ID"]),
+                          {"busy": "/capsule_test_busy", "stopped": "/capsule_test_stopped"}, on_lost)
     try:
-        assert watch.wait_alive("part", timeout=30), "the watcher never saw the part alive"
-        part.popen.stdin.write("\n")
-        part.popen.stdin.flush()
-        held = float(part.wait_for_line(r"HELD ([0-9.]+)", timeout=120).group(1))
-        # the precondition of what follows: the GIL was held for longer than a lease
-        assert held > 2 * qos.LIVELINESS_LEASE, f"held the GIL only {held} s: proves nothing"
-        assert not lost, lost
-        os.kill(part.pid, signal.SIGSTOP)
+        assert watch.wait_alive("busy", 30) and watch.wait_alive("stopped", 30), "never heard alive"
+        _say(busy, "busy")
+        held = float(busy.wait_for_line(r"BUSY ([0-9.]+)", timeout=60).group(1))
+        assert held >= BUSY, held     # the precondition: one pass longer than a lease
+        assert not lost, lost         # ... and the part was not called frozen
+        os.kill(stopped.pid, signal.SIGSTOP)
         try:
-            assert lapsed.wait(30), "a SIGSTOPped part was not found frozen"
+            with cond:
+                assert cond.wait_for(lambda: "stopped" in lost, 30), "a SIGSTOPped part was not found"
         finally:
-            os.kill(part.pid, signal.SIGCONT)
-        assert lost[0][0] == "part" and lost[0][1].startswith("part froze: its liveliness on "
-                                                              "/capsule_test_part/alive"), lost
+            os.kill(stopped.pid, signal.SIGCONT)
+        _say(busy, "stuck")
+        busy.wait_for_line(r"STUCK", timeout=30)
+        with cond:
+            assert cond.wait_for(lambda: "busy" in lost, 30), "a part whose loop is stuck was not found"
+        for name, topic in (("stopped", "/capsule_test_stopped/alive"), ("busy", "/capsule_test_busy/alive")):
+            assert lost[name].startswith(f"{name} froze: its liveliness on {topic}"), lost
     finally:
         watch.close()
-    part.popen.stdin.write("\n")
-    part.popen.stdin.flush()
-    assert part.wait(timeout=30) == 0, part.output()
+    for p in (busy, stopped):
+        _say(p, "quit")
+        _say(p, "quit")
+        assert p.wait(timeout=30) == 0, p.output()

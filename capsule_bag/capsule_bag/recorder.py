@@ -35,7 +35,7 @@ from . import rosbag2_format as fmt
 from capsule_graph import exits, qos
 from capsule_graph.log import logger
 from capsule_graph.handshake import conflict_text, node_path, second_publishers
-from capsule_graph.liveliness import announce
+from capsule_graph.liveliness import Heartbeat
 from capsule_graph.topics import SUITE_TOPICS, UNIQUE_TOPICS
 from capsule_params import repo_root
 from .writer import BagWriter, WriteFailed
@@ -256,6 +256,7 @@ class Recorder:
         return self._ws
 
     DRAIN_LIMIT = 100_000
+    heartbeat: Heartbeat | None = None
     reorder_window_ns = 50_000_000     # see spin(); 14.8 ms was the worst disorder measured
 
     def drain(self, limit: int = DRAIN_LIMIT) -> int:
@@ -315,6 +316,8 @@ class Recorder:
         t_end = None if stop_after is None else time.monotonic() + stop_after
         next_graph = 0.0
         while not self.stop:
+            if self.heartbeat is not None:
+                self.heartbeat.beat()   # this loop's progress: stuck STUCK_AFTER, its liveliness lapses
             now = time.monotonic()
             if t_end is not None and now >= t_end:
                 break
@@ -436,7 +439,7 @@ def record_main(args) -> int:
     rec = Recorder(node, writer, topics, all_topics=args.all, exclude=args.exclude,
                    include_hidden=args.include_hidden)
     rec.reorder_window_ns = int(args.reorder_window * 1e9)
-    rec.alive = announce(node)   # ~/alive (capsule_graph.liveliness): a supervisor finds a frozen recorder by it
+    rec.heartbeat = Heartbeat(node)   # ~/alive (capsule_graph.liveliness): a supervisor finds a frozen recorder by it
 
     rec.linger = args.linger
     rec.own_nodes.add(args.node_name + "_params")

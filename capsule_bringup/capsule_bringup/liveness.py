@@ -3,7 +3,7 @@ liveliness (`~/alive`, capsule_graph.liveliness), and the model time the run had
 
 A node of its own (its own rclpy context on the run's domain, spun by a thread of its own)
 subscribes to each part's `~/alive` with the same lease; rclpy's liveliness-changed event says
-when a writer that was alive is not any more (a SIGSTOPped part: its process stopped running), and `on_lost(name,
+when a writer that was alive is not any more (a SIGSTOPped part, or one whose loop is stuck), and `on_lost(name,
 why)` tells the supervisor. A part that exits cleanly goes from alive to gone, not to "not
 alive": that is its exit, which the supervisor sees as a process. /clock gives the model time
 of the loss for the error text.
@@ -48,7 +48,7 @@ class LivenessWatch:
                     self._lost.add(name)
                     at = f" (model time {self.model_time:.3f} s)" if self.model_time is not None else ""
                     on_lost(name, f"{name} froze: its liveliness on {topic} (lease {qos.LIVELINESS_LEASE:g} s) "
-                                  f"lapsed{at}: its process stopped running")
+                                  f"lapsed{at}: stopped, or its loop stuck")
             self.node.create_subscription(Empty, topic, lambda _m: None, qos.LIVELINESS,
                                           event_callbacks=SubscriptionEventCallbacks(liveliness=changed))
 

@@ -131,8 +131,8 @@ class CoilDriverNode(LifecycleNode):
         self.admission = CommandAdmission(self, cmd_sub, log)
         self.create_service(Trigger, "take_over", self._on_take_over)
         self.create_service(Trigger, "commander", self._on_commander)
-        from capsule_graph.liveliness import announce
-        self._alive = announce(self)   # ~/alive: a supervisor finds a frozen driver node by it
+        from capsule_graph.liveliness import Heartbeat
+        self._alive = Heartbeat.on_timer(self)   # ~/alive: a supervisor finds a frozen driver node by it
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / values["status_rate"], self.publish_status, clock=steady)
         if self.sim_time:

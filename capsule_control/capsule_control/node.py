@@ -114,8 +114,8 @@ class ControllerNode(Node):
         c = self.ctrl.cfg
         self.pub_cmd = self.create_publisher(ExcitationCommand, "coil/command", qos.LOSSLESS)
         self.pub_status = self.create_publisher(ControllerStatus, "controller/status", qos.LOSSLESS)
-        from capsule_graph.liveliness import announce
-        self._alive = announce(self)   # ~/alive: a supervisor finds a frozen controller by it
+        from capsule_graph.liveliness import Heartbeat
+        self._alive = Heartbeat.on_timer(self)   # ~/alive: a supervisor finds a frozen controller by it
         self.sub_state = self.sub_status = None          # subscriptions: listen()
         self._gate = DriverStatusGate(lambda info: self.ctrl.on_driver_status(info))
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)

@@ -2,28 +2,34 @@
 so that a frozen part is found within about a second by a supervisor, whether or not a queue
 has filled.
 
-Each required part (controller, recorder, coil driver node) has a publisher on its node's
-`~/alive` (`announce(node)`) with AUTOMATIC liveliness (qos.LIVELINESS): Fast DDS asserts it
-from its own native thread, every 2/3 of the lease (rmw_fastrtps's announcement period), so a
-part is alive while its process runs, with no Python in the way. A watcher with the same lease
-hears through rclpy's liveliness-changed event that it stopped: a SIGSTOPped part lapses
-between a third of a lease and a lease after the stop. A clean exit is "gone", not "not alive".
-The topic carries no message.
+Each required part (controller, recorder, coil driver node) asserts liveliness on its node's
+`~/alive` (qos.LIVELINESS: MANUAL_BY_TOPIC, lease LIVELINESS_LEASE) from a thread of its own,
+every ALIVE_PERIOD, as long as the part's work loop has beaten within STUCK_AFTER; a watcher
+with the same lease hears through rclpy's liveliness-changed event that it stopped. So a
+SIGSTOPped part (every thread stopped) lapses one lease after its last assertion, and a part
+whose loop is stuck lapses STUCK_AFTER + a lease after its last beat.
 
-Why not MANUAL_BY_TOPIC, asserted by the part (what this was): asserted from the executor or the
-recorder's take loop, an assertion waited for whatever callback or write ran before it, and a
-live controller on a machine at load 19 went 0.5 s without one: the demo called it frozen.
-Asserted from a thread of its own every 0.1 s, it still waits for the GIL: in 10 loaded demos
-(bench/freeze_exit.py --live 10 --busy 2, load 9-11) the recorder's thread went 0.427 s without
-an assertion once (from its take loop before: up to 0.388 s in 10 demos at load 5-8). What it
-gives up: a live process whose Python loop is stuck is not found by its liveliness (by its
-silence: the controller's commands stop and the coil's watchdog takes it to zero, a recorder
-that takes nothing back-pressures the simulator).
+Why a thread and not the loop itself: asserted from the executor (a timer among the part's
+callbacks) or from the recorder's take loop, an assertion waits for whatever callback or write
+runs before it, and a live controller at load 19 went a whole 0.5 s lease without one: the demo
+called it frozen. The thread waits only for the GIL and the CPU; measured (bench/freeze_exit.py
+--live, whole demos, nothing stopped): its longest gap 0.427 s at load 9-11 and a live
+controller called frozen once in 6 demos at load 12.5-14 with a 0.5 s lease, so the lease is
+1 s (LIVELINESS_LEASE). Why not AUTOMATIC liveliness (Fast DDS asserts from its own native
+thread): a SIGSTOPped recorder was not found for 21 s in 2 of 3 demos at load 6-10 (the
+controller and the driver node were, 0.4-1.0 s), and it shows that the process runs, not that
+its loop works. A clean exit is "gone", not "not alive". The topic carries no message.
 """
 from __future__ import annotations
 
-from .qos import LIVELINESS
+import threading
+import time
 
+from .qos import LIVELINESS, LIVELINESS_LEASE
+
+ALIVE_PERIOD = 0.1       # [s] ten assertions per lease
+STUCK_AFTER = 2.0        # [s] a work loop this long without a beat is stuck (an assumption: about 5x the
+#                          longest gap between the recorder's loop passes measured loaded, 0.388 s)
 ALIVE_TOPIC = "~/alive"
 
 
@@ -32,7 +38,57 @@ def alive_topic(node_fqn: str) -> str:
     return f"{node_fqn.rstrip('/')}/alive"
 
 
-def announce(node):
-    """The publisher of `node`'s `~/alive` (kept by the node: its existence is the assertion)."""
-    from std_msgs.msg import Empty
-    return node.create_publisher(Empty, ALIVE_TOPIC, LIVELINESS)
+class Heartbeat:
+    """`~/alive` of `node`, asserted by a thread of its own while the part's work loop calls
+    `beat()` (cheap: it stores the time); `on_timer(node)` beats from the node's executor (a
+    steady-clock timer, so that a paused /clock does not read as a freeze). Not alive before the
+    first beat: a part that blocks before its loop runs (waiting for the recorder) is not yet
+    alive, rather than alive and then lapsed."""
+
+    def __init__(self, node) -> None:
+        from std_msgs.msg import Empty
+        self.pub = node.create_publisher(Empty, ALIVE_TOPIC, LIVELINESS)
+        self._log = node.get_logger()
+        self._beat: float | None = None
+        self._last: float | None = None
+        self.longest_gap = 0.0   # [s] the longest wall time between two assertions
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="liveliness", daemon=True)
+        self._thread.start()
+
+    def beat(self) -> None:
+        self._beat = time.monotonic()
+
+    def _run(self) -> None:
+        while not self._stop.wait(ALIVE_PERIOD):
+            b = self._beat
+            if b is None or time.monotonic() - b > STUCK_AFTER:
+                continue            # not yet alive, or its loop is stuck: let the lease lapse
+            try:
+                self._assert()
+            except Exception:  # noqa: BLE001 - the node is being destroyed: nothing left to assert
+                return
+
+    def _assert(self) -> None:
+        now = time.monotonic()
+        if self._last is not None:
+            gap = now - self._last
+            self.longest_gap = max(self.longest_gap, gap)
+            if gap > LIVELINESS_LEASE / 2:   # half the lease: close to a live part called frozen
+                self._log.warning(f"liveliness: asserted {gap:.3f} s after the previous assertion "
+                                  f"(lease {LIVELINESS_LEASE:g} s)")
+        self._last = now
+        self.pub.assert_liveliness()
+
+    def close(self) -> None:
+        """No more assertions (before the node is destroyed)."""
+        self._stop.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(1.0)
+
+    @classmethod
+    def on_timer(cls, node) -> "Heartbeat":
+        from rclpy.clock import Clock, ClockType
+        hb = cls(node)
+        node.create_timer(ALIVE_PERIOD, hb.beat, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        return hb

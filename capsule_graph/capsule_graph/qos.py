@@ -11,9 +11,9 @@
 - CLOCK: /clock, the newest time is what a reader needs.
 - OBSERVER: the view's and the inspectors' readers: BEST_EFFORT never back-pressures a
   lossless producer (ros2cli's `qos_profile_sensor_data` for hz/bw).
-- LIVELINESS: a required part's `~/alive` and its watcher (liveliness.py): AUTOMATIC (Fast DDS
-  asserts it from its own thread every 2/3 of the lease) with a lease of LIVELINESS_LEASE, the
-  issue-23 bound "a frozen part found within about a second".
+- LIVELINESS: a required part's `~/alive` and its watcher (liveliness.py): MANUAL_BY_TOPIC (the
+  part's own assertion thread) with a lease of LIVELINESS_LEASE, the issue-23 bound "a frozen
+  part found within about a second".
 """
 from __future__ import annotations
 
@@ -29,11 +29,11 @@ COMMAND = LOSSLESS
 CONTROL = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 CLOCK = CONTROL
 OBSERVER = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=50)
-# [s] a frozen part is "not alive" this long after its last assertion, 1/3 to 1 lease after it
-# stopped; a live one's announcement (every 2/3 lease) may be a third of a lease late
+# [s] a frozen part is "not alive" this long after its last assertion (asserted every 0.1 s: a
+# live one may be 0.9 s late; 0.427 s measured loaded, liveliness.py)
 LIVELINESS_LEASE = 1.0
 LIVELINESS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
-                        liveliness=LivelinessPolicy.AUTOMATIC,
+                        liveliness=LivelinessPolicy.MANUAL_BY_TOPIC,
                         liveliness_lease_duration=Duration(seconds=LIVELINESS_LEASE))
 
 PROFILES: dict[str, QoSProfile] = {"lossless": LOSSLESS, "command": COMMAND, "control": CONTROL,
