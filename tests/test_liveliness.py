@@ -36,9 +36,13 @@ while True:
         print(f"BUSY {time.monotonic() - t:.3f}", flush=True)
     elif cmd == "stuck":           # the loop blocks: no more beats
         print("STUCK", flush=True)
-        sys.stdin.readline()
+        sys.stdin.readline()           # the test waits for RESUMED before its next line: select()
+        print("RESUMED", flush=True)   # cannot see one that readline() read ahead into its buffer
     else:
         break
+hb.close()
+node.destroy_node()
+rclpy.shutdown()
 """
 BUSY = 1.5 * qos.LIVELINESS_LEASE   # longer than a lease, shorter than liveliness.STUCK_AFTER
 
@@ -88,7 +92,8 @@ def test_a_long_loop_pass_stays_alive_and_a_stopped_or_stuck_part_is_found_froze
             assert lost[name].startswith(f"{name} froze: its liveliness on {topic}"), lost
     finally:
         watch.close()
+    _say(busy, "resume")
+    busy.wait_for_line(r"RESUMED", timeout=30)
     for p in (busy, stopped):
-        _say(p, "quit")
         _say(p, "quit")
         assert p.wait(timeout=30) == 0, p.output()
