@@ -152,7 +152,11 @@ def main(argv: list[str]) -> int:
         with tempfile.TemporaryDirectory(prefix="freeze-exit-") as tmp:
             for part in a.part or ["control"]:
                 for k in range(a.runs):
-                    r = one_run(part, a.domain_id, Path(tmp) / f"{part}-{k}")
+                    try:
+                        r = one_run(part, a.domain_id, Path(tmp) / f"{part}-{k}")
+                    except RuntimeError as exc:   # the run never got to the stop: said, not counted
+                        print(f"{part:8s} run {k + 1}: not measured: {exc}", flush=True)
+                        continue
                     load = os.getloadavg()[0]
                     rows.append((part, r))
                     f = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
