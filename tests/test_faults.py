@@ -431,8 +431,11 @@ def test_a_required_part_sigstopped_mid_demo_fails_the_run_named_by_its_liveline
     escalated to SIGKILL; a frozen recorder was named by the simulator once a queue filled).
     The demo ends the run as failed with an error that starts with the frozen part and says its
     liveliness lapsed; the coil is at zero 0.6 s after the last command (watchdog 0.5 s + fault
-    ramp 0.1 s); the bag reads whole (after `bag recover` where the recorder was frozen); no
-    process is left (the fixture proves it). Wall and model times are printed for the note."""
+    ramp 0.1 s); the bag reads whole (after `bag recover` where the recorder was frozen) and,
+    where the recorder lives, holds every state and batch the simulator says it published (its
+    SUMMARY line: the stop lost no tail, which no sequence gap would show); no process is left
+    (the fixture proves it). Wall and model times are printed for the note; the 5 s bound is
+    bench/freeze_exit.py's (no wall-clock assertion in a test)."""
     import subprocess
     from mcap_ros2.reader import read_ros2_messages
     bag = tmp_path / "bag"
@@ -467,6 +470,12 @@ def test_a_required_part_sigstopped_mid_demo_fails_the_run_named_by_its_liveline
     assert info.returncode == 0, info.stdout + info.stderr   # info exits 1 on any gap or late start
     counts = read_with_rosbags(mcap)
     assert counts.get("/capsule/state_batch", 0) > 0
+    if part != "record":
+        from capsule_graph.log import parse_summary
+        sim = [f for ln in demo.lines if ln.startswith("[sim] ") and (f := parse_summary(ln)) is not None]
+        assert len(sim) == 1, demo.output(tail=40)
+        assert (counts.get("/capsule/state", 0), counts["/capsule/state_batch"]) == \
+            (sim[0]["state"], sim[0]["batches"]), (counts, sim[0])
     msgs: dict[str, list] = {"/coil/applied": [], "/coil/command": []}
     for m in read_ros2_messages(mcap, topics=list(msgs)):
         msgs[m.channel.topic].append(m.ros_msg)
@@ -508,6 +517,22 @@ BAD_VALUES = [
     ("sweep --amplitude 1e9 (np.float64 in the line)",
      ["sweep", "crossing-probability", "--fold", "case3", "--amplitude", "1e9", "--frequency", "45", "--samples", "3"],
      "= 1000000000.0: allowed [0, 10] N"),
+    # a negative number after an option is its value (capsule_params.cli.NegativeValues): argparse
+    # took '-3' for an option where the parser has one like it (topic pub -1), and '-1e9', '-inf'
+    # everywhere, and said "expected one argument", naming neither
+    ("topic pub -t -3 ('expected one argument')", ["topic", "pub", "/x", "std_msgs/msg/Empty", "-t", "-3"],
+     "-t/--times: must be > 0: '-3'"),
+    ("topic pub --rate -inf", ["topic", "pub", "/x", "std_msgs/msg/Empty", "--rate", "-inf"], "--rate: must be > 0: '-inf'"),
+    ("demo --duration -1e9", ["demo", "--duration", "-1e9", "-o", "{out}"], "--duration: '-1e9': allowed (0, 1e+07] s"),
+    ("sim --duration -inf", ["sim", "--duration", "-inf"], "--duration: '-inf': allowed [0, 1e+07] s"),
+    ("play --rate -1e9", ["play", "{bag}", "--rate", "-1e9"], "--rate: '-1e9': allowed (0, 1000]"),
+    ("record --max-duration -inf", ["record", "--suite", "--max-duration", "-inf", "-o", "{out}"],
+     "--max-duration: '-inf': allowed [0, inf) s"),
+    ("classify --amplitude -1e9", ["classify", "--amplitude", "-1e9", "--frequency", "30"],
+     "amplitude = -1000000000.0: allowed [0, 10] N"),
+    ("sweep --amplitude -inf",
+     ["sweep", "crossing-probability", "--fold", "case3", "--amplitude", "-inf", "--frequency", "45", "--samples", "3"],
+     "--amplitude: '-inf'"),
 ]
 
 

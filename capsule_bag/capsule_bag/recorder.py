@@ -131,6 +131,7 @@ class Recorder:
         self.out = out
         self.ready = False
         self.stop = False
+        self.stop_now = False   # SIGTERM or a second SIGINT: no final fetch of parameters
         self.received = 0
         self.first_take = self.last_take = 0.0     # monotonic times of the first/last take
         self._ws = None
@@ -255,8 +256,8 @@ class Recorder:
         return self._ws
 
     DRAIN_LIMIT = 100_000
-    reorder_window_ns = 50_000_000     # see spin(); 14.8 ms was the worst disorder measured
     heartbeat: Heartbeat | None = None
+    reorder_window_ns = 50_000_000     # see spin(); 14.8 ms was the worst disorder measured
 
     def drain(self, limit: int = DRAIN_LIMIT) -> int:
         """Take every message waiting on every subscription (up to `limit` in all)."""
@@ -316,7 +317,7 @@ class Recorder:
         next_graph = 0.0
         while not self.stop:
             if self.heartbeat is not None:
-                self.heartbeat.beat()   # from this loop: a stuck take or write lapses it too
+                self.heartbeat.beat()   # this loop's progress: stuck STUCK_AFTER, its liveliness lapses
             now = time.monotonic()
             if t_end is not None and now >= t_end:
                 break
@@ -450,6 +451,9 @@ def record_main(args) -> int:
         if signum == signal.SIGINT and rec.linger > 0 and rec.linger_since is None:
             rec.linger_since = time.monotonic()
         else:
+            # stop now (SIGTERM, a second SIGINT): without the final fetch of parameters, which
+            # waits on a node that cannot answer (a frozen part the demo has killed: 0.5 s)
+            rec.stop_now = signum == signal.SIGTERM or rec.stop or rec.linger_since is not None
             rec.stop = True
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
@@ -466,8 +470,9 @@ def record_main(args) -> int:
         if pnode is not None:
             rec.watch_parameters(args.node_params, pnode)
         rec.spin(stop_after=args.stop_after)
-        if pnode is not None:      # final values of the nodes still running
+        if pnode is not None:
             rec._watcher.join(timeout=10)
+        if pnode is not None and not rec.stop_now:      # final values of the nodes still running
             # only those on the graph (one that has left would cost the whole timeout), and a short
             # timeout: their values are on record from the first fetch, and a node killed a moment
             # ago stays on the graph while it cannot answer (a frozen part the demo killed)

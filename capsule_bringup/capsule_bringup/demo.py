@@ -150,6 +150,12 @@ def demo_main(argv: list[str]) -> int:
                          controller_params_file=a.controller_params or "", view=a.view, view_port=a.view_port,
                          linger=0.0, amplifier_sim=a.amplifier_sim)
     kids = plan.demo_children(o, str(bag), duration, a.control_state_topic)
+    # what judges the bag once the run ends (the analysis and the model: 1.8 s to import at load
+    # 8), imported before the children start rather than after a stop (issue 23: the demo exits
+    # within 5 s of a freeze; bench/freeze_exit.py)
+    import capsule_analysis.analyze  # noqa: F401
+    import capsule_bag.info  # noqa: F401
+    import capsule_bag.loader  # noqa: F401
     sup = Supervisor(env=env, cwd=str(repo_root()), echo=a.verbose)
     sup.install_signals()
     from .liveness import LivenessWatch
