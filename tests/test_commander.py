@@ -1,6 +1,6 @@
 """One commander for a coil driver (capsule_coil.commander, issue 23 case 8), without ROS: which
 messages the gate admits, from the writer sequence numbers DDS gives each writer's samples (1,
-2, 3, ...) and the number of writers matched. Over DDS: tests/test_faults.py."""
+2, 3, ...) and the number of writers matched. Over DDS: tests/test_faults_commander.py."""
 from __future__ import annotations
 
 from capsule_coil.commander import WINDOW, CommanderGate, refuse
