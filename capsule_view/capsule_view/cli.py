@@ -38,7 +38,7 @@ def _parser() -> argparse.ArgumentParser:
                         "record, live: the simulator's parameters)")
     g.add_argument("--fold-train", metavar="FILE", help="fold YAML file (`folds: [...]`)")
     p.add_argument("--scene-rate", type=float, default=60.0,
-                   help="scene updates per second of wall time, at most (default 60)")
+                   help="scene updates per second of wall time (live: and of model time), at most (default 60)")
     p.add_argument("--plot-rate", type=float, default=500.0,
                    help="plot samples per second of model time from the batches (default 500)")
     p.add_argument("--rate", type=float, default=1.0, help="bag: playback speed (default 1)")

@@ -2,7 +2,8 @@
 
 Channels (what a Foxglove client is offered):
   /view/scene       foxglove.SceneUpdate (protobuf): capsule, magnet, stops/spring, forces, text
-                    at most `scene_rate` per second of wall time (default 60)
+                    at most `scene_rate` per second of wall time (default 60); live, also at
+                    most `scene_rate` per second of model time
   /view/intestine   foxglove.SceneUpdate: wall and folds (static; re-sent every second)
   /view/tf          foxglove.FrameTransform intestine -> capsule (for a camera that follows)
   /view/state       JSON: x_c, v_c, x_r, f_e, f_b, mode, A, f ... every 1/plot_rate of model time
@@ -428,11 +429,17 @@ class LiveBridge:
     def _render(self) -> None:
         period = 1.0 / self.scene_rate
         last_static = 0.0
+        last_t: float | None = None    # model time of the last scene sent
         while not self.stop_flag.is_set():
             now = time.monotonic()
             with self.lock:
                 sample = self.latest if self.latest_new else None
                 self.latest_new = False
+                # at most scene_rate per second of model time too: a simulator slowed by a busy
+                # CPU runs behind the wall clock, and a scene per wall period would then show
+                # more scenes than model time allows (64.5 per model second seen at load 8)
+                if sample is not None and last_t is not None and last_t <= sample["t"] < last_t + period - 1e-9:
+                    self.latest_new, sample = True, None    # kept for a later tick
                 phase, cmd = self.phase, self.commanded
                 x_lo, x_hi = self.x_lo, self.x_hi
             try:
@@ -443,6 +450,7 @@ class LiveBridge:
                 if sample is not None:
                     self.ch.log_scene(sample, self.geom, phase, cmd)
                     self.ch.time(int(round(sample["t"] * 1e9)))
+                    last_t = sample["t"]
             except Exception as exc:
                 self.log(f"view: scene: {exc.__class__.__name__}: {exc}")
             self.stop_flag.wait(max(0.0, period - (time.monotonic() - now)))
