@@ -11,6 +11,7 @@ covers a whole chunk and every per-sample state lies in a published batch.
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 from typing import Any, Callable, Protocol
@@ -98,6 +99,7 @@ class SimLoop:
         self.applied_until: float | None = None  # end of the last driver piece integrated
         self.zero_force_from: float | None = None   # where the first chunk at zero force began
         self._ahead: Chunk | None = None        # integrated, not yet published
+        self._left_behind = math.nan            # fast mode: the command stamp of a client waited out
         self._next_status = 0.0
         self.counts = {"state": 0, "batch": 0, "events": 0, "clock": 0, "late": 0, "blocked": 0, "dropped": 0,
                        "zero_force": 0}
@@ -235,18 +237,33 @@ class SimLoop:
         """Fast mode: a controller on sim time stamps its commands with the model time it has
         seen; do not integrate further than fast_max_lead beyond that, or the controller acts
         on a stale state and its watchdog sees silence it never made. A client whose stamps
-        stop advancing is waited for at most fast_lead_timeout (wall), then left behind."""
+        stop advancing is waited for at most fast_lead_timeout (wall), then left behind until
+        its stamps advance again.
+
+        The patience counts only wall time this loop spent waiting, from the later of the
+        client's last advance and the start of this wait: time in which this process itself
+        did not run (starved by a busy CPU, SIGSTOP) gave the client nothing to answer. Counted
+        from the client's last advance alone, a simulator starved for fast_lead_timeout found
+        its client 'silent' on resuming, ran ahead in fast mode by more than the driver's
+        watchdog before the client's next command arrived, and the driver faulted (measured:
+        a fast demo whose controller's last command was at 0.761 s of 3.5 s)."""
         lead, patience = self.config["fast_max_lead"], self.config["fast_lead_timeout"]
         if not self.fast or lead <= 0.0:
             return
         # the client cannot have seen more than the chunk before the one being published
         lead += 2 * self.config.chunk
         t0 = time.perf_counter()
+        start = time.monotonic()
         with self.wake:
             while True:
                 client_t, client_wall = self.port.client()
-                if not (self.runner.t - client_t > lead and time.monotonic() - client_wall < patience
-                        and not self.stop_requested.is_set() and not self._requests):
+                if self.runner.t - client_t <= lead or client_t == self._left_behind \
+                        or self.stop_requested.is_set() or self._requests:
+                    break
+                if time.monotonic() - max(client_wall, start) >= patience:
+                    self._left_behind = client_t
+                    self.log(f"fast mode: a commanding client silent at model time {client_t:.3f} s "
+                             f"for {patience:g} s (wall) of waiting: left behind")
                     break
                 self.wake.wait(0.01)
         self.timing["wait_client"] += time.perf_counter() - t0
