@@ -117,7 +117,7 @@ class ControllerNode(Node):
         from capsule_graph.liveliness import Heartbeat
         self._alive = Heartbeat.on_timer(self)   # ~/alive: a supervisor finds a frozen controller by it
         self.sub_state = self.sub_status = None          # subscriptions: listen()
-        self._gate = DriverStatusGate(lambda info: self.ctrl.on_driver_status(info))
+        self._gate = DriverStatusGate(self._apply_driver)
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(0.05, self._on_wall_timer, clock=self._wall)
         self._last_state_wall: float | None = None
@@ -127,6 +127,11 @@ class ControllerNode(Node):
         self._last_sent = None
         self._phase_seen = None
         self._seq_cmd = self._seq_status = 0     # 0, 1, 2, ... per topic: the loss check's counters
+        # for the closing SUMMARY: a judge must not take a run whose controller went silent for a good one
+        self.stale_at: list[float] = []          # model time of the last state, each time it went STALE
+        self.driver_faults: list[str] = []       # "t=... s: reason", each time the driver entered fault
+        self._driver_label = ""
+        self._t_last_cmd: float | None = None
         cr = self.ctrl.cruise_command
         log(f"cruise A = {cr.amplitude:.3f} N at f = {cr.frequency:.1f} Hz"
             + (f", started at drive phase {cr.start_phase:.2f} rad" if cr.start_phase >= 0 else "")
@@ -140,8 +145,15 @@ class ControllerNode(Node):
         """The node's closing SUMMARY line (capsule_graph.log.FIELDS); returns `exit_code`."""
         s = self.ctrl.status()
         summary(NODE_NAME, exit_code=exit_code, commands=self._seq_cmd, statuses=self._seq_status,
-                folds_crossed=s.folds_crossed, phase=s.phase_label)
+                folds_crossed=s.folds_crossed, phase=s.phase_label, last_command_t=self._t_last_cmd,
+                stale_at=self.stale_at, driver_faults=self.driver_faults)
         return exit_code
+
+    def _apply_driver(self, info: DriverInfo) -> None:
+        if info.state_label == "fault" and self._driver_label != "fault":
+            self.driver_faults.append(f"t={self.ctrl.t:.3f} s: {info.fault_reason or 'fault'}")
+        self._driver_label = info.state_label
+        self.ctrl.on_driver_status(info)
 
     def listen(self) -> None:
         """Subscribe to the inputs. Called once the node may act on them (after the recorder
@@ -233,6 +245,7 @@ class ControllerNode(Node):
         if command_due(cmd, self._last_sent, t, self._t_cmd, c.command_period):
             self.pub_cmd.publish(command_to_msg(cmd, max(t, 0.0), self._seq_cmd))
             self._seq_cmd += 1
+            self._t_last_cmd = max(t, 0.0)
             self._last_sent, self._t_cmd = cmd, t
         # phases passed through within this sample (engaged -> crossing) are published too
         for s in self.ctrl.take_entered()[:-1]:
@@ -248,6 +261,7 @@ class ControllerNode(Node):
         if self._last_state_wall is not None and now - self._last_state_wall > c.stale_timeout:
             if self.ctrl.phase != Phase.STALE and not self._take_states():
                 self._gate.flush()
+                self.stale_at.append(self.ctrl.t)
                 self.ctrl.on_stale(f"no /{state_topic(self.values)} for {c.stale_timeout:g} s (wall): stopped commanding; "
                                    "the driver's watchdog takes the coil to zero")
                 self._last_sent = None
@@ -392,8 +406,10 @@ def main(argv: list[str] | None = None) -> int:
         # Before the node goes, every subscriber has acknowledged every command and status
         # (RELIABLE KEEP_ALL): a process that exits with samples in flight loses them, a tail no
         # sequence gap shows (fast demos' bags lacked 88 of 260 /controller/status, and 535 of
-        # 626 /coil/command, when the controller was stopped at stale). A second signal: no more waiting.
-        late = wait_acked((node.pub_cmd, node.pub_status), 10.0, abort=lambda: len(signals) > 1)
+        # 626 /coil/command, when the controller was stopped at stale). A SIGTERM: no more waiting
+        # (a supervisor escalating its stop); not a second SIGINT, which launch sends as a rule
+        # (its group, then the child itself, ~20 ms apart) and which cut this drain at once.
+        late = wait_acked((node.pub_cmd, node.pub_status), 10.0, abort=lambda: signal.SIGTERM in signals)
         for topic in late:
             log(f"{topic}: subscribers did not acknowledge everything (exit 1)")
         return node.account(1 if late else 0)
