@@ -181,7 +181,10 @@ def test_serial_coil_configure_fails_cleanly_without_a_device():
 
 def test_serial_coil_retries_garbled_and_missing_replies(amplifier):
     _, port = amplifier("--seed", "5", "--garble", "0.1", "--drop", "0.1")
-    d = _active(port, reply_timeout=0.02)
+    # the driver's default reply_timeout (0.1 s), the real line's: a USB-serial adapter alone holds
+    # a reply up to its 16 ms latency timer, and the amplifier here is a process a loaded machine
+    # starves for tens of ms (0.02 s faulted it at load 7: four misses in a row)
+    d = _active(port)
     assert d.command(0.15, 30.0, 0.0).accepted
     for t in range(1, 21):
         d.update(t * 0.01)
@@ -215,7 +218,7 @@ def test_serial_coil_faults_when_the_amplifier_is_lost(amplifier, how):
     Either way update() returns (the test's own timeout guards a hang) and the amplitude goes
     to zero within fault_ramp_time."""
     proc, port = amplifier("--garble", "0", "--drop", "0")
-    d = _active(port, reply_timeout=0.02, retries=4)
+    d = _active(port, retries=4)    # the default reply_timeout, 0.1 s (see above)
     d.command(0.2, 30.0, 0.0)
     d.update(0.1)
     assert d.status().applied_amplitude == 0.2
@@ -230,7 +233,7 @@ def test_serial_coil_faults_when_the_amplifier_is_lost(amplifier, how):
     if how == "stopped":
         proc.send_signal(signal.SIGCONT)
         assert d.requests - sent == 4
-        assert d.fault_reason == f"serial: no valid reply from {port} to SET after 4 tries of 0.02 s"
+        assert d.fault_reason == f"serial: no valid reply from {port} to SET after 4 tries of 0.1 s"
     else:
         assert d.requests - sent <= 1   # the port fails at the flush or the write: no retries
         assert d.fault_reason.startswith(f"serial: {port}: ")

@@ -151,9 +151,12 @@ def serve(args: argparse.Namespace) -> int:
             ready, _, _ = select.select([master], [], [], 0.05)
         except InterruptedError:
             continue
-        if args.watchdog > 0 and time.monotonic() - last > args.watchdog:
-            amp.cut()
         if not ready:
+            # silence is judged only when nothing waits to be read: a simulator that was not
+            # running (starved of CPU) while a request arrived must not take its own absence for
+            # the host's (a real amplifier is never starved)
+            if args.watchdog > 0 and time.monotonic() - last > args.watchdog:
+                amp.cut()
             continue
         try:
             data = os.read(master, 4096)

@@ -109,8 +109,13 @@ class SerialCoil(CoilDriverBase):
             return "coil.serial_coil.port is empty: set it to the amplifier's serial device"
         import serial  # pyserial; imported here so the other drivers do not need it
         try:
+            # pyserial 3.5 raises 'Write timeout' when its timeout has expired by the time
+            # os.write returns, even with every byte written: a host preempted for longer than
+            # the timeout (a loaded machine) faulted a healthy device. A line is queued in the
+            # kernel at once, so a write that takes the whole exchange's budget (retries x
+            # reply_timeout, the bound of a lost device) is a stuck port, and only that.
             self._ser = serial.Serial(self.port, baudrate=self.baud, timeout=self.reply_timeout,
-                                      write_timeout=self.reply_timeout)
+                                      write_timeout=self.retries * self.reply_timeout)
             self._ser.reset_input_buffer()
             self._exchange("ID?", lambda w: w[0] == "ID" and len(w) >= 2)
         except (DeviceLost, OSError, ValueError, serial.SerialException) as exc:
@@ -258,11 +263,10 @@ class SerialCoil(CoilDriverBase):
                 self.requests += 1
                 deadline = time.monotonic() + self.reply_timeout
                 while True:
-                    left = deadline - time.monotonic()
-                    if left <= 0:
-                        self.missing += 1
-                        break
-                    ser.timeout = left
+                    # past the deadline, still one short read: a reply that arrived in time
+                    # while this process was not running (preempted) is in the buffer, and
+                    # counting it missing would blame the device for the host's load
+                    ser.timeout = max(deadline - time.monotonic(), 1e-3)
                     raw = ser.read_until(b"\n")
                     if not raw.endswith(b"\n"):
                         self.missing += 1
