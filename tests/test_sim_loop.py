@@ -176,3 +176,19 @@ def test_fast_mode_stays_within_its_lead_of_a_commanding_client():
     loop.request_stop()
     th.join(30)
     assert 0.5 <= loop.runner.t <= 0.5 + 0.05 + 3 * 0.01 + 1e-9
+
+
+def test_fast_mode_counts_its_patience_from_its_own_wait_not_from_the_clients_last_command():
+    """A client that last advanced 5 s of wall time ago, as a simulator stopped (SIGSTOP) or
+    starved for 5 s finds its controller on resuming: the silence was the simulator's own, so it
+    still waits for the client its whole fast_lead_timeout (1 s), from the wait's start, before
+    leaving it behind, once, with one line saying so; it does not wait again for the same
+    stamp. (Before: 5 s > 1 s, the client counted as silent at once; the loop ran ahead without
+    waiting, further than the driver's 0.5 s watchdog before the client's next command.)"""
+    port = RecordingPort(client=(0.0, time.monotonic() - 5.0))
+    loop, lines = make(port, fast=True, fast_chunk=0.01, fast_max_lead=0.05, fast_lead_timeout=1.0, duration=0.3)
+    loop.run()
+    behind = [ln for ln in lines if "left behind" in ln]
+    assert len(behind) == 1 and "silent at model time 0.000 s for 1 s (wall) of waiting" in behind[0], lines
+    assert loop.timing["wait_client"] >= 1.0     # the patience given, waited (a lower bound)
+    assert loop.runner.t == pytest.approx(0.3)   # then left behind: the run went on to its end
