@@ -87,10 +87,13 @@ def pytest_report_header(config: pytest.Config) -> str:
             f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')}")
 
 
-# The longest files first (--durations of a -n 2 run): xdist hands files out in collection
-# order, so a long file collected last would run alone at the end while the other worker idles.
-LONG_FILES = ("test_faults.py", "test_control_ros.py", "test_view.py", "test_ros2cli.py", "test_coil_install.py",
-              "test_inspect.py", "test_sim_node.py", "test_trial.py")
+# The longest files first (per-file sums of a two-worker run, --junitxml): xdist hands files out
+# in collection order, so a long file collected last would run alone at the end while the other
+# worker idles.
+LONG_FILES = ("test_control_ros.py", "test_ros2cli.py", "test_replay_ros.py", "test_faults_freeze.py",
+              "test_bag_ros.py", "test_faults.py", "test_sim_node.py", "test_inspect.py", "test_faults_inputs.py",
+              "test_control_logic.py", "test_coil_conformance.py", "test_view.py", "test_record_replay.py",
+              "test_faults_commander.py", "test_analysis_sweeps.py", "test_trial.py", "test_coil_install.py")
 
 
 def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items: list) -> None:
