@@ -61,6 +61,17 @@ def test_a_frozen_part_comes_first_and_its_kill_by_the_supervisor_is_not_a_secon
     assert o.problems == (why,)
 
 
+def test_a_lapse_after_an_interruption_comes_after_it():
+    # the demo SIGTERMed mid-cruise: its orderly stop began at once, and the recorder's liveliness
+    # lapsed while the controller drained (it then closed the bag whole and exited 0): the cause
+    # is the interruption, which came first; the lapse is said, after it
+    why = ("record froze: its liveliness on /capsule_recorder/alive (lease 1 s) lapsed (model time "
+           "2.940 s): stopped, or its loop stuck")
+    ends = clean_ends(sim=Ended("sim", "producer", 0, 12.0, 11, asked=True, ends_run=True))
+    o = judge(ends, summaries(), bag(), interrupted="SIGTERM", lapsed=[("record", why)])
+    assert o.problems == ("interrupted by SIGTERM", why + " (after the run's stop had begun)")
+
+
 def test_an_observer_that_dies_is_noted_and_the_run_passes():
     ends = [*clean_ends(), Ended("view", "observer", -9, 3.0, 9)]
     o = judge(ends, summaries(), bag())

@@ -177,7 +177,7 @@ def demo_main(argv: list[str]) -> int:
     res, check, said = read_bag(bag, extents, per_sample, bool(a.external_coil))
     verdict = judge(ends, summaries, check, frozen=sup.frozen, stuck=[stuck] if stuck else [],
                     interrupted=signal.Signals(sup.interrupted).name if sup.interrupted is not None else None,
-                    external_coil=bool(a.external_coil))
+                    lapsed=sup.lapsed, external_coil=bool(a.external_coil))
     ctl = next((c for c in sup.children if c.name == "control"), None)
     for line in ctl.lines if ctl is not None else []:
         if "phase " in line:

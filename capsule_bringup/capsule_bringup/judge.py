@@ -86,18 +86,22 @@ class Outcome:
 
 def judge(ends: list[Ended], summaries: dict[str, dict], bag: BagCheck | None = None, *,
           frozen: list[tuple[str, str]] | tuple = (), stuck: list[str] | tuple = (),
-          interrupted: str | None = None, external_coil: bool = False) -> Outcome:
+          interrupted: str | None = None, lapsed: list[tuple[str, str]] | tuple = (),
+          external_coil: bool = False) -> Outcome:
     """The run's outcome.
 
     ends: every child, in start order; summaries: child name -> its SUMMARY fields; bag: None
     when the bag was not checked (a launch's account before its end). frozen: (child, why) of
     each part found frozen (the supervisor's liveliness watch, in the order found); stuck: what the
     supervisor itself saw go wrong (a child that never said it was ready, a run over its wall
-    budget); interrupted: the signal or request that cut the run short.
+    budget); interrupted: the signal or request that cut the run short; lapsed: (child, why) of
+    each part whose liveliness lapsed after the run's stop had begun (said after the
+    interruption, which came first and is the cause).
 
     Problems, cause first: frozen parts; the supervisor's own findings; a second publisher on the
     domain (CONFLICT: another run); required children that ended on their own (the run's end
-    child with code 0 aside), by exit time; the interruption; a second commander; children that
+    child with code 0 aside), by exit time; the interruption; lapses after the stop began; a
+    second commander; children that
     failed when stopped; the bag (unreadable, a sequence gap, fewer messages on a topic than the children's
     SUMMARY lines say they sent: capsule_graph.log.SENT_FIELDS); with a driver node, force the
     driver did not apply (zero-force chunks, pieces missing on record).
@@ -112,6 +116,7 @@ def judge(ends: list[Ended], summaries: dict[str, dict], bag: BagCheck | None = 
     problems += [e.with_tail(e.text()) for e in gone]
     if interrupted:
         problems.append(f"interrupted by {interrupted}")
+    problems += [f"{why} (after the run's stop had begun)" for _, why in lapsed]
     # the coil's commander gate (the simulator's in-process coil, or the driver node)
     gates = [s for e in ends if (s := summaries.get(e.name)) and "commands_refused" in s]
     intruders = sorted({n for s in gates for n in s.get("intruders") or {}})

@@ -193,6 +193,10 @@ class Supervisor:
         self.t0 = time.monotonic()
         self.interrupted: int | None = None  # the signal number that asked the run to end
         self.frozen: list[tuple[str, str]] = []   # (child name, why): alive by pid, not by what it does
+        # (child name, why): a lapse after the run's stop had begun (an interruption, a child's end,
+        # the duration): not the run's cause, which came first (see mark_frozen)
+        self.lapsed: list[tuple[str, str]] = []
+        self.stop_began = False
         self._cond = threading.Condition()
         self._expected: set[str] = set()
 
@@ -240,6 +244,15 @@ class Supervisor:
         c = next((c for c in self.children if c.name == name), None)
         if c is None or c.stopping or c.t_exit is not None:
             return
+        if self.interrupted is not None or self.stop_began:
+            # the stop came first and is the run's cause (a SIGTERMed demo is "interrupted by
+            # SIGTERM", exit 143): the lapse is said and judged after it, and the part is stopped
+            # in the stop's order, not killed out of it; a part really frozen then fails its
+            # stop (SIGKILL, a bag that needs recovering), which the judgement says too
+            with self._cond:
+                self.lapsed.append((name, why))
+            self.log(f"{name}: liveliness lapsed after the stop began ({why})")
+            return
         with self._cond:
             self.frozen.append((name, why))
             self._cond.notify_all()
@@ -281,6 +294,7 @@ class Supervisor:
         capsule_graph.handshake.wait_acked), then the recorder gets SIGTERM (stop now: take what
         has arrived and close the bag; its final fetch of parameters would wait on the killed
         part), and every process is reaped at the end."""
+        self.stop_began = True
         frozen = {n for n, _ in self.frozen}
         if not frozen:
             order = [c for c in reversed(self.children) if c.role != "recorder"] + \
