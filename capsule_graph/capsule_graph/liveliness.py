@@ -49,9 +49,11 @@ class Heartbeat:
         from std_msgs.msg import Empty
         self.pub = node.create_publisher(Empty, ALIVE_TOPIC, LIVELINESS)
         self._log = node.get_logger()
+        self._context = node.context
         self._beat: float | None = None
         self._last: float | None = None
         self.longest_gap = 0.0   # [s] the longest wall time between two assertions
+        self.failures = 0        # assertions that raised (said once, at the first)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="liveliness", daemon=True)
         self._thread.start()
@@ -60,14 +62,22 @@ class Heartbeat:
         self._beat = time.monotonic()
 
     def _run(self) -> None:
+        from rclpy.exceptions import InvalidHandle
         while not self._stop.wait(ALIVE_PERIOD):
             b = self._beat
             if b is None or time.monotonic() - b > STUCK_AFTER:
                 continue            # not yet alive, or its loop is stuck: let the lease lapse
             try:
                 self._assert()
-            except Exception:  # noqa: BLE001 - the node is being destroyed: nothing left to assert
-                return
+            except Exception as e:  # noqa: BLE001 - see below
+                # closed, the node destroyed or rclpy shut down: nothing left to assert. Otherwise one
+                # failed assertion must not end the thread: a thread that returned here let a
+                # live part lapse for good, and said nothing (stopfreeze)
+                if self._stop.is_set() or isinstance(e, InvalidHandle) or not self._context.ok():
+                    return
+                self.failures += 1
+                if self.failures == 1:
+                    self._log.error(f"liveliness: assertion failed ({type(e).__name__}: {e}); trying on")
 
     def _assert(self) -> None:
         now = time.monotonic()
