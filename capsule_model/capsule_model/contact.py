@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import brentq
 
 from .params import CapsuleParams, Fold, FoldFit
 
@@ -113,9 +114,6 @@ def penetration(x_c: float, cp: CapsuleParams, fold: Fold | None) -> float:
     lo = -(fold.h if fold is not None else 0.0) - 1e-9
     while hi - lo > 1e-3 * cp.R and residual(0.5 * (lo + hi)) > 0.0:
         hi = 0.5 * (lo + hi)
-    # imported here, not at the top: scipy.optimize is 1.06 s of every `./capsule` start that reads
-    # a bag (the demo's judge imports the model for its crossing events) and 0.36 s of its exit
-    from scipy.optimize import brentq
     return brentq(residual, lo, hi, xtol=1e-15, rtol=1e-13, maxiter=200)
 
 
