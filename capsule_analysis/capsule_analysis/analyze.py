@@ -163,6 +163,16 @@ def format_summary(sm: Summary) -> str:
     return "\n".join(lines)
 
 
+def _save(fig, path: Path) -> Path:
+    """One figure written (laid out, 110 dpi) and closed; its path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def figures(run: Run, sm: Summary, out: Path) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
@@ -192,10 +202,7 @@ def figures(run: Run, sm: Summary, out: Path) -> list[Path]:
     ax[2].set_ylabel("f [Hz]")
     ax[2].set_xlabel("model time [s]")
     fig.suptitle("capsule position and excitation")
-    fig.tight_layout()
-    paths.append(out / "xc_excitation.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, out / "xc_excitation.png"))
 
     fig, ax = plt.subplots(figsize=(6, 5))
     step = max(1, len(t) // 200_000)
@@ -203,10 +210,7 @@ def figures(run: Run, sm: Summary, out: Path) -> list[Path]:
     ax.set_xlabel("x_r [mm]")
     ax.set_ylabel("v_r [mm/s]")
     ax.set_title("phase portrait (x_r, v_r)")
-    fig.tight_layout()
-    paths.append(out / "phase_portrait.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, out / "phase_portrait.png"))
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
@@ -221,10 +225,7 @@ def figures(run: Run, sm: Summary, out: Path) -> list[Path]:
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("PSD of v_c [(m/s)^2/Hz]")
     ax.set_title("capsule velocity spectrum (Welch)")
-    fig.tight_layout()
-    paths.append(out / "psd_vc.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, out / "psd_vc.png"))
     return paths
 
 
