@@ -180,9 +180,11 @@ def test_player_short_of_a_named_node_or_a_topics_subscriber_count_plays_nothing
     got = listen_raw(ros_client, "/coil/status", CoilDriverStatus)     # one subscriber
     p = ros_procs.start(["./capsule", "play", str(bag), "--topics", "/coil/status", "/clock",
                          "--min-subscribers", "/coil/status:=2", "--min-subscribers", "/clock:=0",
-                         "--wait-for-subscribers", "3"], name="count")
+                         "--wait-for-subscribers", "10"], name="count")
+    # 10 s: the time a new player's participant is given to discover this test's subscriber (3 s
+    # was not enough once in a two-worker run: 0 of 2 seen); the count it reports is the point
     assert p.wait(timeout=60) == 1, p.output()
-    assert "/coil/status has 1 of 2 subscribers after 3 s; nothing played" in p.output(), p.output()
+    assert "/coil/status has 1 of 2 subscribers after 10 s; nothing played" in p.output(), p.output()
     p = ros_procs.start(["./capsule", "play", str(bag), "--topics", "/coil/status",
                          "--wait-for-node", "capsule_nobody", "--node-timeout", "2"], name="node")
     assert p.wait(timeout=60) == 1, p.output()
