@@ -106,9 +106,100 @@ def test_over_ros_a_case3_demo_bag_gives_back_every_recorded_command(ros_procs, 
     assert_every_command_back(ros_procs, case3_bag[0], tmp_path, 3.0)
 
 
+def with_a_status_received_late(bag, out, topic: str = "/coil/status", after: int = 2):
+    """`bag` copied to `out` (a directory of one MCAP file and its metadata.yaml) with one
+    /coil/status logged as a recorder gets a sample that DDS lost and repaired: after the next
+    `after` state batches, its publish time (when it was sent) kept. The status is the first one
+    whose late arrival changes the commands that the controller's logic makes from the inputs
+    in log order (the controller, which got it in time, made the recorded ones). Returns (the
+    status's publish time [ns], the commands made in log order from the copy)."""
+    import shutil
+
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    (src,) = sorted(bag.glob("*.mcap"))
+    with open(src, "rb") as fh:
+        r = make_reader(fh)
+        summary = r.get_summary()
+        metadata = [(m.name, dict(m.metadata)) for m in r.iter_metadata()]
+        msgs = [m for _s, _c, m in r.iter_messages(log_time_order=True)]
+    names = {c.id: c.topic for c in summary.channels.values()}
+    batches = [k for k, m in enumerate(msgs) if names[m.channel_id] == "/capsule/state_batch"]
+    values, seq = controller_inputs(bag)
+    recorded = [c[1:] for c in commands(bag)]
+    assert [c[1:] for c in gate_commands(values, seq, greedy=False)] == recorded   # as sent, the same
+    order = sorted((k for k, m in enumerate(msgs) if names[m.channel_id] == topic),
+                   key=lambda k: msgs[k].publish_time)
+    for k in order:
+        later = [b for b in batches if b > k][:after]
+        if len(later) < after:
+            continue
+        moved = list(msgs)
+        late = moved.pop(k)
+        at = later[-1]              # the last of the `after` batches, one index back after the pop
+        moved.insert(at, type(late)(channel_id=late.channel_id, sequence=late.sequence,
+                                    log_time=moved[at - 1].log_time, publish_time=late.publish_time,
+                                    data=late.data))
+        by_log = [(names[m.channel_id], m) for m in moved]
+        got = [c[1:] for c in gate_commands(values, decoded(by_log), greedy=False)]
+        if got != recorded:
+            break
+    else:
+        raise AssertionError("no /coil/status of the bag changes the commands when it comes late")
+    out.mkdir()
+    with open(out / src.name, "wb") as fo:
+        w = Writer(fo, compression=CompressionType.NONE)
+        w.start(profile="ros2", library="test_replay_ros")
+        for sc in summary.schemas.values():
+            w.register_schema(sc.name, sc.encoding, sc.data)     # ids follow the source's: 1, 2, ...
+        for c in sorted(summary.channels.values(), key=lambda c: c.id):
+            w.register_channel(c.topic, c.message_encoding, c.schema_id, c.metadata)
+        for m in moved:
+            w.add_message(m.channel_id, m.log_time, m.data, m.publish_time, m.sequence)
+        for name, data in metadata:
+            w.add_metadata(name, data)
+        w.finish()
+    shutil.copy(bag / "metadata.yaml", out / "metadata.yaml")
+    return late.publish_time, got
+
+
+def decoded(by_log: list) -> list:
+    from capsule_msgs.msg import CapsuleStateBatch, CoilDriverStatus, ControllerStatus
+    from rclpy.serialization import deserialize_message
+    types = {"/capsule/state_batch": CapsuleStateBatch, "/coil/status": CoilDriverStatus,
+             "/controller/status": ControllerStatus}
+    return [(t, deserialize_message(m.data, types[t])) for t, m in by_log if t in types]
+
+
 @pytest.mark.timeout(420)
-def test_over_ros_a_fold_train_demo_bag_gives_back_every_recorded_command(ros_procs, train_bag, tmp_path):
-    assert_every_command_back(ros_procs, train_bag[0], tmp_path, 3.5)
+def test_over_ros_a_fold_train_demo_bag_gives_back_every_recorded_command_a_status_received_late_too(
+        ros_procs, train_bag, tmp_path):
+    """The fast fold train's bag, with one /coil/status that the recorder got late (as a sample
+    DDS repaired: logged two batches after its place; test_the_replay_takes_the_inputs_in_the_
+    order_they_were_sent shows that it matters): over ROS, the player plays the inputs in the
+    order they were sent (--message-order sent) and every recorded command comes back."""
+    late = tmp_path / "late"
+    with_a_status_received_late(train_bag[0], late)
+    assert_every_command_back(ros_procs, late, tmp_path, 3.5)
+
+
+@pytest.mark.timeout(300)
+def test_the_replay_takes_the_inputs_in_the_order_they_were_sent(train_bag, tmp_path):
+    """A /coil/status received late by the recorder (logged after two later state batches; its
+    publish time kept): the controller's logic fed in log order makes other commands than the
+    controller did (the copy is chosen so), and `./capsule replay-controller`, which feeds the
+    inputs in the order they were sent, gives back every recorded command."""
+    from capsule_control.replay import replay
+
+    late = tmp_path / "late"
+    sent_ns, by_log = with_a_status_received_late(train_bag[0], late)
+    recorded = [c[1:] for c in commands(late)]
+    assert by_log != recorded and recorded == [c[1:] for c in commands(train_bag[0])]
+    values, seq = controller_inputs(late)                       # as sent: the status in its place
+    assert [c[1:] for c in gate_commands(values, seq, greedy=False)] == recorded
+    rep = replay(late)
+    assert rep["identical"] and rep["replayed_commands"] == rep["recorded_commands"] == len(recorded), rep
 
 
 @pytest.mark.timeout(420)
@@ -247,7 +338,8 @@ def test_controller_takes_a_param_dump_file_and_refuses_a_bad_use_sim_time(ros_p
 
 
 def controller_inputs(bag) -> tuple[dict, list]:
-    """The controller's recorded parameters and its inputs in the bag (topic, message), in log order."""
+    """The controller's recorded parameters and its inputs in the bag (topic, message), in the
+    order they were sent (publish time: the order the controller got them, README "Recording and replay")."""
     from capsule_bag.reader import BagReader
     from capsule_msgs.msg import CapsuleStateBatch, CoilDriverStatus, ControllerStatus
     from rclpy.serialization import deserialize_message
@@ -257,7 +349,7 @@ def controller_inputs(bag) -> tuple[dict, list]:
     types = {"/capsule/state_batch": CapsuleStateBatch, "/coil/status": CoilDriverStatus,
              "/controller/status": ControllerStatus}
     return controller_values(bag)[0], [(raw.topic, deserialize_message(raw.data, types[raw.topic]))
-                                       for raw in BagReader(bag).messages_by_time(set(types))]
+                                       for raw in BagReader(bag).messages_by_time(set(types), order="sent")]
 
 
 def gate_commands(values: dict, seq: list, greedy: bool) -> list[tuple]:

@@ -16,7 +16,7 @@ from capsule_params.cli import Parser, option
 
 from capsule_graph import exits
 
-from .play_options import LIMITS, PlayOptions, flag
+from .play_options import LIMITS, MESSAGE_ORDERS, PlayOptions, flag
 
 PLAY_DEFAULTS = {f.name: f.default for f in fields(PlayOptions)}
 
@@ -106,6 +106,12 @@ def _play_parser() -> argparse.ArgumentParser:
                    help="start at the first message of the played topics, skipping the bag's "
                         "leading silence on them (rosbag2 has no such option; `./capsule info` "
                         "shows where each topic's first message lies)")
+    p.add_argument("--message-order", choices=MESSAGE_ORDERS, default="received",
+                   help="received (default, as rosbag2): in log-time order, when the recorder got "
+                        "each message; sent: in the order the messages were published (publish "
+                        "time), with their sent timing, as rosbag2's option of the same name "
+                        "(Kilted on); what a subscriber of several publishers saw, when the "
+                        "recorder got a repaired sample late")
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="play only these topics")
     p.add_argument("--remap", action="append", metavar="FROM:=TO", help="rename a topic")
     p.add_argument("-p", "--start-paused", action="store_true", help="wait for ~/resume")

@@ -12,6 +12,8 @@ from typing import Any, Iterable
 import capsule_params
 from capsule_params import Spec
 
+from .reader import MESSAGE_ORDERS
+
 # The numeric options by PlayOptions field: limits, unit and default (--clock's: the rate of a
 # bare --clock; --playback-until has none). The command line's types and defaults are made from
 # these (cli._play_parser), and PlayOptions checks them again for whoever builds one in code.
@@ -47,6 +49,7 @@ class PlayOptions:
     bag: str
     rate: float = LIMITS["rate"].default
     loop: bool = False
+    message_order: str = "received"        # reader.MESSAGE_ORDERS: by log time, or by publish time
     clock_hz: float | None = None          # publish /clock at this rate (None: not at all)
     start_offset: float = LIMITS["start_offset"].default
     skip_to_first: bool = False
@@ -75,6 +78,8 @@ class PlayOptions:
             v = getattr(self, name)
             if v is not None:
                 capsule_params.check(spec, flag(name), v)
+        if self.message_order not in MESSAGE_ORDERS:
+            raise ValueError(f"--message-order {self.message_order!r}: expected one of {', '.join(MESSAGE_ORDERS)}")
         for text in (self.regex, self.exclude):
             if text:
                 try:
@@ -85,7 +90,7 @@ class PlayOptions:
     @classmethod
     def from_args(cls, args: Any) -> "PlayOptions":
         """From the command line's namespace (cli._play_parser; `--remap FROM:=TO` items parsed)."""
-        return cls(bag=args.bag, rate=args.rate, loop=args.loop, clock_hz=args.clock, start_offset=args.start_offset,
+        return cls(bag=args.bag, rate=args.rate, loop=args.loop, message_order=args.message_order, clock_hz=args.clock, start_offset=args.start_offset,
                    skip_to_first=args.skip_to_first, topics=None if args.topics is None else tuple(args.topics),
                    regex=args.regex, exclude=args.exclude, remap=parse_remaps(args.remap or []),
                    start_paused=args.start_paused, read_ahead=args.read_ahead_queue_size, delay=args.delay,

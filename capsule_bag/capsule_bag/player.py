@@ -34,6 +34,7 @@ import signal
 import sys
 import threading
 import time
+from typing import NamedTuple
 
 import rclpy
 from rclpy.duration import Duration
@@ -47,7 +48,7 @@ from capsule_graph.request import Request
 from capsule_graph import exits
 
 from .play_options import PlayOptions, select_topics, subscriber_counts
-from .reader import BagError, BagReader
+from .reader import BagError, BagReader, sent_order, sent_time
 from .recorder import message_class, realtime_scheduling
 from . import rosbag2_format as fmt
 
@@ -140,6 +141,13 @@ def bag_summary(path) -> tuple[dict, int | None, int | None] | None:
             start = a if start is None else min(start, a)
             end = b if end is None else max(end, b)
     return topics, start, end
+
+
+class _Played(NamedTuple):
+    log_time: int
+    publish_time: int
+    topic: str
+    data: bytes
 
 
 class Player:
@@ -356,7 +364,17 @@ class Player:
 
     # -- reading ahead ----------------------------------------------------------------------
     def _messages(self, from_ns: int):
-        """(log_time, topic, data) from `from_ns` on, in log-time order, up to until_ns."""
+        """(time, topic, data) from `from_ns` on, up to until_ns (log times), in log-time order
+        with their log times, or with --message-order sent in the order they were published
+        with their publish times (reader.sent_order)."""
+        if self.opts.message_order == "sent":
+            for m in sent_order(self._by_log_time(from_ns)):
+                yield sent_time(m), m.topic, m.data
+        else:
+            for m in self._by_log_time(from_ns):
+                yield m.log_time, m.topic, m.data
+
+    def _by_log_time(self, from_ns: int):
         want = set(self.pubs)
         if self.indexed:
             from mcap.reader import make_reader
@@ -368,14 +386,14 @@ class Player:
                             topics=list(want), start_time=from_ns,
                             end_time=None if self.until_ns is None else self.until_ns + 1,
                             log_time_order=True):
-                        yield m.log_time, ch.topic, m.data
+                        yield _Played(m.log_time, m.publish_time, ch.topic, m.data)
         else:
             for m in BagReader(self.path).messages_by_time(want):
                 if m.log_time < from_ns:
                     continue
                 if self.until_ns is not None and m.log_time > self.until_ns:
                     break
-                yield m.log_time, m.topic, m.data
+                yield m
 
     def _start_reader(self, from_ns: int) -> queue.Queue:
         """A new reader generation filling a new bounded queue from `from_ns`."""

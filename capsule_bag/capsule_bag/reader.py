@@ -33,6 +33,40 @@ _RECORDS = {Opcode.ATTACHMENT: Attachment, Opcode.ATTACHMENT_INDEX: AttachmentIn
             Opcode.STATISTICS: Statistics, Opcode.SUMMARY_OFFSET: SummaryOffset}
 
 
+MESSAGE_ORDERS = ("received", "sent")   # as rosbag2's `ros2 bag play --message-order` (Kilted on)
+SENT_WINDOW_NS = 5_000_000_000           # see sent_order()
+
+
+def sent_time(m) -> int:
+    """When a message was sent [ns]: its publish time (the writer's source timestamp), else (a
+    bag that did not keep one) its log time."""
+    return m.publish_time or m.log_time
+
+
+def sent_order(messages, window_ns: int = SENT_WINDOW_NS):
+    """`messages` (objects with log_time and publish_time) given in log-time order, re-ordered by
+    the time each was sent (sent_time; ties keep the log order).
+
+    Log time is when the recorder's middleware received a message, so across topics the log
+    order is the recorder's arrival order. A sample lost on the way and repaired by DDS's
+    reliable protocol arrives, and is logged, after later samples of other writers, while the
+    subscriber it was meant for (the controller) may have had it in time: a replay of the
+    controller's inputs must take them in the order they were sent, which is the order each
+    writer's samples reach any one reader (DDS keeps a writer's order) and, across writers, the
+    best account of what a subscriber saw. A message is held until the log time passes its send
+    time by `window_ns` (one received later than that after it was sent comes late; 5 s is an
+    assumption, a hundred times the recorder's own 50 ms reorder window)."""
+    heap: list = []
+    n = 0
+    for m in messages:
+        heapq.heappush(heap, (sent_time(m), n, m))
+        n += 1
+        while heap and heap[0][0] < m.log_time - window_ns:
+            yield heapq.heappop(heap)[2]
+    while heap:
+        yield heapq.heappop(heap)[2]
+
+
 class BagError(Exception):
     """A bag that cannot be read at all (missing, not MCAP, empty)."""
 
@@ -239,9 +273,16 @@ class BagReader:
         return self.contents
 
     def messages_by_time(self, topics: set[str] | None = None,
-                         window_ns: int = 500_000_000) -> Iterator[RawMessage]:
-        """Messages in log-time order. The recorder writes in arrival order, which can differ
-        from log-time order by a little across topics; a heap of `window_ns` reorders it."""
+                         window_ns: int = 500_000_000, order: str = "received") -> Iterator[RawMessage]:
+        """Messages in log-time order (`order` "received", rosbag2's default), or in the order
+        they were sent ("sent": by publish time, sent_order()). The recorder writes in arrival
+        order, which can differ from log-time order by a little across topics; a heap of
+        `window_ns` reorders it."""
+        if order == "sent":
+            yield from sent_order(self.messages_by_time(topics, window_ns))
+            return
+        if order != "received":
+            raise ValueError(f"message order {order!r}: expected one of {', '.join(MESSAGE_ORDERS)}")
         heap: list = []
         n = 0
         for m in self.messages(topics):

@@ -12,7 +12,8 @@ One bring-up on a ROS domain of its own (capsule_bringup.domains), as a supervis
    (state_input), /coil/status and, if recorded, /clock, waiting until the controller is
    subscribed and matched on every one of them (`--wait-for-node`), so that it gets the bag from
    the first message on, at `--rate` (1: the recorded timing, which its wall-clock staleness
-   check sees as it did when recording).
+   check sees as it did when recording), in the order the messages were sent
+   (`--message-order sent`, as the offline replay reads them).
 The end: the player has published everything and every subscriber acknowledged it; the
 controller has taken its last input when it reports STALE stamped at the bag's last state
 sample (no state for stale_timeout of wall time: where the recording ends for the controller),
@@ -237,6 +238,7 @@ def _run(sup: Supervisor, a: argparse.Namespace, live: Path, params: Path, playe
     sup.start("control", [py, CLI, "control", "--params", str(params), "--wait-for-recorder"])
     # the player waits for the controller on the graph (it subscribes once the recorder is matched)
     play = sup.start("play", [py, CLI, "play", str(a.bag), "--topics", *played, "--rate", f"{a.rate:g}",
+                              "--message-order", "sent",
                               "--wait-for-node", NODE_NAME, "--node-timeout", "90", "--wait-for-subscribers", "0"])
     sup.expect_exit("play")
     c = sup.wait_event(240 + 2 * _bag_seconds(a.bag) / a.rate)

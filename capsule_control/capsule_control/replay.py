@@ -1,7 +1,9 @@
 """`./capsule replay-controller BAG`: a recorded run's inputs through the controller's pure logic,
 its commands compared with the recorded /coil/command, message by message (regression test).
 
-What is fed is what the node consumed, in the order the recorder wrote it (log time): the
+What is fed is what the node consumed, in the order it was sent (publish time,
+capsule_bag.reader.sent_order; the recorder's log time is its own arrival order, in which a
+sample DDS had to repair comes late although the controller may have had it in time): the
 state stream the node followed (parameter state_input: every /capsule/state_batch, sampled at
 state_rate as the node does (node.batch_samples), or every /capsule/state; `on_state` with the
 stamp, x_c, v_c) and every /coil/status (`on_driver_status`). A bag whose recorded parameters
@@ -122,7 +124,7 @@ def recorded_commands(bag: str | Path) -> list:
     from rclpy.serialization import deserialize_message
 
     return [deserialize_message(raw.data, ExcitationCommand)
-            for raw in BagReader(bag).messages_by_time({T.COIL_COMMAND.name})]
+            for raw in BagReader(bag).messages_by_time({T.COIL_COMMAND.name}, order="sent")]
 
 
 def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -152,8 +154,7 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
     last_status_ns = None   # the newest model time a /controller/status says the controller saw
     reader = BagReader(bag)
     gate = DriverStatusGate(ctrl.on_driver_status)
-    # the recorder writes in log-time order; older bags (arrival order) are reordered
-    for raw in reader.messages_by_time(set(types)):
+    for raw in reader.messages_by_time(set(types), order="sent"):
         m = deserialize_message(raw.data, types[raw.topic])
         if raw.topic == "/coil/command":
             recorded.append(m)
