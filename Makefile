@@ -27,7 +27,11 @@ help:
 setup:
 	@tools/setup.sh
 
+# the upstream ros2cli/launch for tests/test_ros2cli.py, installed once before the suite starts
+# (as the venv is), not inside a test's time; exit 3: their sources are not here (those tests skip)
 test: setup
+	@tools_rc=0; tests/ros2_tools/install.sh >/dev/null || tools_rc=$$?; \
+	  [ $$tools_rc = 0 ] || [ $$tools_rc = 3 ] || { echo "make test: tests/ros2_tools/install.sh failed (exit $$tools_rc)" >&2; exit 1; }
 	@source tools/env.sh && cd "$$CAPSULE_ROOT" && \
 	  python -m pytest $(if $(filter tests/%,$(PYTEST_ARGS)),,tests) -o timeout=$(PYTEST_TIMEOUT) \
 	    $(if $(filter-out 0,$(PYTEST_WORKERS)),-n $(PYTEST_WORKERS) --dist loadfile) $(PYTEST_ARGS)

@@ -42,7 +42,7 @@ meta:
     late_commands: 0.3
     duration: 5.0
   units: SI (N, Hz, m/s, s)
-  inputs_sha256: f287079338da7c231519a4bc68d614783b4639080ebeab64518db0ed405a35d2
+  inputs_sha256: 3aef4cc44e5a8235d78ca46e0fd924a8fbbfe700a824cd1e472b4fc7c9343ff1
   inputs: [capsule_model/capsule_model, capsule_coil/capsule_coil/contract.py, capsule_coil/capsule_coil/drivers/sim.py,
     capsule_sim/capsule_sim/sim_runner.py, capsule_sim/capsule_sim/sim_config.py, capsule_control/capsule_control/logic.py,
     capsule_control/capsule_control/params.py, capsule_control/capsule_control/crossing_map.py, capsule_analysis/capsule_analysis/closed_loop.py,

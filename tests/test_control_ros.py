@@ -3,11 +3,11 @@ and controller as separate processes over DDS, brought up by `./capsule demo`, j
 recorded bag; and the state-stream stop on a live simulator + controller.
 
 Model-time budget: from rest at x_c = 0 before a Table-2 fold (centre at 12.66 mm), the closed
-loop must have passed the fold's far end (~32 mm, where contact ends) within 6 s of model time
+loop must have passed the fold's far end (~32 mm, where contact ends) within 4 s of model time
 (measured: 1.26-1.35 s for cases 2-5, one attempt each; each further attempt costs about 0.5 s
-engaged, so 6 s leaves room for several), be beyond it at the end, and the controller itself
+engaged, so 4 s leaves room for five more), be beyond it at the end, and the controller itself
 must count the fold as crossed (it declares a crossing only 30 mm past the stall point: the
-whole capsule past the fold). The train of three folds gets 8 s (measured: last at 3.10 s).
+whole capsule past the fold). The train of three folds gets 5 s (measured: last at 3.10 s; room for three more attempts).
 The controller itself would go on trying for 11 s engaged; the demos run in real time, so each
 second of budget is a second of the suite.
 """
@@ -23,8 +23,8 @@ import pytest
 from rosproc import REPO_ROOT, ProcessTracker, call, ros_client, wait_until  # noqa: F401  (fixture)
 
 
-BUDGET = 6.0        # [s] model time for one fold (see the module docstring)
-TRAIN_BUDGET = 8.0  # [s] model time for the train of three folds
+BUDGET = 4.0        # [s] model time for one fold (see the module docstring)
+TRAIN_BUDGET = 5.0  # [s] model time for the train of three folds
 
 
 def demo(ros_procs, tmp_path, *args: str, timeout: float = 150) -> dict:

@@ -157,3 +157,18 @@ def test_what_the_supervisor_saw_comes_before_the_exits_it_caused():
     o = judge(ends, summaries(), None, stuck=["record did not print 'READY' in 60 s"])
     assert o.problems == ("record did not print 'READY' in 60 s",
                           "record (pid 10) killed by SIGTERM 61.0 s after the start when stopped")
+
+
+def test_a_driver_fault_before_the_runs_end_fails_it_and_one_at_the_end_is_its_stop():
+    # the in-process coil's watchdog fired at 0.7 s of the 6 s (a fast-mode simulator that ran past
+    # a starved controller): the coil stopped driving, whatever the bag and the exits say
+    faulted = {**CONTROL, "driver_faults": [[0.7, "watchdog: no command for 0.5 s"]]}
+    o = judge(clean_ends(), summaries(control=faulted), bag())
+    assert o.error == ("the coil driver faulted at t = 0.700 s of the run's 6 s (watchdog: no command "
+                       "for 0.5 s): the coil stopped driving mid-run")
+    # a driver node's watchdog after the simulator stopped: the controller's last state is the run's last
+    at_end = {**CONTROL, "driver_faults": [[6.0, "watchdog: no command for 0.5 s"]]}
+    assert judge(clean_ends(), summaries(control=at_end), bag()).ok
+    # in fault before any state reached the controller
+    o = judge(clean_ends(), summaries(control={**CONTROL, "driver_faults": [[None, "overcurrent"]]}), bag())
+    assert o.error == "the coil driver faulted at the start of the run's 6 s (overcurrent): the coil stopped driving mid-run"

@@ -233,9 +233,10 @@ BAD = [[0.20, "NaN", 45.0, 0.0], [0.22, "Infinity", 45.0, 0.0], [0.24, -0.1, 45.
 def test_bad_commands_refused_counted_never_applied_and_watchdog_zeroes_force(ros_procs, tmp_path):
     schedule = [[0.0, 0.15, 45.0, 0.0], [0.6, None], [1.3, 0.15, 45.0, 0.0]]
     once = [[t, float(A), float(f), float(r)] for t, A, f, r in BAD]
-    # (the simulator leaves the silent probe behind after fast_lead_timeout, so the commands it
+    # (the simulator leaves the silent probe behind after fast_lead_timeout, 1 s here, so the commands it
     # sends from 1.3 s on may reach the simulator well after 1.8 s: wait for their refusal)
-    d = run_pair(ros_procs, tmp_path, {"fast": True}, 1.8, schedule, once, until_refused=len(BAD) + 1)
+    d = run_pair(ros_procs, tmp_path, {"fast": True, "fast_lead_timeout": 1.0}, 1.8, schedule, once,
+                 until_refused=len(BAD) + 1)
     A, t = d["batch_amplitude"], d["batch_t"]
     # never applied: the amplitude only ever is the valid command's, ramping, or zero
     assert np.all(np.isfinite(A)) and A.max() == pytest.approx(0.15, abs=1e-15)  # (interpolation ulp)

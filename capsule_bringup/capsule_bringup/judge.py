@@ -104,7 +104,8 @@ def judge(ends: list[Ended], summaries: dict[str, dict], bag: BagCheck | None = 
     second commander; children that
     failed when stopped; the bag (unreadable, a sequence gap, fewer messages on a topic than the children's
     SUMMARY lines say they sent: capsule_graph.log.SENT_FIELDS); with a driver node, force the
-    driver did not apply (zero-force chunks, pieces missing on record).
+    driver did not apply (zero-force chunks, pieces missing on record); a driver fault before the
+    run's end.
     """
     problems: list[str] = [*(why for _, why in frozen), *stuck]
     killed = {name for name, _ in frozen}     # killed by the supervisor for it: already said
@@ -132,6 +133,7 @@ def judge(ends: list[Ended], summaries: dict[str, dict], bag: BagCheck | None = 
     sent = _sent([s for e in ends if (s := summaries.get(e.name))])
     if bag is not None:
         problems += _bag_problems(bag, sent, sim is not None)
+    problems += _driver_faults([s for e in ends if (s := summaries.get(e.name))], sim)
     zero = int(sim["zero_force_chunks"]) if sim is not None and "zero_force_chunks" in sim else None
     if external_coil and zero:
         since = sim.get("zero_force_from") if sim is not None else None
@@ -146,6 +148,22 @@ def judge(ends: list[Ended], summaries: dict[str, dict], bag: BagCheck | None = 
                        key=lambda e: e.t if e.t is not None else 0.0)
     return Outcome(tuple(dict.fromkeys(problems)), tuple(intruders), refused, zero,
                    tuple(e.text() for e in observers), sent)
+
+
+def _driver_faults(accounts: list[dict], sim: dict | None) -> list[str]:
+    """A coil driver that faulted before the run's last model time (the controller's SUMMARY:
+    driver_faults): the coil stopped driving mid-run (a watchdog that saw no command in time,
+    a device fault), so the rest of the run is not the closed loop it claims to be. A fault at
+    the run's end (the simulator stopped, an external driver's watchdog then fires) is its stop."""
+    end = sim.get("model_time") if sim is not None else None
+    out = []
+    for s in accounts:
+        for t, reason in s.get("driver_faults") or ():
+            if end is None or t is None or t < end - 1e-9:
+                at = f"t = {t:.3f} s" if t is not None else "the start"
+                out.append(f"the coil driver faulted at {at}" + (f" of the run's {end:g} s" if end is not None else "")
+                           + f" ({reason}): the coil stopped driving mid-run")
+    return out
 
 
 def _sent(accounts: list[dict]) -> dict[str, int]:

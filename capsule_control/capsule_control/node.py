@@ -129,7 +129,7 @@ class ControllerNode(Node):
         self._seq_cmd = self._seq_status = 0     # 0, 1, 2, ... per topic: the loss check's counters
         # for the closing SUMMARY: a judge must not take a run whose controller went silent for a good one
         self.stale_at: list[float] = []          # model time of the last state, each time it went STALE
-        self.driver_faults: list[str] = []       # "t=... s: reason", each time the driver entered fault
+        self.driver_faults: list[list] = []      # [t [s], reason], each time the driver entered fault
         self._driver_label = ""
         self._t_last_cmd: float | None = None
         cr = self.ctrl.cruise_command
@@ -151,7 +151,8 @@ class ControllerNode(Node):
 
     def _apply_driver(self, info: DriverInfo) -> None:
         if info.state_label == "fault" and self._driver_label != "fault":
-            self.driver_faults.append(f"t={self.ctrl.t:.3f} s: {info.fault_reason or 'fault'}")
+            self.driver_faults.append([self.ctrl.t if math.isfinite(self.ctrl.t) else None,
+                                       info.fault_reason or "fault"])
         self._driver_label = info.state_label
         self.ctrl.on_driver_status(info)
 

@@ -110,7 +110,8 @@ FIELDS: dict[str, str] = {
     "last_command_t": "model time [s] of the controller's last /coil/command (null: none)",
     "stale_at": "model time [s] of the last state each time the controller went STALE (no state for "
                 "stale_timeout of wall time; the last entry is the run's end when the simulator stopped first)",
-    "driver_faults": "each driver fault the controller saw ('t=... s: reason'): it commands nothing after one",
+    "driver_faults": "each driver fault the controller saw, [model time [s] of its last state (null: none yet), "
+                     "reason]: it commands nothing after one",
     # the live view (an observer)
     "scenes": "/view/scene messages sent to Foxglove clients",
     "plot_samples": "plot samples sent to Foxglove clients",

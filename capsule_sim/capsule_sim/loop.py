@@ -237,8 +237,8 @@ class SimLoop:
         """Fast mode: a controller on sim time stamps its commands with the model time it has
         seen; do not integrate further than fast_max_lead beyond that, or the controller acts
         on a stale state and its watchdog sees silence it never made. A client whose stamps
-        stop advancing is waited for at most fast_lead_timeout (wall), then left behind until
-        its stamps advance again.
+        (its commands', its /controller/status': gate.follow_progress) stop advancing is waited
+        for at most fast_lead_timeout (wall), then left behind until they advance again.
 
         The patience counts only wall time this loop spent waiting, from the later of the
         client's last advance and the start of this wait: time in which this process itself

@@ -36,8 +36,8 @@ RUN: dict[str, Spec] = {
     "duration": Spec(0.0, 0.0, 1e7, "s", "model time to run, then exit cleanly; 0: until stopped"),
     "fast_max_lead": Spec(0.1, 0.0, 3600.0, "s", "fast mode: stay within this model time of the newest "
                           "/coil/command stamp while a client commands on sim time; 0: off"),
-    "fast_lead_timeout": Spec(1.0, 0.0, 3600.0, "s", "fast mode: stop waiting for a commanding client "
-                              "whose command stamps have not advanced for this wall time"),
+    "fast_lead_timeout": Spec(5.0, 0.0, 3600.0, "s", "fast mode: stop waiting for a commanding client "
+                              "whose command and /controller/status stamps have not advanced for this wall time"),
     "start_paused": Spec(False, meaning="start paused (use /sim/step or /sim/pause false)"),
     "required_subscribers": Spec(0, 0, 1000, "", "wait until every lossless topic has this many subscribers"),
     "required_topics": Spec([t.relative for t in (topics.STATE, topics.STATE_BATCH, topics.EVENTS)],

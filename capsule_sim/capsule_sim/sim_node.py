@@ -80,13 +80,15 @@ class SimNode(Node):
             self._applied_sub = self.create_subscription(CoilApplied, T.COIL_APPLIED.name, self._on_applied,
                                                          qos.LOSSLESS)
             # only to see how far a commanding client has got (fast_max_lead), as CoilEndpoint does
-            self._command_sub = self.create_subscription(ExcitationCommand, T.COIL_COMMAND.name,
-                                                         self._on_command_seen, qos.COMMAND)
+            self._command_sub = self.create_subscription(
+                ExcitationCommand, T.COIL_COMMAND.name, lambda m: gate.client_seen(self, to_seconds(m.header.stamp)),
+                qos.COMMAND)
         else:
             self.coil = CoilEndpoint(self)
             self._command_sub = self.coil.sub
             self.applied_pub = self.create_publisher(CoilApplied, T.COIL_APPLIED.name, qos.LOSSLESS)
         self.coil.on_request = self.loop.notify
+        gate.follow_progress(self)
         # the sim/* services wait for the simulation thread: coroutines (capsule_graph.request) in
         # a group of their own, so that one request at a time is handed over and the subscriptions
         # are served meanwhile (a /sim/step with an external coil waits for the driver's pieces)
@@ -141,13 +143,6 @@ class SimNode(Node):
                     return SetParametersResult(successful=False, reason=str(exc))
                 self.loop.pacer.set_rtf(rtf)
         return SetParametersResult(successful=True)
-
-    def _on_command_seen(self, msg: ExcitationCommand) -> None:
-        t = to_seconds(msg.header.stamp)
-        with self.loop.wake:
-            if t > self.coil.client_time:
-                self.coil.client_time, self.coil.client_wall = t, time.monotonic()
-                self.loop.wake.notify_all()   # the fast-mode lead wait resumes now, not at its next poll
 
     def _on_applied(self, msg: CoilApplied) -> None:
         self.loop.add_pieces(msg_pieces(msg))

@@ -11,7 +11,7 @@ capsule_sim:
     fast: false                               # true: as fast as the lossless subscribers allow (no pacing)
     duration: 0.0                             # model time to run, then exit cleanly; 0: until stopped; [0, 1e+07] s
     fast_max_lead: 0.1                        # fast mode: stay within this model time of the newest /coil/command stamp while a client commands on sim time; 0: off; [0, 3600] s
-    fast_lead_timeout: 1.0                    # fast mode: stop waiting for a commanding client whose command stamps have not advanced for this wall time; [0, 3600] s
+    fast_lead_timeout: 5.0                    # fast mode: stop waiting for a commanding client whose command and /controller/status stamps have not advanced for this wall time; [0, 3600] s
     start_paused: false                       # start paused (use /sim/step or /sim/pause false)
     required_subscribers: 0                   # wait until every lossless topic has this many subscribers; [0, 1000]
     required_topics: ["capsule/state", "capsule/state_batch", "capsule/events"]  # the topics required_subscribers applies to (any of capsule/state, capsule/state_batch, capsule/events, coil/status, clock)
