@@ -4,8 +4,10 @@ frozen once it is stopped or its loop is stuck (issue 23): its `~/alive`
 beats) as the demo's watcher hears it (capsule_bringup.liveness.LivenessWatch), over DDS between
 real processes.
 
-The race this closes: a live part was called frozen when its liveliness, asserted from its
-executor, waited longer than the lease behind its other callbacks (a controller at load 19).
+The races this closes: a live part was called frozen when its liveliness, asserted from its
+executor, waited longer than the lease behind its other callbacks (a controller at load 19); and
+a live recorder was called frozen at the end of a demo when the controller's writer left the
+graph as its lease ran out (Fast DDS, one participant watching both: capsule_bringup.liveness).
 """
 from __future__ import annotations
 
@@ -41,6 +43,31 @@ while True:
     else:
         break
 hb.close()
+node.destroy_node()
+rclpy.shutdown()
+"""
+# a part that leaves the graph OFFSET s after its lease would have run out (negative: before),
+# as often as the test says; between rounds it asserts again for a second, as a new writer
+LEAVING = r"""
+import sys, time
+import rclpy
+from std_msgs.msg import Empty
+from capsule_graph.qos import LIVELINESS, LIVELINESS_LEASE
+rclpy.init()
+node = rclpy.create_node(sys.argv[1])
+print("READY", flush=True)
+for line in sys.stdin:
+    if not line.startswith("leave"):
+        break
+    pub = node.create_publisher(Empty, "~/alive", LIVELINESS)
+    for _ in range(10):
+        pub.assert_liveliness()
+        time.sleep(0.1)
+    pub.assert_liveliness()
+    last = time.monotonic()
+    time.sleep(max(0.0, last + LIVELINESS_LEASE + float(line.split()[1]) - time.monotonic()))
+    node.destroy_publisher(pub)
+    print("LEFT", flush=True)
 node.destroy_node()
 rclpy.shutdown()
 """
@@ -95,5 +122,37 @@ def test_a_long_loop_pass_stays_alive_and_a_stopped_or_stuck_part_is_found_froze
     _say(busy, "resume")
     busy.wait_for_line(r"RESUMED", timeout=30)
     for p in (busy, stopped):
+        _say(p, "quit")
+        assert p.wait(timeout=30) == 0, p.output()
+
+
+def test_a_part_that_leaves_the_graph_as_its_lease_runs_out_makes_no_other_part_look_frozen(ros_procs):
+    """The end of a demo: the controller's writer left the graph within one assertion period of
+    its lease's end (its assertions end liveliness.STUCK_AFTER after its loop, about when its drain
+    ends), and Fast DDS's timer, armed at that deadline, then declared the recorder not alive:
+    "record froze" in a run nobody froze (bench/liveliness_crosstalk.py counts it)."""
+    from capsule_bringup.liveness import LivenessWatch
+    lost: dict[str, str] = {}
+
+    def on_lost(name: str, why: str) -> None:
+        lost[name] = why
+
+    staying = _part(ros_procs, "capsule_test_staying")
+    leaving = ros_procs.start_python(["-c", LEAVING, "capsule_test_leaving"], name="leaving", stdin=subprocess.PIPE)
+    leaving.wait_for_line(r"READY", timeout=60)
+    watch = LivenessWatch(int(os.environ["ROS_DOMAIN_ID"]),
+                          {"staying": "/capsule_test_staying", "leaving": "/capsule_test_leaving"}, on_lost)
+    try:
+        assert watch.wait_alive("staying", 30), "never heard alive"
+        for offset in (-0.06, -0.04, -0.02, -0.01, -0.005, -0.03):
+            n = len(leaving.lines)
+            _say(leaving, f"leave {offset}")
+            leaving.wait_for_line(r"LEFT", timeout=30, start=n)
+            threading.Event().wait(0.5)   # past the deadline the leaving writer held
+        assert watch.wait_alive("leaving", 0), "the leaving part was never heard alive"
+        assert "staying" not in lost, lost
+    finally:
+        watch.close()
+    for p in (staying, leaving):
         _say(p, "quit")
         assert p.wait(timeout=30) == 0, p.output()

@@ -470,6 +470,7 @@ def record_main(args) -> int:
         if pnode is not None:
             rec.watch_parameters(args.node_params, pnode)
         rec.spin(stop_after=args.stop_after)
+        rec.heartbeat.close()   # stopped: ~/alive leaves now, not a lease that lapses while the bag closes
         if pnode is not None:
             rec._watcher.join(timeout=10)
         if pnode is not None and not rec.stop_now:      # final values of the nodes still running

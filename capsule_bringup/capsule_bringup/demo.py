@@ -160,7 +160,7 @@ def demo_main(argv: list[str]) -> int:
     sup.install_signals()
     from .liveness import LivenessWatch
     # the required parts that show they are alive (~/alive): a frozen one ends the run at once
-    watch = LivenessWatch(domain, {c.name: c.node for c in kids if c.node}, sup.mark_frozen)
+    watch = LivenessWatch(domain, {c.name: c.node for c in kids if c.node}, sup.mark_frozen, sup.log)
     stuck: str | None = None
     try:
         stuck = _run(sup, kids, a, bag, duration, far_ends, say)

@@ -377,6 +377,7 @@ def main(argv: list[str] | None = None) -> int:
                 node.trigger_shutdown()
                 return account(node, exits.FAILED, clash)
         node.trigger_shutdown()
+        node._alive.close()   # stopped: ~/alive leaves now, not a lease that lapses during the drain
         drained = drain(node, abort=lambda: len(stop) > 1)   # a second signal: no more waiting
         log(f"stopped by {signal.Signals(stop[0]).name}: {node.applied_seq} applied messages, "
             f"{node.status_seq} status, driver {node.driver.state.label}; {node.admission.summary()}"

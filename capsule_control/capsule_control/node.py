@@ -403,6 +403,7 @@ def main(argv: list[str] | None = None) -> int:
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
         executor.shutdown()
+        node._alive.close()   # stopped: ~/alive leaves now, not a lease that lapses during the drain
         # Before the node goes, every subscriber has acknowledged every command and status
         # (RELIABLE KEEP_ALL): a process that exits with samples in flight loses them, a tail no
         # sequence gap shows (fast demos' bags lacked 88 of 260 /controller/status, and 535 of

@@ -18,7 +18,11 @@ controller called frozen once in 6 demos at load 12.5-14 with a 0.5 s lease, so 
 1 s (LIVELINESS_LEASE). Why not AUTOMATIC liveliness (Fast DDS asserts from its own native
 thread): a SIGSTOPped recorder was not found for 21 s in 2 of 3 demos at load 6-10 (the
 controller and the driver node were, 0.4-1.0 s), and it shows that the process runs, not that
-its loop works. A clean exit is "gone", not "not alive". The topic carries no message.
+its loop works. A clean exit is "gone", not "not alive": a part closes its Heartbeat as its work
+loop ends on a stop (`close()`: `~/alive` leaves the graph then, while alive), before its drain
+or its bag's close, rather than letting its lease run out STUCK_AFTER + a lease after its last
+beat, about when it leaves (which Fast DDS blamed on another part: capsule_bringup.liveness).
+The topic carries no message.
 """
 from __future__ import annotations
 
@@ -48,6 +52,7 @@ class Heartbeat:
     def __init__(self, node) -> None:
         from std_msgs.msg import Empty
         self.pub = node.create_publisher(Empty, ALIVE_TOPIC, LIVELINESS)
+        self._node = node
         self._log = node.get_logger()
         self._context = node.context
         self._beat: float | None = None
@@ -88,13 +93,26 @@ class Heartbeat:
                 self._log.warning(f"liveliness: asserted {gap:.3f} s after the previous assertion "
                                   f"(lease {LIVELINESS_LEASE:g} s)")
         self._last = now
-        self.pub.assert_liveliness()
+        pub = self.pub
+        if pub is None:      # closed under us
+            return
+        pub.assert_liveliness()
 
     def close(self) -> None:
-        """No more assertions (before the node is destroyed)."""
+        """No more assertions, and `~/alive` leaves the graph now (a part's clean stop, once its
+        work loop has ended, before whatever it does on its way out): gone while alive, never a
+        lease that runs out while the process finishes (a drain of acknowledgements, the bag's
+        close), nor one that runs out as the writer leaves (see capsule_bringup.liveness: Fast DDS
+        then blames another writer its watcher matches). Idempotent."""
         self._stop.set()
         if self._thread is not threading.current_thread():
             self._thread.join(1.0)
+        pub, self.pub = self.pub, None
+        if pub is not None:
+            try:
+                self._node.destroy_publisher(pub)
+            except Exception:  # noqa: BLE001 - the node or rclpy already gone: so is the writer
+                pass
 
     @classmethod
     def on_timer(cls, node) -> "Heartbeat":
