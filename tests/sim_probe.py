@@ -29,8 +29,8 @@ import time
 
 import numpy as np
 import rclpy
-from capsule_msgs.msg import (CapsuleState, CapsuleStateBatch, CoilDriverStatus, ExcitationCommand,
-                              HybridEventArray)
+from capsule_msgs.msg import (CapsuleState, CapsuleStateBatch, CoilDriverStatus, ControllerStatus,
+                              ExcitationCommand, HybridEventArray)
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -85,6 +85,10 @@ class Probe(Node):
         if "status" in topics:
             self.create_subscription(CoilDriverStatus, "coil/status", self.on_status, LOSSLESS)
         self.cmd_pub = self.create_publisher(ExcitationCommand, "coil/command", LOSSLESS)
+        # --report-status: a /controller/status stamped with each new model time seen, as the
+        # controller node reports what it has taken in whether or not it commands
+        self.status_pub = self.create_publisher(ControllerStatus, "controller/status", LOSSLESS) \
+            if a.report_status else None
 
     # --- model time drives the schedule, like a controller on sim time
     def tick(self, t: float) -> None:
@@ -100,6 +104,11 @@ class Probe(Node):
                 _, A, f, ramp = current[-1]
                 self.send(A, f, ramp)
             self.next_cmd = t + self.a.period
+        if self.status_pub is not None:
+            m = ControllerStatus()
+            t_ns = max(0, int(round(t * 1e9)))
+            m.header.stamp.sec, m.header.stamp.nanosec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
+            self.status_pub.publish(m)
         if self.a.progress and t >= self.next_progress:
             print(f"AT {t:.3f}", flush=True)
             self.next_progress = t + self.a.progress
@@ -202,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--period", type=float, default=0.02, help="command period [s model time]")
     ap.add_argument("--progress", type=float, default=0.0, help="print AT <t> every this much model time")
     ap.add_argument("--topics", default="state,batch,events,clock,status")
+    ap.add_argument("--report-status", action="store_true",
+                    help="publish /controller/status stamped with the model time seen (as a controller does)")
     ap.add_argument("--until-refused", type=int, default=0,
                     help="with --until: also wait for a /coil/status with commands_refused >= N")
     a = ap.parse_args(argv)

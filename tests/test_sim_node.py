@@ -31,13 +31,14 @@ def ros_params(params: dict) -> list[str]:
 
 
 def run_pair(ros_procs, tmp_path, params: dict, until: float, schedule=(), once=(), sim_args=(),
-             until_refused: int = 0) -> dict:
+             until_refused: int = 0, probe_args=()) -> dict:
     """Probe first (READY), then the simulator waiting for it; both run to `until` model time.
     until_refused N: the probe also waits for a /coil/status counting N refusals, and the
     simulator (no duration) is stopped by SIGINT once the probe has REACHED both."""
     out = tmp_path / "probe.npz"
     probe = ros_procs.start_python([PROBE, "--out", out, "--until", until, "--schedule", json.dumps(schedule),
-                                    "--once", json.dumps(once), "--until-refused", until_refused], name="probe")
+                                    "--once", json.dumps(once), "--until-refused", until_refused, *probe_args],
+                                   name="probe")
     probe.wait_for_line("READY", timeout=60)
     duration = 0.0 if until_refused else until
     sim = ros_procs.start_python([*SIM, *ros_params({"required_subscribers": 1, "duration": duration, **params}),
@@ -223,6 +224,24 @@ def test_coil_status_reports_active_sim_driver(stream):
     assert d["status_applied_frequency"][-1] == 55.0
     assert np.all(np.diff(d["status_stamp"]) > 0)
     assert d["status_commands_refused"][-1] == 0
+
+
+def test_fast_mode_does_not_wait_for_a_client_that_reports_its_progress_without_commanding(ros_procs, tmp_path):
+    """Fast mode, a client that commands until 0.3 s and then only reports (its /controller/status
+    stamped with the model time it has seen, as an idle controller does) and a fast_lead_timeout
+    of an hour: the simulator follows the reports, runs to the end and never leaves the client
+    behind; with only its commands as progress it would wait at 0.3 s + lead for the hour (the
+    test's timeout). The driver's watchdog then fires 0.5 s of model time after the last command
+    that reached it, as it should when nobody commands."""
+    d = run_pair(ros_procs, tmp_path, {"fast": True, "fast_lead_timeout": 3600.0}, 1.5,
+                 [[0.0, 0.15, 45.0, 0.0], [0.3, None]], probe_args=["--report-status"])
+    assert "left behind" not in d["sim_output"]
+    assert d["batch_t"][-1] == pytest.approx(1.5, abs=1e-9)
+    st, state = d["status_stamp"] * 1e-9, d["status_state"]
+    last_cmd = d["sent"][:, 0].max()
+    assert last_cmd < 0.3 + 1e-9
+    fault = st[state == DriverState.FAULT]
+    assert len(fault) and last_cmd + 0.5 - 1e-9 <= fault[0] <= 1.5, (last_cmd, fault[:3])
 
 
 # --- watchdog and refusals ------------------------------------------------------------------
