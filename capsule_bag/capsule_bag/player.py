@@ -46,6 +46,7 @@ from capsule_graph.qos import adapted as adapted_qos
 from capsule_graph.request import Request
 
 from capsule_graph import exits
+from capsule_graph import topics as T
 
 from .play_options import PlayOptions, select_topics, subscriber_counts
 from .reader import BagError, BagReader, sent_order, sent_time
@@ -217,7 +218,7 @@ class Player:
         if opts.clock_hz:
             from rosgraph_msgs.msg import Clock as ClockMsg
             self._clock_msg = ClockMsg
-            self.clock_pub = node.create_publisher(ClockMsg, "/clock", 10)
+            self.clock_pub = node.create_publisher(ClockMsg, T.CLOCK.name, 10)
         self._requests: list[Request] = []
         self._queue: queue.Queue | None = None
         self._gen = 0                       # reader generation: a seek starts a new one

@@ -77,12 +77,12 @@ def cdr_messages(duration: float, batch: int = 100, decimate: int = 10,
     from . import msgdefs
     from .loader import typestore_for
     ts = typestore_for({TYPES[t]: msgdefs.full_text(TYPES[t]) for t in topics})
-    T = ts.types
+    types = ts.types
 
     def header(t: float, frame: str = "intestine"):
         ns = int(round(t * 1e9))
-        return T["std_msgs/msg/Header"](
-            stamp=T["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000,
+        return types["std_msgs/msg/Header"](
+            stamp=types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000,
                                                    nanosec=ns % 1_000_000_000),
             frame_id=frame)
 
@@ -96,45 +96,45 @@ def cdr_messages(duration: float, batch: int = 100, decimate: int = 10,
         idx = np.arange(start, min(start + batch, n_total))
         s = samples(idx)
         t0 = float(s["t"][0])
-        if "/capsule/state_batch" in topics:
-            yield out("/capsule/state_batch", t0, T[TYPES["/capsule/state_batch"]](
+        if T.STATE_BATCH.name in topics:
+            yield out(T.STATE_BATCH.name, t0, types[TYPES[T.STATE_BATCH.name]](
                 header=header(t0), batch_seq=b, first_seq=int(idx[0]), dt=DT,
                 **{k: s[k] for k in ("t", *FIELDS, "mode", "fold_contact")}))
-        if "/capsule/state" in topics:
+        if T.STATE.name in topics:
             for k in np.nonzero(idx % decimate == 0)[0]:
                 tk = float(s["t"][k])
-                yield out("/capsule/state", tk, T[TYPES["/capsule/state"]](
+                yield out(T.STATE.name, tk, types[TYPES[T.STATE.name]](
                     header=header(tk), seq=int(idx[k]) // decimate,
                     **{f: float(s[f][k]) for f in FIELDS}, mode=int(s["mode"][k]),
                     fold_contact=bool(s["fold_contact"][k])))
-        if "/capsule/events" in topics:
+        if T.EVENTS.name in topics:
             before = samples(idx - 1)
             events = []
             for k in np.nonzero(s["fold_contact"] != before["fold_contact"])[0]:
                 tk = float(s["t"][k])
-                events.append(T["capsule_msgs/msg/HybridEvent"](
+                events.append(types["capsule_msgs/msg/HybridEvent"](
                     header=header(tk), seq=ev_seq, kind=8 if s["fold_contact"][k] else 9, t=tk,
                     x_c=float(s["x_c"][k]), v_c=float(s["v_c"][k]), x_r=float(s["x_r"][k]),
                     v_r=float(s["v_r"][k]), mode_before=int(before["mode"][k]),
                     mode_after=int(s["mode"][k])))
                 ev_seq += 1
             te = float(s["t"][-1])
-            yield out("/capsule/events", te, T[TYPES["/capsule/events"]](
+            yield out(T.EVENTS.name, te, types[TYPES[T.EVENTS.name]](
                 header=header(te, ""), batch_seq=b, events=events))
         for k in np.nonzero(idx % 1000 == 0)[0]:
             tk = float(s["t"][k])
             n_slow = int(idx[k]) // 1000   # one controller status and one command per 100 ms
-            if "/controller/status" in topics:
+            if T.CONTROLLER_STATUS.name in topics:
                 ph, label = phase_at(tk)
-                yield out("/controller/status", tk, T[TYPES["/controller/status"]](
+                yield out(T.CONTROLLER_STATUS.name, tk, types[TYPES[T.CONTROLLER_STATUS.name]](
                     header=header(tk, ""), seq=n_slow, phase=ph, phase_label=label, x_c=float(s["x_c"][k]),
                     v_avg=1e-3, fold_position=0.5e-3, folds_crossed=0,
                     commanded_amplitude=float(s["amplitude"][k]),
                     commanded_frequency=float(s["frequency"][k]), time_in_phase=0.0,
                     boost_time_used=0.0, crossing_probability=float("nan"),
                     crossing_probability_lower=float("nan"), message=""))
-            if "/coil/command" in topics:
-                yield out("/coil/command", tk, T[TYPES["/coil/command"]](
+            if T.COIL_COMMAND.name in topics:
+                yield out(T.COIL_COMMAND.name, tk, types[TYPES[T.COIL_COMMAND.name]](
                     header=header(tk, ""), seq=n_slow, amplitude=float(s["amplitude"][k]),
                     frequency=float(s["frequency"][k]), ramp_time=0.0, start_phase=-1.0, burst_time=0.0))
 
@@ -212,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
                 delay = t_wall0 + t0 / a.rate_factor - time.perf_counter()
                 if delay > 0:
                     time.sleep(delay)
-            if "/capsule/state_batch" in pubs:
+            if T.STATE_BATCH.name in pubs:
                 m = CapsuleStateBatch()
                 _stamp(m.header, t0)
                 m.header.frame_id = "intestine"
@@ -222,9 +222,9 @@ def main(argv: list[str] | None = None) -> int:
                     setattr(m, f, array.array("d", s[f]))
                 m.mode = array.array("B", s["mode"])
                 m.fold_contact = s["fold_contact"].tolist()
-                pubs["/capsule/state_batch"].publish(m)
-                counts["/capsule/state_batch"] += 1
-            if "/capsule/state" in pubs:
+                pubs[T.STATE_BATCH.name].publish(m)
+                counts[T.STATE_BATCH.name] += 1
+            if T.STATE.name in pubs:
                 for k in np.nonzero(idx % a.decimate == 0)[0]:
                     m = CapsuleState()
                     _stamp(m.header, float(s["t"][k]))
@@ -234,9 +234,9 @@ def main(argv: list[str] | None = None) -> int:
                         setattr(m, f, float(s[f][k]))
                     m.mode = int(s["mode"][k])
                     m.fold_contact = bool(s["fold_contact"][k])
-                    pubs["/capsule/state"].publish(m)
-                    counts["/capsule/state"] += 1
-            if "/capsule/events" in pubs:
+                    pubs[T.STATE.name].publish(m)
+                    counts[T.STATE.name] += 1
+            if T.EVENTS.name in pubs:
                 m = HybridEventArray()
                 _stamp(m.header, float(s["t"][-1]))
                 m.batch_seq = b
@@ -254,12 +254,12 @@ def main(argv: list[str] | None = None) -> int:
                     e.x_r, e.v_r = float(s["x_r"][k]), float(s["v_r"][k])
                     e.mode_before, e.mode_after = int(before["mode"][k]), int(s["mode"][k])
                     m.events.append(e)
-                pubs["/capsule/events"].publish(m)
-                counts["/capsule/events"] += 1
+                pubs[T.EVENTS.name].publish(m)
+                counts[T.EVENTS.name] += 1
             tenth = np.nonzero(idx % 1000 == 0)[0]          # every 0.1 s of model time
             for k in tenth:
                 t = float(s["t"][k])
-                if "/controller/status" in pubs:
+                if T.CONTROLLER_STATUS.name in pubs:
                     m = ControllerStatus()
                     _stamp(m.header, t)
                     m.phase, m.phase_label = phase_at(t)
@@ -267,17 +267,17 @@ def main(argv: list[str] | None = None) -> int:
                     m.fold_position = 0.5e-3
                     m.commanded_amplitude = float(s["amplitude"][k])
                     m.commanded_frequency = float(s["frequency"][k])
-                    m.seq = counts["/controller/status"]     # 0, 1, 2, ... as the controller's
-                    pubs["/controller/status"].publish(m)
-                    counts["/controller/status"] += 1
-                if "/coil/command" in pubs:
+                    m.seq = counts[T.CONTROLLER_STATUS.name]     # 0, 1, 2, ... as the controller's
+                    pubs[T.CONTROLLER_STATUS.name].publish(m)
+                    counts[T.CONTROLLER_STATUS.name] += 1
+                if T.COIL_COMMAND.name in pubs:
                     m = ExcitationCommand()
                     _stamp(m.header, t)
                     m.amplitude = float(s["amplitude"][k])
                     m.frequency = float(s["frequency"][k])
-                    m.seq = counts["/coil/command"]
-                    pubs["/coil/command"].publish(m)
-                    counts["/coil/command"] += 1
+                    m.seq = counts[T.COIL_COMMAND.name]
+                    pubs[T.COIL_COMMAND.name].publish(m)
+                    counts[T.COIL_COMMAND.name] += 1
         acked = all(p.wait_for_all_acked(Duration(seconds=30)) for p in pubs.values())
         for t, c in counts.items():
             print(f"PUBLISHED {t} {c}", flush=True)

@@ -32,7 +32,7 @@ from capsule_params import Spec, repo_root
 from capsule_params.cli import Parser, load_yaml, option
 
 from . import plan
-from .domains import allocate_domain_id
+from .domains import run_domain
 from .judge import Ended, judge
 from .runbag import fold_extents, read_bag
 from .supervisor import Child, Supervisor, describe_exit
@@ -129,15 +129,9 @@ def demo_main(argv: list[str]) -> int:
     bag = plan.new_bag_dir(a.output or "", "demo")
     say = (lambda s: print(s, file=sys.stderr, flush=True)) if a.json else (lambda s: print(s, flush=True))
     # a run of its own: a ROS domain no other run holds (lock file), unless the user chose one
-    lock = None
-    if a.domain_id is None:
-        try:
-            domain, lock = allocate_domain_id()
-        except RuntimeError as exc:
-            print(f"demo: {exc}", file=sys.stderr)
-            return exits.FAILED
-    else:
-        domain = a.domain_id
+    domain, lock = run_domain(a.domain_id, "demo")
+    if domain is None:
+        return exits.FAILED
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     say(f"demo: ROS_DOMAIN_ID={domain} ({'chosen with --domain-id' if lock is None else 'a domain of its own; --domain-id N to choose'})")
     if a.coil_check is not None:

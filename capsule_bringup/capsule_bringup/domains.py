@@ -3,12 +3,13 @@
 A run (a pytest session, a demo) takes a ROS_DOMAIN_ID in 1..100 that no other live run holds:
 an exclusive `flock` on $TMPDIR/capsule-ros-domains/<id>.lock, kept for the run's lifetime
 (the kernel releases it when the process dies, however it dies). tests/conftest.py and
-`./capsule demo` both call `allocate_domain_id`.
+`./capsule demo` and `replay-controller --over-ros` (through `run_domain`) call `allocate_domain_id`.
 """
 from __future__ import annotations
 
 import fcntl
 import os
+import sys
 import tempfile
 from pathlib import Path
 from typing import IO
@@ -38,3 +39,16 @@ def allocate_domain_id(exclude: set[int] | None = None) -> tuple[int, IO[str]]:
         return domain, lock
     raise RuntimeError(f"every ROS domain id in {DOMAIN_RANGE.start}..{DOMAIN_RANGE.stop - 1} is held "
                        f"by another run (locks in {DOMAIN_LOCK_DIR})")
+
+
+def run_domain(given: int | None, who: str) -> tuple[int | None, IO[str] | None]:
+    """The ROS domain of one run: `given` (the user's --domain-id; no lock), else one no other
+    live run holds, with its lock (keep it open while the run lasts). (None, None) when every id
+    is held, after saying so on stderr as `who: ...`."""
+    if given is not None:
+        return given, None
+    try:
+        return allocate_domain_id()
+    except RuntimeError as exc:
+        print(f"{who}: {exc}", file=sys.stderr)
+        return None, None

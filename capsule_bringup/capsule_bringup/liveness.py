@@ -25,6 +25,7 @@ writer per participant, no other part is there to blame.
 """
 from __future__ import annotations
 
+from capsule_graph import topics as T
 import threading
 import time
 from typing import Callable
@@ -78,7 +79,7 @@ class LivenessWatch:
             if not self._watchers:
                 def clock(m) -> None:
                     self.model_time = to_seconds(m.clock)
-                node.create_subscription(Clock, "/clock", clock, qos.CLOCK)
+                node.create_subscription(Clock, T.CLOCK.name, clock, qos.CLOCK)
             ex = SingleThreadedExecutor(context=ctx)
             ex.add_node(node)
             th = threading.Thread(target=self._spin, args=(ctx, ex), name=f"liveness-{name}", daemon=True)

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from capsule_graph.log import parse_summary
+from capsule_graph import topics as T
 from capsule_params import repo_root
 
 from .judge import BagCheck, Ended, Outcome, judge
@@ -129,7 +130,7 @@ class DemoOptions:
 
 
 def demo_children(o: DemoOptions, bag: str, duration: float,
-                  state_topic: str = "capsule/state_batch") -> list[Child]:
+                  state_topic: str = T.STATE_BATCH.relative) -> list[Child]:
     """The children of a demo run, `./capsule demo`'s and demo.launch.py's, in the launch's start
     order (`demo_start` gives the demo's); `state_topic` is the one the controller follows (the
     simulator waits until the controller is on it)."""

@@ -46,7 +46,7 @@ from capsule_graph import exits
 from capsule_graph import topics as T
 from capsule_params import repo_root
 
-from .domains import allocate_domain_id
+from .domains import run_domain
 from .supervisor import Child, Supervisor
 
 CLI = str(repo_root() / "tools" / "capsule_cli.py")
@@ -164,15 +164,9 @@ def run(a: argparse.Namespace) -> int:
     live = Path(a.output).resolve() if a.output else work / "live"
     params = work / "controller.yaml"
     params.write_text(yaml.safe_dump({NODE_NAME: {"ros__parameters": values}}))
-    lock = None
-    if a.domain_id is None:
-        try:
-            domain, lock = allocate_domain_id()
-        except RuntimeError as exc:
-            print(f"replay-controller: {exc}", file=sys.stderr)
-            return exits.FAILED
-    else:
-        domain = a.domain_id
+    domain, lock = run_domain(a.domain_id, "replay-controller")
+    if domain is None:
+        return exits.FAILED
     played = [state_topic, T.COIL_STATUS.name] + ([T.CLOCK.name] if inputs["counts"][T.CLOCK.name] else [])
     say(f"replay-controller: over ROS on ROS_DOMAIN_ID={domain}: {a.bag} ({', '.join(played)}) at rate "
         f"{a.rate:g} into a live {NODE_NAME}, its commands recorded to {live}")

@@ -4,6 +4,7 @@ simulator's own messages (capsule_sim.messages, serialized by rclpy, written by 
 writer), so that `./capsule view BAG` and `./capsule analyze BAG` read it as a recorded run."""
 from __future__ import annotations
 
+from capsule_graph import topics as T
 import math
 
 from capsule_analysis import trial
@@ -29,9 +30,9 @@ class TrialBag:
                   "trial.strategy": strategy, "trial.segment_seed": seg.seed, "trial.phase0": seg.phase0}
         text = yaml.safe_dump({"/capsule_sim": {"ros__parameters": params}}, sort_keys=False)
         self.w = BagWriter(path, run_metadata={"capsule_parameters": {"/capsule_sim": text}})
-        for topic, typ in (("/capsule/state_batch", "capsule_msgs/msg/CapsuleStateBatch"),
-                           ("/capsule/events", "capsule_msgs/msg/HybridEventArray"),
-                           ("/controller/status", "capsule_msgs/msg/ControllerStatus")):
+        for topic, typ in ((T.STATE_BATCH.name, "capsule_msgs/msg/CapsuleStateBatch"),
+                           (T.EVENTS.name, "capsule_msgs/msg/HybridEventArray"),
+                           (T.CONTROLLER_STATUS.name, "capsule_msgs/msg/ControllerStatus")):
             self.w.add_topic(topic, typ)
         self.seq = 0
         self.t_status = -math.inf
@@ -42,10 +43,10 @@ class TrialBag:
         from capsule_sim.messages import batch_msg, events_msg
 
         ns = int(round(ch.t0 * 1e9))
-        self.w.write("/capsule/state_batch", ns, serialize_message(batch_msg(ch, self.runner.dt)))
-        self.w.write("/capsule/events", ns, serialize_message(events_msg(ch)))
+        self.w.write(T.STATE_BATCH.name, ns, serialize_message(batch_msg(ch, self.runner.dt)))
+        self.w.write(T.EVENTS.name, ns, serialize_message(events_msg(ch)))
         if ctrl is not None and hasattr(ctrl, "status") and ch.t1 - self.t_status >= self.STATUS_PERIOD - 1e-9:
-            self.w.write("/controller/status", int(round(ch.t1 * 1e9)), serialize_message(self._status(ctrl, ch.t1)))
+            self.w.write(T.CONTROLLER_STATUS.name, int(round(ch.t1 * 1e9)), serialize_message(self._status(ctrl, ch.t1)))
             self.seq += 1
             self.t_status = ch.t1
         self.w.tick()

@@ -135,6 +135,26 @@ class CommandAdmission:
         self._names: list[str] = []
         self._looked = -1e9
 
+    def serve(self, namespace: str = "", log=None) -> None:
+        """The node's `<namespace>/commander` (who commands now; success false: nobody yet) and
+        `<namespace>/take_over` (the commander is refused from now on), std_srvs/Trigger: one
+        pair for the driver node and the simulator's in-process coil alike."""
+        from std_srvs.srv import Trigger
+
+        def commander(_req, resp):
+            who = self.commander_now()
+            resp.success, resp.message = who is not None, who or ""
+            return resp
+
+        def take_over(_req, resp):
+            resp.success, resp.message = True, take_over_message(self.take_over())
+            if log is not None:
+                log(f"take over: {resp.message}")
+            return resp
+        prefix = f"{namespace}/" if namespace else ""
+        self.services = (self.node.create_service(Trigger, prefix + "take_over", take_over),
+                         self.node.create_service(Trigger, prefix + "commander", commander))
+
     def _graph(self) -> list[tuple[str, bytes]]:
         """(node, writer GID) of each publisher; a node discovery has not named yet is "" (the
         graph gives a participant's endpoints before its node names)."""

@@ -51,11 +51,10 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
-from std_srvs.srv import Trigger
 
 from capsule_params import ParameterError, Spec, check_table, declare, overrides as node_overrides
 
-from .commander import CommandAdmission, refuse, take_over_message
+from .commander import CommandAdmission, refuse
 from .contract import LIMIT_PARAMETERS, DriverState, Transition, send
 from .registry import INSTALL_HINT, driver_specs, drivers, limits_and_settings, make_driver, parameter_table, \
     setting_name
@@ -65,6 +64,7 @@ from capsule_graph.handshake import conflict_text, second_publishers, wait_acked
 
 from .ros import command_from_msg, pieces_msg, status_to_msg
 from capsule_graph.ros_time import to_seconds
+from capsule_graph import topics as T
 
 NODE_NAME = "driver"
 NAMESPACE = "/coil"
@@ -129,14 +129,13 @@ class CoilDriverNode(LifecycleNode):
         self.create_service(DriverTransition, "transition", self._on_transition)
         # one commander (capsule_coil.commander); <ns>/take_over hands the coil to the next one
         self.admission = CommandAdmission(self, cmd_sub, log)
-        self.create_service(Trigger, "take_over", self._on_take_over)
-        self.create_service(Trigger, "commander", self._on_commander)
+        self.admission.serve(log=log)
         from capsule_graph.liveliness import Heartbeat
         self._alive = Heartbeat.on_timer(self)   # ~/alive: a supervisor finds a frozen driver node by it
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / values["status_rate"], self.publish_status, clock=steady)
         if self.sim_time:
-            self.create_subscription(ClockMsg, "/clock", self._on_clock, qos.CLOCK)
+            self.create_subscription(ClockMsg, T.CLOCK.name, self._on_clock, qos.CLOCK)
         else:
             self.create_timer(1.0 / values["update_rate"], lambda: self.update(), clock=steady)
 
@@ -182,16 +181,6 @@ class CoilDriverNode(LifecycleNode):
             refuse(self.driver, refusal)
         else:
             send(self.driver, command_from_msg(msg))
-
-    def _on_commander(self, req: Trigger.Request, resp: Trigger.Response):
-        who = self.admission.commander_now()
-        resp.success, resp.message = who is not None, who or ""
-        return resp
-
-    def _on_take_over(self, req: Trigger.Request, resp: Trigger.Response):
-        resp.success, resp.message = True, take_over_message(self.admission.take_over())
-        log(f"take over: {resp.message}")
-        return resp
 
     def _on_transition(self, req: DriverTransition.Request, resp: DriverTransition.Response):
         self.update()

@@ -18,13 +18,12 @@ from typing import Callable
 from capsule_msgs.msg import CoilApplied, CoilDriverStatus, ExcitationCommand, ExcitationPiece
 from capsule_msgs.srv import DriverTransition
 from rclpy.node import Node
-from std_srvs.srv import Trigger
 
 from capsule_graph import qos
 from capsule_graph.request import Request
 from capsule_graph.ros_time import to_seconds, to_time
 
-from .commander import CommandAdmission, refuse, take_over_message
+from .commander import CommandAdmission, refuse
 from .contract import CoilDriver, Command, DriverState, DriverStatus, Piece, Transition, send
 
 
@@ -93,17 +92,7 @@ class CoilEndpoint:
         self.srv = node.create_service(DriverTransition, f"{namespace}/transition", self._on_transition)
         # one commander (capsule_coil.commander): others' commands reach the driver as refusals
         self.admission = CommandAdmission(node, self.sub, node.get_logger().warning)
-        self.take_over_srv = node.create_service(Trigger, f"{namespace}/take_over", self._on_take_over)
-        self.commander_srv = node.create_service(Trigger, f"{namespace}/commander", self._on_commander)
-
-    def _on_commander(self, req: Trigger.Request, resp: Trigger.Response):
-        who = self.admission.commander_now()
-        resp.success, resp.message = who is not None, who or ""
-        return resp
-
-    def _on_take_over(self, req: Trigger.Request, resp: Trigger.Response):
-        resp.success, resp.message = True, take_over_message(self.admission.take_over())
-        return resp
+        self.admission.serve(namespace)
 
     def _on_command(self, msg: ExcitationCommand, info) -> None:
         refusal = self.admission.check(info, msg.seq, time.monotonic())

@@ -51,6 +51,7 @@ from capsule_graph.args import split as split_ros_args
 from capsule_graph.log import NodeLog, summary
 from capsule_graph.handshake import wait_acked, wait_for_recorder
 from capsule_graph.ros_time import split, to_seconds, to_time
+from capsule_graph import topics as T
 
 from .crossing_map import CrossingMap, load_probability_map, staleness
 from .feed import DriverStatusGate, command_due  # noqa: F401  (the node's input rules; replay imports them here)
@@ -112,8 +113,8 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._on_set)
         self.ctrl = build_controller(self.values)
         c = self.ctrl.cfg
-        self.pub_cmd = self.create_publisher(ExcitationCommand, "coil/command", qos.LOSSLESS)
-        self.pub_status = self.create_publisher(ControllerStatus, "controller/status", qos.LOSSLESS)
+        self.pub_cmd = self.create_publisher(ExcitationCommand, T.COIL_COMMAND.relative, qos.LOSSLESS)
+        self.pub_status = self.create_publisher(ControllerStatus, T.CONTROLLER_STATUS.relative, qos.LOSSLESS)
         from capsule_graph.liveliness import Heartbeat
         self._alive = Heartbeat.on_timer(self)   # ~/alive: a supervisor finds a frozen controller by it
         self.sub_state = self.sub_status = None          # subscriptions: listen()
@@ -162,12 +163,12 @@ class ControllerNode(Node):
         subscriptions then starts only when the controller takes what it publishes, and no
         driver status is pushed out of the reader's short history in the meantime."""
         if self.values["state_input"] == "state_batch":
-            self.sub_state = self.create_subscription(CapsuleStateBatch, "capsule/state_batch", self._on_batch, qos.LOSSLESS)
+            self.sub_state = self.create_subscription(CapsuleStateBatch, T.STATE_BATCH.relative, self._on_batch, qos.LOSSLESS)
         else:
-            self.sub_state = self.create_subscription(CapsuleState, "capsule/state", self._on_state, qos.LOSSLESS)
+            self.sub_state = self.create_subscription(CapsuleState, T.STATE.relative, self._on_state, qos.LOSSLESS)
         # KEEP_ALL: a status pushed out of a short history while the node is behind (a loaded
         # machine) would be one input the logic never saw, and the commands would depend on load
-        self.sub_status = self.create_subscription(CoilDriverStatus, "coil/status", self._on_driver, qos.LOSSLESS)
+        self.sub_status = self.create_subscription(CoilDriverStatus, T.COIL_STATUS.relative, self._on_driver, qos.LOSSLESS)
 
     # --- parameters ----------------------------------------------------------------------
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:

@@ -141,7 +141,7 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
     values, source = controller_values(bag, overrides)
     ctrl = build_controller(values)
     period = ctrl.cfg.command_period
-    state_topic = "/capsule/state_batch" if ctrl.cfg.state_input == "state_batch" else "/capsule/state"
+    state_topic = T.STATE_BATCH.name if ctrl.cfg.state_input == "state_batch" else T.STATE.name
     types = {state_topic: CapsuleStateBatch if state_topic.endswith("batch") else CapsuleState,
              T.COIL_STATUS.name: CoilDriverStatus,
              T.CONTROLLER_STATUS.name: ControllerStatus, T.COIL_COMMAND.name: ExcitationCommand}
@@ -156,15 +156,15 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
     gate = DriverStatusGate(ctrl.on_driver_status)
     for raw in reader.messages_by_time(set(types), order="sent"):
         m = deserialize_message(raw.data, types[raw.topic])
-        if raw.topic == "/coil/command":
+        if raw.topic == T.COIL_COMMAND.name:
             recorded.append(m)
             continue
         n_in[raw.topic] += 1
-        if raw.topic == "/coil/status":
+        if raw.topic == T.COIL_STATUS.name:
             gate.offer(to_seconds(m.header.stamp), driver_info(m))
             if ctrl.phase == Phase.STALE:
                 gate.flush()
-        elif raw.topic == "/controller/status":
+        elif raw.topic == T.CONTROLLER_STATUS.name:
             last_status_ns = max(_stamp_ns(m), last_status_ns or 0)
             if m.phase == Phase.STALE and ctrl.phase != Phase.STALE:
                 gate.flush()
@@ -172,7 +172,7 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
                 last_sent = None
                 stale_applied += 1
         else:
-            if raw.topic == "/capsule/state":
+            if raw.topic == T.STATE.name:
                 samples = [(to_seconds(m.header.stamp), m.x_c, m.v_c)]      # as the node reads it
             else:
                 try:
@@ -252,10 +252,10 @@ def print_report(rep: dict[str, Any], bag: str, as_json: bool, how: str = "the c
     if as_json:
         print(json.dumps(rep))
         return
-    n_states = rep['inputs']['capsule/state'] or rep['inputs']['capsule/state_batch']
-    what = "states" if rep['inputs']['capsule/state'] else "state batches"
+    n_states = rep['inputs'][T.STATE.relative] or rep['inputs'][T.STATE_BATCH.relative]
+    what = "states" if rep['inputs'][T.STATE.relative] else "state batches"
     print(f"replay-controller: {bag}: {n_states} {what}, "
-          f"{rep['inputs']['coil/status']} driver statuses through {how} "
+          f"{rep['inputs'][T.COIL_STATUS.relative]} driver statuses through {how} "
           f"(configuration {rep['configuration']}"
           + (f", overridden: {rep['overrides']}" if rep["overrides"] else "") + ")")
     if rep.get("controller_end") is not None:

@@ -115,24 +115,33 @@ def topic_hz(ros: Ros, a) -> int:
     what = ("sim time (header.stamp)" if use_stamp else "sim time (/clock)" if a.use_sim_time
             else "wall time (middleware receive stamps)")
     print(f"# {name}: rate in {what}", file=sys.stderr, flush=True)
-    end = time.monotonic() + a.duration if a.duration else math.inf
+
+    def report() -> None:
+        if new[0] == 0:
+            print("no new messages", flush=True)
+        elif len(times) >= 2:
+            t = list(times)
+            periods = [b - a_ for a_, b in zip(t, t[1:])]
+            mean = (t[-1] - t[0]) / len(periods)
+            std = math.sqrt(sum((p - mean) ** 2 for p in periods) / len(periods))
+            rate = 1.0 / mean if mean > 0 else math.inf
+            print(f"average rate: {rate:.3f}\n\tmin: {min(periods):.6f}s max: {max(periods):.6f}s "
+                  f"std dev: {std:.5f}s window: {len(periods)}", flush=True)
+        new[0] = 0
+    return _every_second(ros, a.duration, report)
+
+
+def _every_second(ros: Ros, duration: float, report) -> int:
+    """Spin, calling `report()` every second of wall time and once at the end of `duration` s
+    (0: until interrupted), as `ros2 topic hz` and `bw` print."""
+    end = time.monotonic() + duration if duration else math.inf
     next_report = time.monotonic() + 1.0
     while True:
         ros.spin(max(0.0, min(next_report, end) - time.monotonic()))
         now = time.monotonic()
         if now >= next_report or now >= end:
             next_report = now + 1.0
-            if new[0] == 0:
-                print("no new messages", flush=True)
-            elif len(times) >= 2:
-                t = list(times)
-                periods = [b - a_ for a_, b in zip(t, t[1:])]
-                mean = (t[-1] - t[0]) / len(periods)
-                std = math.sqrt(sum((p - mean) ** 2 for p in periods) / len(periods))
-                rate = 1.0 / mean if mean > 0 else math.inf
-                print(f"average rate: {rate:.3f}\n\tmin: {min(periods):.6f}s max: {max(periods):.6f}s "
-                      f"std dev: {std:.5f}s window: {len(periods)}", flush=True)
-            new[0] = 0
+            report()
         if now >= end:
             return exits.OK
 
@@ -155,28 +164,20 @@ def topic_bw(ros: Ros, a) -> int:
         new[0] += 1
     ros.node.create_subscription(cls, name, cb, qos, raw=True)
     print(f"Subscribed to [{name}]", flush=True)
-    end = time.monotonic() + a.duration if a.duration else math.inf
-    next_report = time.monotonic() + 1.0
-    while True:
-        ros.spin(max(0.0, min(next_report, end) - time.monotonic()))
-        now = time.monotonic()
-        if now >= next_report or now >= end:
-            next_report = now + 1.0
-            if new[0] == 0 or len(samples) < 2:
-                print("no new messages" if new[0] == 0 else f"{len(samples)} message(s): not enough for a rate", flush=True)
-            else:
-                s = list(samples)
-                span = s[-1][0] - s[0][0]
-                sizes = [n for _, n in s]
-                total = sum(sizes[1:])  # bytes that arrived over the span
-                bw = total / span if span > 0 else math.inf
-                print(f"{_size_str(bw)}/s from {len(s)} messages\n\tMessage size mean: {_size_str(sum(sizes) / len(sizes))} "
-                      f"min: {_size_str(min(sizes))} max: {_size_str(max(sizes))}", flush=True)
-            new[0] = 0
-        if now >= end:
-            return exits.OK
 
-
+    def report() -> None:
+        if new[0] == 0 or len(samples) < 2:
+            print("no new messages" if new[0] == 0 else f"{len(samples)} message(s): not enough for a rate", flush=True)
+        else:
+            s = list(samples)
+            span = s[-1][0] - s[0][0]
+            sizes = [n for _, n in s]
+            total = sum(sizes[1:])  # bytes that arrived over the span
+            bw = total / span if span > 0 else math.inf
+            print(f"{_size_str(bw)}/s from {len(s)} messages\n\tMessage size mean: {_size_str(sum(sizes) / len(sizes))} "
+                  f"min: {_size_str(min(sizes))} max: {_size_str(max(sizes))}", flush=True)
+        new[0] = 0
+    return _every_second(ros, a.duration, report)
 
 
 def topic_echo(ros: Ros, a) -> int:

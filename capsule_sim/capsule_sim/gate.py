@@ -61,19 +61,14 @@ def wait_for_driver(node) -> bool:
     the first chunks would be zero force for nothing); bounded by subscriber_timeout."""
     timeout = node.config["subscriber_timeout"]
     node.get_logger().info("coil external: waiting for a driver node on /coil/applied and /clock")
-    start = time.monotonic()
-    while not node.loop.stop_requested.is_set():
+
+    def missing() -> list[str]:
         # matched on our side, both ways: pieces published before the driver's writer matched
         # our reader never arrive (the first chunks starved a live driver under load)
-        if node._applied_sub.get_publisher_count() and node.clock_pub.get_subscription_count():
-            time.sleep(0.2)   # let the driver's side of discovery match us too
-            return True
-        if timeout and time.monotonic() - start > timeout:
-            node.get_logger().info(f"gave up after {timeout:g} s waiting for a coil driver node")
-            node.loop.exit_code = exits.FAILED
-            return False
-        time.sleep(0.01)
-    return False
+        return [] if node._applied_sub.get_publisher_count() and node.clock_pub.get_subscription_count() \
+            else ["a coil driver node"]
+    return _wait_matched(node, missing, timeout, lambda short: short[0])
+
 
 def lossless_subscribers(node, pub) -> int:
     """Matched subscribers that count for required_subscribers: the RELIABLE ones (an
@@ -107,21 +102,34 @@ def wait_for_subscribers(node) -> bool:
     pubs = [p for p in (by_topic[t.lstrip("/")] for t in node.config["required_topics"]) if p is not None]
     timeout = node.config["subscriber_timeout"]
     node.get_logger().info(f"waiting for {n} subscriber(s) on " + ", ".join(p.topic_name for p in pubs))
-    start = time.monotonic()
-    while not stop.is_set():
+
+    def missing() -> list[str] | None:
         if node.conflict():
             node.loop.request_stop(drain=True)
-            return False
+            return None
         short = [p.topic_name for p in pubs if lossless_subscribers(node, p) < n]
         # a commander the graph shows but our /coil/command reader has not matched yet would
         # lose its first commands (published before the match): wait for it too
         if node._command_sub.get_publisher_count() < node.count_publishers(T.COIL_COMMAND.name):
             short.append(f"{node._command_sub.topic_name} (a commanding client not matched yet)")
+        return short
+    return _wait_matched(node, missing, timeout, lambda short: "subscribers on " + ", ".join(short))
+
+
+def _wait_matched(node, missing, timeout: float, what) -> bool:
+    """Poll `missing()` (what is not matched yet; None: give up now) every 10 ms until nothing
+    is, then 0.2 s more (for the other side of discovery to match us too): True. False on a
+    stop, or after `timeout` s (0: none), saying `what(missing)` and setting the exit code."""
+    start = time.monotonic()
+    while not node.loop.stop_requested.is_set():
+        short = missing()
+        if short is None:
+            return False
         if not short:
-            time.sleep(0.2)  # let the subscribers' side of discovery match us too
+            time.sleep(0.2)
             return True
         if timeout and time.monotonic() - start > timeout:
-            node.get_logger().info(f"gave up after {timeout:g} s waiting for subscribers on {', '.join(short)}")
+            node.get_logger().info(f"gave up after {timeout:g} s waiting for {what(short)}")
             node.loop.exit_code = exits.FAILED
             return False
         time.sleep(0.01)

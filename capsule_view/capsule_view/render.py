@@ -64,10 +64,10 @@ def main(argv: list[str]) -> int:
     bag, t, out = argv[0], float(argv[1]), argv[2]
     fold = argv[argv.index("--fold") + 1] if "--fold" in argv else "case3"
     b = capsule_bag.load(bag, topics=[T.STATE_BATCH.name, T.CONTROLLER_STATUS.name])
-    st = b["/capsule/state_batch"]
+    st = b[T.STATE_BATCH.name]
     i = int(np.searchsorted(st["t"], t))
     sample = {k: st[k][i].item() for k in ("t", "x_c", "v_c", "x_r", "f_e", "f_b", "mode", "fold_contact")}
-    ctl = b.get("/controller/status")
+    ctl = b.get(T.CONTROLLER_STATUS.name)
     phase, cmd = "", None
     if ctl is not None and ctl.count:
         j = max(0, int(np.searchsorted(ctl.messages["stamp"], t)) - 1)

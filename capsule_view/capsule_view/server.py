@@ -158,7 +158,7 @@ class BagPlayer:
     def __init__(self, run, geom: Geometry, *, port: int, scene_rate: float = 60.0,
                  plot_rate: float = 500.0, rate: float = 1.0, paused: bool = False,
                  loop: bool = False) -> None:
-        batch = run.get("/capsule/state_batch")
+        batch = run.get(T.STATE_BATCH.name)
         if batch is None or not len(batch.get("t", [])):
             raise ValueError("no /capsule/state_batch samples in the bag")
         self.cols = {k: np.asarray(batch[k]) for k in STATE_FIELDS if k in batch}
@@ -168,7 +168,7 @@ class BagPlayer:
         dt = float(np.median(np.diff(self.cols["t"]))) if len(self.ts) > 1 else 1e-4
         step = max(1, int(round(1.0 / (plot_rate * dt))))
         self.plot_idx = np.arange(0, len(self.ts), step)
-        ctl = run.get("/controller/status")
+        ctl = run.get(T.CONTROLLER_STATUS.name)
         self.ctl: list[tuple[int, dict]] = []
         if ctl is not None and ctl.count:
             m = ctl.messages
@@ -375,10 +375,10 @@ class LiveBridge:
     def _on_raw(self, topic: str, data: bytes) -> None:
         from rclpy.serialization import deserialize_message
         try:
-            if topic == "/capsule/state_batch":
+            if topic == T.STATE_BATCH.name:
                 self._on_batch(deserialize_message(data, self._types[topic]))
                 return
-            if topic == "/capsule/state":
+            if topic == T.STATE.name:
                 now = time.monotonic()
                 if now - self.last_state_fwd >= 1.0 / self.scene_rate:
                     self.last_state_fwd = now
@@ -388,7 +388,7 @@ class LiveBridge:
                         self._set_latest({k: getattr(msg, k) for k in STATE_FIELDS[1:]} |
                                          {"t": _stamp_ns(msg.header.stamp) * 1e-9})
                 return
-            if topic == "/controller/status":
+            if topic == T.CONTROLLER_STATUS.name:
                 msg = deserialize_message(data, self._types[topic])
                 t = _stamp_ns(msg.header.stamp) * 1e-9
                 st = {k: getattr(msg, k) for k in ("phase", "phase_label", "commanded_amplitude",
