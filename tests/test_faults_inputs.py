@@ -93,6 +93,8 @@ BAD_VALUES = [
      "--max-duration: '-inf': allowed [0, inf) s"),
     ("classify --amplitude -1e9", ["classify", "--amplitude", "-1e9", "--frequency", "30"],
      "amplitude = -1000000000.0: allowed [0, 10] N"),
+    ("coil-check --node --timeout -inf (was accepted)", ["coil-check", "--node", "/coil/driver", "--timeout", "-inf"],
+     "--timeout: '-inf': allowed (0, 3600] s"),
     ("sweep --amplitude -inf",
      ["sweep", "crossing-probability", "--fold", "case3", "--amplitude", "-inf", "--frequency", "45", "--samples", "3"],
      "--amplitude: '-inf'"),

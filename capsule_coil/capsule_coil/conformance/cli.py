@@ -12,7 +12,8 @@ from dataclasses import asdict
 from typing import Iterable
 
 from capsule_graph import exits
-from capsule_params.cli import NegativeValues
+from capsule_params import Spec
+from capsule_params.cli import NegativeValues, option
 
 from ..contract import ParameterError
 from .checks import run_checks
@@ -62,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--node", nargs="?", const="/coil", default=None, metavar="NAMESPACE",
                    help="check a running driver node over ROS instead (./capsule coil --driver NAME); "
                         "default namespace /coil")
-    p.add_argument("--timeout", type=float, default=10.0, help="--node: seconds to wait for the node and "
+    p.add_argument("--timeout", type=option(Spec(10.0, 0.0, 3600.0, "s", lo_open=True), "--timeout"), default=10.0, help="--node: seconds to wait for the node and "
                    "for each answer")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a driver setting (coil.<driver>.<setting> or <setting>, e.g. port=/dev/ttyUSB0) "
