@@ -101,7 +101,7 @@ def test_coil_check_sets_the_calibration_tolerance_and_driver_settings_by_name(r
     (["--driver", "rl_coil", "--set", "inductance=-1"], "coil.rl_coil.inductance = -1.0: allowed [1e-06, 10] H"),
     (["--driver", "tests/fixtures/missing.py:X"], "no file tests/fixtures/missing.py"),
     ([], "give --driver"),
-    (["--timeout", "x"], "argument --timeout: invalid float value: 'x'"),
+    (["--timeout", "x"], "argument --timeout: 'x': allowed a number in (0, 3600] s"),
     (["--node", "--driver", "sim"], "--node checks the node's own driver and settings"),
 ])
 def test_coil_check_bad_usage_exits_2_with_one_line(ros_procs, argv, says):
