@@ -73,6 +73,9 @@ class Port(Protocol):
     def account(self) -> dict[str, Any]: ...          # the graph side's SUMMARY fields (conflict, commander gate)
 
 
+CLOCK_RESEND = 0.1   # [s wall] /clock sent again while an external driver's pieces are late (_external_pieces)
+
+
 class SimLoop:
     """The run: `run()` on the simulation thread until the duration, a stop or an error."""
 
@@ -273,18 +276,30 @@ class SimLoop:
         out first and the driver answers with what it applied up to t1. Late pieces are waited
         for (nothing is invented) up to the driver's watchdog horizon of wall time, or until a
         stop; a chunk that then has none is integrated at zero force, counted (at a stop too)
-        and said once in the log (external_coil.py decides what is integrated)."""
+        and said once in the log (external_coil.py decides what is integrated).
+
+        While the pieces are late, /clock = t1 goes out again every CLOCK_RESEND s: a driver
+        whose /clock reader matched our writer only after it was sent never got it (a VOLATILE
+        reader gets nothing sent before its match; the driver's first chunk was integrated at
+        zero force in a loaded suite run), and a driver that did get it takes the same time
+        again as no news (capsule_coil.node ignores a /clock that does not advance)."""
         self.port.clock(t1)
         self.counts["clock"] += 1
         horizon = self.config["coil.watchdog_timeout"] or 0.5
-        deadline = time.monotonic() + horizon
+        now = time.monotonic()
+        deadline, resend = now + horizon, now + CLOCK_RESEND
         chunk = ChunkPieces(self.runner.t, t1, 1e-9 * self.config.chunk)
         phase = self.runner.state.phase
         with self.wake:
             while True:
                 take_pieces(self._pieces, chunk, phase)
-                if chunk.complete or self.stop_requested.is_set() or time.monotonic() > deadline:
+                now = time.monotonic()
+                if chunk.complete or self.stop_requested.is_set() or now > deadline:
                     break
+                if now >= resend:
+                    self.port.clock(t1)
+                    self.counts["clock"] += 1
+                    resend = now + CLOCK_RESEND
                 self.wake.wait(0.005)
         out, zero_force = chunk_pieces(chunk, self.runner.driver.limits.frequency_min, phase)
         if chunk.pieces:
