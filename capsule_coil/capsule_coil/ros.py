@@ -100,7 +100,12 @@ class CoilEndpoint:
             self._commands.append(refusal if refusal is not None else command_from_msg(msg))
             if refusal is not None:
                 return
-            t = to_seconds(msg.header.stamp)
+        self.client_seen(to_seconds(msg.header.stamp))
+
+    def client_seen(self, t: float) -> None:
+        """A commanding client has seen model time `t` (its command's stamp; a simulator also
+        feeds its controller's /controller/status stamps): newest kept, the owner's loop woken."""
+        with self._lock:
             if t > self.client_time:
                 self.client_time, self.client_wall = t, time.monotonic()
         self.on_request()
@@ -165,6 +170,12 @@ class NoEndpoint:
     client has got."""
     client_time = client_wall = -math.inf
     on_request: Callable[[], None] = staticmethod(lambda: None)
+
+    def client_seen(self, t: float) -> None:
+        """As CoilEndpoint.client_seen (the simulator's own /coil/command reader feeds it)."""
+        if t > self.client_time:
+            self.client_time, self.client_wall = t, time.monotonic()
+        self.on_request()
 
     def apply_pending(self, driver) -> bool:
         return False

@@ -24,18 +24,9 @@ def ready(node) -> bool:
     return True
 
 
-def client_seen(node, t: float) -> None:
-    """A commanding client has seen model time `t` (a command's stamp, or a /controller/status
-    stamp: follow_progress): the fast-mode lead wait (SimLoop._wait_for_clients) goes on now."""
-    with node.loop.wake:
-        if t > node.coil.client_time:
-            node.coil.client_time, node.coil.client_wall = t, time.monotonic()
-            node.loop.wake.notify_all()   # not at the wait's next poll
-
-
 def follow_progress(node) -> None:
     """Fast mode: a controller's /controller/status stamps (the model time it has taken in) count
-    as its progress as its commands do. A controller with nothing to command (idle: its driver
+    as its progress as its commands do (the endpoint's client_seen). A controller with nothing to command (idle: its driver
     not active) still reports every status_period, so it is not waited for, and
     fast_lead_timeout is left for a client that neither commands nor reports: a starved or
     frozen one (the supervisor's liveliness watch finds a frozen one), or one gone. Best effort:
@@ -43,7 +34,7 @@ def follow_progress(node) -> None:
     if node.loop.fast:
         node._progress_sub = node.create_subscription(
             ControllerStatus, T.CONTROLLER_STATUS.name,
-            lambda m: client_seen(node, to_seconds(m.header.stamp)), qos.OBSERVER)
+            lambda m: node.coil.client_seen(to_seconds(m.header.stamp)), qos.OBSERVER)
 
 
 def hold_for_commanders(node) -> None:

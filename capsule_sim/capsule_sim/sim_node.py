@@ -81,7 +81,7 @@ class SimNode(Node):
                                                          qos.LOSSLESS)
             # only to see how far a commanding client has got (fast_max_lead), as CoilEndpoint does
             self._command_sub = self.create_subscription(
-                ExcitationCommand, T.COIL_COMMAND.name, lambda m: gate.client_seen(self, to_seconds(m.header.stamp)),
+                ExcitationCommand, T.COIL_COMMAND.name, lambda m: self.coil.client_seen(to_seconds(m.header.stamp)),
                 qos.COMMAND)
         else:
             self.coil = CoilEndpoint(self)
