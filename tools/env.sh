@@ -7,7 +7,8 @@
 #   LD_LIBRARY_PATH, AMENT_PREFIX_PATH, CMAKE_PREFIX_PATH), read from
 #   ros2_ws/install/capsule_env, which tools/setup.sh writes after each build;
 # - ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and RMW_IMPLEMENTATION=rmw_fastrtps_cpp unless
-#   already set; NUMBA_CACHE_DIR=<repo>/.cache/numba (the model's numba cache=True).
+#   already set; FASTRTPS_DEFAULT_PROFILES_FILE=config/fastdds/capsule.xml (Fast DDS timing,
+#   see that file) unless set; NUMBA_CACHE_DIR=<repo>/.cache/numba (the model's numba cache=True).
 # The venv's Python applies the same settings by itself (tools/venv_hook.py); this file is
 # for the shell and for programs that are not the venv's Python.
 
@@ -43,6 +44,9 @@ fi
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] && [ -f "$CAPSULE_ROOT/config/fastdds/capsule.xml" ]; then
+  export FASTRTPS_DEFAULT_PROFILES_FILE="$CAPSULE_ROOT/config/fastdds/capsule.xml"
+fi
 export NUMBA_CACHE_DIR="${NUMBA_CACHE_DIR:-$CAPSULE_ROOT/.cache/numba}"
 # A user's ~/.local site-packages must not shadow the pinned set.
 export PYTHONNOUSERSITE=1

@@ -15,7 +15,8 @@ variables that sourcing install/setup.bash would add):
   this process with it; prepends the workspace and the venv to AMENT_PREFIX_PATH;
 - sets defaults that every process of the project needs, unless already set:
   ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, RMW_IMPLEMENTATION=rmw_fastrtps_cpp,
-  NUMBA_CACHE_DIR=<repo>/.cache/numba.
+  FASTRTPS_DEFAULT_PROFILES_FILE=<repo>/config/fastdds/capsule.xml (Fast DDS timing: the
+  file says why), NUMBA_CACHE_DIR=<repo>/.cache/numba.
 
 CAPSULE_NO_WS_HOOK=1 disables it (setup.sh does, while building). It never raises: a broken
 hook must not break every Python start in the venv.
@@ -58,6 +59,9 @@ def activate(root: str) -> None:
     try:
         os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+        profiles = os.path.join(root, "config", "fastdds", "capsule.xml")
+        if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") and os.path.isfile(profiles):
+            os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = profiles
         os.environ.setdefault("NUMBA_CACHE_DIR", os.path.join(root, ".cache", "numba"))
         env_file = os.path.join(root, "ros2_ws", "install", "capsule_env")
         if not os.path.isfile(env_file):
