@@ -21,7 +21,6 @@ import dataclasses
 import json
 import os
 import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -109,14 +108,20 @@ def demo_main(argv: list[str]) -> int:
     for item in a.controller_param:
         ctl_args += ["-p", item]
     py = sys.executable
-    chk = subprocess.run([py, CLI, "control", *ctl_args, "--check"], capture_output=True, text=True,
-                         cwd=str(repo_root()))
-    if chk.returncode != exits.OK:
-        print((chk.stderr or chk.stdout).strip(), file=sys.stderr)
-        return exits.BAD_INPUT
-    from capsule_control.node import load_values, parse_args as control_args
+    # the controller's own check (`./capsule control --check`: its parameters, its map), in this
+    # process: the same reading and the same refusal line, without an interpreter's start-up
+    from capsule_control.node import NODE_NAME as CONTROLLER, ParameterError, build_controller, read_values
+    from capsule_control.node import parse_args as control_args
     from capsule_control.params import state_topic
-    a.control_state_topic = state_topic(load_values(control_args(ctl_args)[0]))   # checked just above
+    try:
+        values = read_values(control_args(ctl_args)[0])[0]
+        build_controller(values)
+    except SystemExit:    # its option parser said why, in one line
+        return exits.BAD_INPUT
+    except (ParameterError, ValueError) as exc:
+        print(f"{CONTROLLER}: refused to start: {exc}", file=sys.stderr)
+        return exits.BAD_INPUT
+    a.control_state_topic = state_topic(values)
     a.coil_check = None
     if a.external_coil:   # the driver's conformance first (in process, its settings): said, recorded
         from .coil_check import CoilCheckRefused, precheck
