@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import gc
 import queue
-import signal
 import sys
 import threading
 import time
@@ -44,6 +43,7 @@ from rclpy.exceptions import ParameterException
 from capsule_graph.log import NodeLog
 from capsule_graph.qos import adapted as adapted_qos
 from capsule_graph.request import Request
+from capsule_graph.signals import on_signals
 
 from capsule_graph import exits
 from capsule_graph import topics as T
@@ -604,8 +604,9 @@ def play(opts: PlayOptions) -> int:
             return exits.BAD_INPUT
         for p in player.contents.problems:
             LOG.warning(f"{p}; playing what is readable")
-        for sig in (signal.SIGINT, signal.SIGTERM):   # stop cleanly: finish, ack, exit 0
-            signal.signal(sig, lambda *_: player.stop.set())
+        # SIGINT, SIGTERM: stop cleanly (finish, ack, exit 0); player.stop.set() off the signal's
+        # interruption of the main thread, which may hold the Event's lock: capsule_graph.signals
+        on_signals(lambda _signum: player.stop.set())
         # the services answer from the start, while the waits below run (as rosbag2's player)
         ex = SingleThreadedExecutor()
         ex.add_node(node)

@@ -50,6 +50,7 @@ from capsule_graph.args import parameters as ros_parameters
 from capsule_graph.args import split as split_ros_args
 from capsule_graph.log import NodeLog, summary
 from capsule_graph.handshake import wait_acked, wait_for_recorder
+from capsule_graph.signals import on_signals
 from capsule_graph.ros_time import split, to_seconds, to_time
 from capsule_graph import topics as T
 
@@ -379,11 +380,10 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     signals: list[int] = []
 
-    def on_signal(signum, _frame) -> None:
+    def on_signal(signum) -> None:
         signals.append(signum)
         stop.set()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, on_signal)
+    on_signals(on_signal)   # not in the signal's interruption of the main thread: see capsule_graph.signals
     node = None
     try:
         node = ControllerNode(values, node_params)

@@ -13,7 +13,6 @@ simulation thread runs the loop, which owns the runner and the driver.
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import threading
 import time
@@ -36,6 +35,7 @@ from capsule_graph import topics as T
 from capsule_graph.handshake import conflict_text, second_publishers, wait_acked
 from capsule_graph.log import NodeLog
 from capsule_graph.ros_time import set_stamp, to_seconds
+from capsule_graph.signals import on_signals
 from capsule_params import ParameterError, declare, overrides
 
 from . import gate
@@ -260,13 +260,14 @@ def main(argv: list[str] | None = None) -> int:
         loop = node.loop
         sim_thread = threading.Thread(target=loop.run, name="simulation", daemon=True)
 
-        def on_signal(signum, frame) -> None:
+        def on_signal(signum) -> None:
             # first signal: finish the chunk, let lossless subscribers catch up, exit;
             # second: finish the chunk and exit without waiting.
             loop.request_stop(drain=not loop.stop_requested.is_set())
 
-        signal.signal(signal.SIGINT, on_signal)
-        signal.signal(signal.SIGTERM, on_signal)
+        # SIGINT, SIGTERM: not in the signal's interruption of the main thread (request_stop
+        # takes locks; a burst of signals deadlocked in them): see capsule_graph.signals
+        on_signals(on_signal)
         # One executor thread, in every mode: a MultiThreadedExecutor(2) competed for the GIL
         # with the simulation thread (the real-time schedule fell > 100 ms behind 51-77 times in
         # 12 s, against 0 with one thread) and delivered /coil/applied late (p50 39 ms, max

@@ -12,9 +12,9 @@ from __future__ import annotations
 from capsule_graph import exits, topics as T
 from capsule_graph.args import split as split_ros_args
 from capsule_graph.log import NodeLog, summary
+from capsule_graph.signals import on_signals
 
 import argparse
-import signal
 import sys
 import threading
 import time
@@ -68,10 +68,9 @@ def _geometry_from_args(a):
 
 
 def _wait_for_signal(stop: threading.Event) -> None:
-    def handler(signum, frame):
-        stop.set()
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+    # stop.set() off the signal's interruption of the main thread, which may hold the Event's
+    # lock (in stop.wait below): see capsule_graph.signals
+    on_signals(lambda _signum: stop.set())
     while not stop.wait(0.2):
         pass
 
