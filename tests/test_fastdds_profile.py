@@ -6,7 +6,6 @@ of 14.8 s of wall time) is measured outside the suite, not asserted here.
 """
 from __future__ import annotations
 
-import os
 import re
 import shutil
 import subprocess
@@ -67,4 +66,3 @@ def test_with_the_profile_fast_dds_parses_it_and_sends_only_to_loopback(tmp_path
     sends = re.findall(r'sin_addr=inet_addr\("([0-9.]+)"\)', trace.read_text())
     assert sends, "no UDP datagram traced (discovery sends at least its announcements)"
     assert set(sends) == {"127.0.0.1"}, sorted(set(sends))
-    os.remove(trace)

@@ -110,16 +110,11 @@ def demo_main(argv: list[str]) -> int:
     py = sys.executable
     # the controller's own check (`./capsule control --check`: its parameters, its map), in this
     # process: the same reading and the same refusal line, without an interpreter's start-up
-    from capsule_control.node import NODE_NAME as CONTROLLER, ParameterError, build_controller, read_values
-    from capsule_control.node import parse_args as control_args
+    from capsule_control.node import checked, parse_args as control_args
     from capsule_control.params import state_topic
     try:
-        values = read_values(control_args(ctl_args)[0])[0]
-        build_controller(values)
-    except SystemExit:    # its option parser said why, in one line
-        return exits.BAD_INPUT
-    except (ParameterError, ValueError) as exc:
-        print(f"{CONTROLLER}: refused to start: {exc}", file=sys.stderr)
+        values = checked(control_args(ctl_args)[0])[0]
+    except SystemExit:    # the controller's option parser or its check said why, in one line
         return exits.BAD_INPUT
     a.control_state_topic = state_topic(values)
     a.coil_check = None

@@ -356,15 +356,23 @@ def read_values(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any
     return validate(own), node_params
 
 
+def checked(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any], FoldCrossingController]:
+    """The node's start-up check (read_values, build_controller), as `--check` and a demo run it
+    before anything starts: (its parameters, rclpy's own, the logic). A refusal is one line on
+    stderr, `capsule_controller: refused to start: ...`, and SystemExit(2), as the option
+    parser's own refusals are."""
+    try:
+        values, node_params = read_values(args)
+        return values, node_params, build_controller(values)
+    except ValueError as exc:   # ParameterError too
+        print(f"{NODE_NAME}: refused to start: {exc}", file=sys.stderr, flush=True)
+        raise SystemExit(exits.BAD_INPUT) from None
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args, ros_args = parse_args(argv)
-    try:
-        values, node_params = read_values(args)
-        ctrl = build_controller(values)
-    except (ParameterError, ValueError) as exc:
-        print(f"{NODE_NAME}: refused to start: {exc}", file=sys.stderr, flush=True)
-        return exits.BAD_INPUT
+    values, node_params, ctrl = checked(args)
     if args.check:
         cr = ctrl.cruise_command
         print(f"{NODE_NAME}: parameters and map OK; cruise A = {cr.amplitude:.3f} N, f = {cr.frequency:.1f} Hz"
