@@ -313,3 +313,48 @@ def test_state_stream_stop_stops_commanding_and_the_watchdog_zeroes_the_coil(ros
     assert "watchdog" in last.fault_reason.lower(), last.fault_reason
     rc_sim = sim.stop()
     assert rc_sim == 0, sim.output(tail=30)
+
+
+@pytest.mark.timeout(60)
+def test_time_the_controller_itself_did_not_run_is_no_silence_of_its_input():
+    """The staleness check (no state for stale_timeout, 0.25 s of wall time) counts only time in
+    which the node ran. A node that was itself not scheduled for 0.4 s (its 50 ms check that
+    much late: a machine short of CPU, a stopped process) cannot tell that its input stopped,
+    and the states sent meanwhile may still be on their way in: issue 19's case 5 demo beside a
+    loaded worker, whose controller, idle 0.29 s, went STALE at once on waking, at 0.260 s of
+    model time, while the simulator had sent to 0.55 s. Silence while it runs is still STALE.
+    A real node in this process; its wall timer's callback called by hand, the sleeps being
+    the time it does not run."""
+    import rclpy
+    from capsule_msgs.msg import CapsuleStateBatch
+
+    from capsule_control.logic import Phase
+    from capsule_control.node import WALL_TICK, ControllerNode
+    from capsule_control.params import load_file, resolve, validate
+
+    values = validate(load_file(resolve("config/controller.yaml")))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = ControllerNode(values, context=ctx)
+        node.listen()
+        m = CapsuleStateBatch()
+        m.dt, m.first_seq = 1e-4, 0
+        m.t = [k * 1e-4 for k in range(100)]          # 0 .. 9.9 ms: samples at 0, 1, ... 9 ms
+        m.x_c = m.v_c = [0.0] * 100
+        node._on_batch(m)
+        node._on_wall_timer()
+        time.sleep(0.4)                                # the node does not run
+        node._on_wall_timer()
+        assert node.ctrl.phase != Phase.STALE and node.stale_at == [], node.ctrl.phase
+        for _ in range(200):                            # it runs, every 50 ms, and no state comes
+            time.sleep(WALL_TICK)
+            node._on_wall_timer()
+            if node.ctrl.phase == Phase.STALE:
+                break
+        assert node.ctrl.phase == Phase.STALE and node.stale_at == [pytest.approx(0.009, abs=1e-12)], node.stale_at
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

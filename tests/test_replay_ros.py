@@ -202,6 +202,43 @@ def test_the_replay_takes_the_inputs_in_the_order_they_were_sent(train_bag, tmp_
     assert rep["identical"] and rep["replayed_commands"] == rep["recorded_commands"] == len(recorded), rep
 
 
+STALE_SENT_LATE = REPO_ROOT / "tests" / "fixtures" / "bags" / "stale_sent_late.mcap"
+
+
+def test_a_stale_the_controller_sent_after_states_it_had_not_taken_is_replayed_after_its_stamp():
+    """A real bag: a case 5 demo of a full `make test` (the other worker busy), its controller's
+    inputs and outputs up to the command of 0.621 s. The simulator stalled and the controller went
+    STALE on its wall-clock check at 0.260 s of model time, the last state it had taken; it sent
+    that status 0.29 s later, after the simulator had sent its batches to 0.550 s, none of which
+    it had taken. Fed at its place in the sent order, the stale comes 29 batches late, and once
+    the state stream is back the commands leave the recorded 20 ms grid (command 28 at 0.551 s, recorded at
+    0.561 s: the divergence this bag failed with). `./capsule replay-controller` applies it right
+    after the state it is stamped with, and every recorded command comes back."""
+    from mcap.reader import make_reader
+    from capsule_msgs.msg import CapsuleStateBatch, ControllerStatus
+    from rclpy.serialization import deserialize_message
+
+    from capsule_control.replay import replay
+
+    types = {"/capsule/state_batch": CapsuleStateBatch, "/controller/status": ControllerStatus}
+    with open(STALE_SENT_LATE, "rb") as f:        # mcap's reader: publish time, not capsule_bag's
+        sent = sorted((m.publish_time, ch.topic, deserialize_message(m.data, types[ch.topic]))
+                      for _s, ch, m in make_reader(f).iter_messages(topics=list(types)))
+    k = next(i for i, (_p, topic, m) in enumerate(sent)
+             if topic == "/controller/status" and m.phase == ControllerStatus.PHASE_STALE)
+    assert stamp_ns(sent[k][2]) == 260_000_000
+    batches_before = [stamp_ns(m) for _p, topic, m in sent[:k] if topic == "/capsule/state_batch"]
+    assert batches_before[-1] == 540_100_000      # the simulator had sent its batches to 0.5500 s
+    values, seq = controller_inputs(STALE_SENT_LATE)
+    at_its_place = gate_commands(values, seq, greedy=False)
+    recorded = commands(STALE_SENT_LATE)
+    first = next(i for i, (a, b) in enumerate(zip(at_its_place, recorded)) if a != b)
+    assert first == 28 and (at_its_place[28][0], recorded[28][0]) == (551_000_000, 561_000_000)
+    rep = replay(STALE_SENT_LATE)
+    assert rep["identical"] and rep["stale_applied"] == 1, rep
+    assert rep["replayed_commands"] == rep["recorded_commands"] == len(recorded) == 32, rep
+
+
 @pytest.mark.timeout(420)
 def test_a_changed_parameter_gives_the_same_first_divergence_over_ros_as_offline(ros_procs, case3_bag, tmp_path):
     bag = case3_bag[0]

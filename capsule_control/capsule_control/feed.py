@@ -47,3 +47,39 @@ class DriverStatusGate:
     def flush(self) -> None:
         while self.pending:
             self.apply(self.pending.popleft()[1])
+
+
+class StalePoints:
+    """Where a recorded controller went STALE, for a replay: right after the state sample its
+    STALE status is stamped with (ControllerStatus stamps are the logic's model time: the last
+    state the node had taken), not where that status lies among the recorded inputs.
+
+    The node's staleness check is on wall time (no state received for stale_timeout), so it
+    fires after the last state the node had *received*; the simulator may have sent more by
+    then (a machine under load: issue 19's case5 bag, stale stamped 0.260 s and sent after the
+    batch of 0.280 s). Applied at its place in the sent order, the stale came two batches late
+    in the replay, the commands after it restarted 10 ms off the recorded grid, and the replay
+    diverged at command 28 (0.551 s replayed, 0.561 s recorded).
+
+    `statuses`: the recorded /controller/status as (stamp [ns], phase, message) in sent order;
+    a STALE point is each status that enters STALE (its predecessor was not STALE: while stale,
+    the node repeats its status every 0.5 s of wall time with the same stamp)."""
+
+    def __init__(self, statuses, stale_phase: int) -> None:
+        self.points: deque = deque()        # (stamp [ns], message)
+        prev = None
+        for ns, phase, message in statuses:
+            if phase == stale_phase and prev != stale_phase:
+                self.points.append((ns, message))
+            prev = phase
+
+    def due(self, t_ns: int) -> str | None:
+        """After the sample stamped `t_ns` [ns]: the reason of the STALE that the recorded node
+        entered after it (taken), or None."""
+        if self.points and t_ns >= self.points[0][0]:
+            return self.points.popleft()[1]
+        return None
+
+    def rest(self) -> int:
+        """STALE points not reached by any sample (stamped after the last state fed)."""
+        return len(self.points)

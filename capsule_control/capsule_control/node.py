@@ -103,9 +103,13 @@ def build_controller(values: dict[str, Any]) -> FoldCrossingController:
     return ctrl
 
 
+WALL_TICK = 0.05     # [s] period of the staleness check (wall clock)
+
+
 class ControllerNode(Node):
-    def __init__(self, values: dict[str, Any], node_params: dict[str, Any] | None = None) -> None:
-        super().__init__(NODE_NAME, parameter_overrides=[Parameter(k, value=v) for k, v in (node_params or {}).items()])
+    def __init__(self, values: dict[str, Any], node_params: dict[str, Any] | None = None, context=None) -> None:
+        super().__init__(NODE_NAME, context=context,
+                         parameter_overrides=[Parameter(k, value=v) for k, v in (node_params or {}).items()])
         if "use_sim_time" not in overrides(self):   # not set by -p, a file or --ros-args
             self.set_parameters([Parameter("use_sim_time", value=True)])
         LOG.bind(self)
@@ -121,7 +125,8 @@ class ControllerNode(Node):
         self.sub_state = self.sub_status = None          # subscriptions: listen()
         self._gate = DriverStatusGate(self._apply_driver)
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(0.05, self._on_wall_timer, clock=self._wall)
+        self.create_timer(WALL_TICK, self._on_wall_timer, clock=self._wall)
+        self._tick: float | None = None          # monotonic time of the wall timer's last run
         self._last_state_wall: float | None = None
         self._t_cmd = -math.inf
         self._t_status = -math.inf
@@ -260,6 +265,15 @@ class ControllerNode(Node):
 
     def _on_wall_timer(self) -> None:
         now = time.monotonic()
+        late = now - self._tick - WALL_TICK if self._tick is not None else 0.0
+        self._tick = now
+        if late > WALL_TICK and self._last_state_wall is not None:
+            # The node itself did not run for `late` s (short of CPU, stopped, blocked): that is
+            # no silence of its input, whose states may still be on their way in. Counted as
+            # silence, it made the node go STALE at once on waking, before the states sent
+            # meanwhile were delivered (issue 19: a case 5 demo beside a loaded worker, the
+            # controller idle 0.29 s, STALE at 0.260 s while the simulator had sent to 0.55 s).
+            self._last_state_wall += late
         c = self.ctrl.cfg
         if self._last_state_wall is not None and now - self._last_state_wall > c.stale_timeout:
             if self.ctrl.phase != Phase.STALE and not self._take_states():

@@ -8,8 +8,10 @@ state stream the node followed (parameter state_input: every /capsule/state_batc
 state_rate as the node does (node.batch_samples), or every /capsule/state; `on_state` with the
 stamp, x_c, v_c) and every /coil/status (`on_driver_status`). A bag whose recorded parameters
 have no state_input was made by a controller that followed /capsule/state. The node's one input that is not on the bag is its wall-clock staleness
-check; the recorded /controller/status says when it fired (phase stale), and the replay applies
-it there. The node gives a driver status to the logic before the first state stamped after
+check; the recorded /controller/status says when it fired (phase stale, stamped with the model
+time of the last state the node had taken), and the replay applies it right after that state
+(feed.StalePoints), not where the status lies among the inputs (it is sent when the check fires,
+by then possibly after states the node had not yet received). The node gives a driver status to the logic before the first state stamped after
 it (node.DriverStatusGate), not when it happens to arrive; the replay uses the same gate, so
 the logic's input is the same sequence. The configuration is the controller's parameters recorded in the bag (the
 `capsule_parameters` record, `record --node-params capsule_controller`, which the demo does),
@@ -135,6 +137,7 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
 
     from capsule_graph.ros_time import to_seconds
 
+    from .feed import StalePoints
     from .logic import Phase
     from .node import DriverStatusGate, batch_samples, build_controller, command_due, driver_info, to_stamp
 
@@ -154,6 +157,9 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
     last_status_ns = None   # the newest model time a /controller/status says the controller saw
     reader = BagReader(bag)
     gate = DriverStatusGate(ctrl.on_driver_status)
+    statuses = [deserialize_message(raw.data, ControllerStatus)
+                for raw in reader.messages_by_time({T.CONTROLLER_STATUS.name}, order="sent")]
+    stale = StalePoints(((_stamp_ns(m), m.phase, m.message) for m in statuses), Phase.STALE)
     for raw in reader.messages_by_time(set(types), order="sent"):
         m = deserialize_message(raw.data, types[raw.topic])
         if raw.topic == T.COIL_COMMAND.name:
@@ -166,11 +172,6 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
                 gate.flush()
         elif raw.topic == T.CONTROLLER_STATUS.name:
             last_status_ns = max(_stamp_ns(m), last_status_ns or 0)
-            if m.phase == Phase.STALE and ctrl.phase != Phase.STALE:
-                gate.flush()
-                ctrl.on_stale(m.message)       # the node's wall-clock input, as it fired
-                last_sent = None
-                stale_applied += 1
         else:
             if raw.topic == T.STATE.name:
                 samples = [(to_seconds(m.header.stamp), m.x_c, m.v_c)]      # as the node reads it
@@ -183,10 +184,17 @@ def replay(bag: str | Path, overrides: dict[str, Any] | None = None) -> dict[str
                 t_end = t
                 gate.before_state(t)
                 cmd = ctrl.on_state(t, x_c, v_c)
+                st = to_stamp(t)
+                t_ns = st.sec * 1_000_000_000 + st.nanosec
                 if command_due(cmd, last_sent, t, t_cmd, period):
-                    st = to_stamp(t)
-                    replayed.append((st.sec * 1_000_000_000 + st.nanosec, cmd))
+                    replayed.append((t_ns, cmd))
                     last_sent, t_cmd = cmd, t
+                why = stale.due(t_ns)
+                if why is not None:        # the node's wall-clock input, after the state it fired at
+                    gate.flush()
+                    ctrl.on_stale(why)
+                    last_sent = None
+                    stale_applied += 1
     # a damaged bag is replayed up to the damage and reported as partly read (exit 1), as the other
     # commands do; only a bag with nothing to replay is bad input
     if not n_in[state_topic] and reader.contents.problems:

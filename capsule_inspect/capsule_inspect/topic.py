@@ -233,7 +233,14 @@ def topic_pub(ros: Ros, a) -> int:
     pub = ros.node.create_publisher(cls, name, qos)
     times = 1 if a.once else a.times
     wait_n = a.wait_matching_subscriptions if a.wait_matching_subscriptions is not None else (1 if times else 0)
-    if wait_n and not ros.wait_for(lambda: pub.get_subscription_count() >= wait_n, a.timeout):
+    def matched() -> bool:
+        # the type is checked again while waiting: a topic the graph did not have yet within the
+        # first second (a loaded machine) has its type found here, and another type never matches
+        me = ros.node.get_name()
+        infos = ros.node.get_publishers_info_by_topic(name) + ros.node.get_subscriptions_info_by_topic(name)
+        check_type(a.type, sorted({i.topic_type for i in infos if i.node_name != me}), "topic", name)
+        return pub.get_subscription_count() >= wait_n
+    if wait_n and not ros.wait_for(matched, a.timeout):
         raise BadInput(f"topic {name}: {pub.get_subscription_count()} subscription(s) matched within {a.timeout:g} s, "
                        f"waited for {wait_n} (-w 0 publishes regardless)")
     if take_over:   # matched first: our first message is the one the driver locks onto
