@@ -111,7 +111,35 @@ drivers_ok() { [ ! -s "$DRIVERS_FILE" ] || [ "$(cat "$DRIVERS_STAMP" 2>/dev/null
 
 is_set_up() { venv_ok && deps_ok && hook_ok && [ -f "$WS/install/capsule_env" ] && [ -z "$(stale_packages)" ] && kernel_ok && drivers_ok; }
 
+# The quick check: name, size and modification time of every file the checks above read, in one
+# find, hashed once. It equals the key saved when the full check last passed: nothing it reads
+# changed, so it would pass again (each ./capsule call runs this; the full check costs ~50
+# processes and 0.3 s of CPU, this 3). Any difference runs the full check, which hashes
+# contents. Python sources are in the listing too: an edit costs one full check, then is quick.
+QUICK_KEY="$STAMP_DIR/.quick"
+quick_key() {
+  local pkgs=()
+  for pkg in "${PACKAGES[@]}"; do pkgs+=("$ROOT/$pkg"); done
+  {
+    echo "recipe $DEPS_RECIPE $BUILD_RECIPE $PY $VENV $REQ $CON $DRIVERS_FILE"
+    find "${pkgs[@]}" -name __pycache__ -prune -o -printf '%p %s %T@ %y\n' 2>/dev/null
+    find "$REQ" "$CON" "$ROOT/tools/venv_hook.py" "$SITE/capsule_ws_env.py" "$SITE/capsule_ws.pth" \
+      "$VENV/bin/python" "$VENV/pyvenv.cfg" "$DEPS_STAMP" "$WS/install/capsule_env" \
+      "$NUMBA_DIR/.kernel.stamp" "$DRIVERS_FILE" "$DRIVERS_STAMP" -maxdepth 0 -printf '%p %s %T@ %y %l\n' 2>/dev/null
+    find "$STAMP_DIR" -mindepth 1 -maxdepth 1 ! -name '.quick*' -printf '%p %s %T@\n' 2>/dev/null
+    find "$WS/build" -mindepth 2 -maxdepth 2 -printf '%p %y %l\n' 2>/dev/null
+  } | sha256sum | cut -d' ' -f1
+}
+key="$(quick_key)"
+if [ "$(cat "$QUICK_KEY" 2>/dev/null)" = "$key" ]; then
+  [ "$QUIET" = 1 ] || say "up to date (venv $VENV, workspace $WS/install)"
+  exit 0
+fi
+
 if is_set_up; then
+  if [ "$CHECK" != 1 ] && [ -d "$STAMP_DIR" ]; then
+    echo "$key" > "$QUICK_KEY.$$" && mv -f "$QUICK_KEY.$$" "$QUICK_KEY"
+  fi
   [ "$QUIET" = 1 ] || say "up to date (venv $VENV, workspace $WS/install)"
   exit 0
 fi
