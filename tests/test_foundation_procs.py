@@ -5,6 +5,7 @@
 - the teardown check catches a process that escaped its process group;
 - ./capsule --help lists every subcommand; ./capsule with an unknown one fails helpfully;
 - `make setup` fails loudly, naming the package, when a pin cannot be had;
+- the check before each ./capsule command is one quick listing until a file it reads changes;
 - the ament_python packages import from their source tree (edits need no rebuild).
 """
 from __future__ import annotations
@@ -144,6 +145,34 @@ def test_capsule_runs_in_the_project_environment() -> None:
     assert Path(prefix) == Path(os.environ.get("CAPSULE_VENV", REPO_ROOT / ".venv"))
     assert (rng, rmw) == ("LOCALHOST", "rmw_fastrtps_cpp")
     assert numba == str(REPO_ROOT / ".cache" / "numba")
+
+
+def _setup_processes() -> int:
+    """Processes that one `tools/setup.sh --quiet` (what ./capsule runs first) executes, counted by strace."""
+    out = REPO_ROOT / ".cache" / f"setup-strace-{os.getpid()}.txt"
+    try:
+        res = subprocess.run(["strace", "-f", "-qq", "-e", "trace=execve", "-o", str(out),
+                              str(REPO_ROOT / "tools" / "setup.sh"), "--quiet"],
+                             capture_output=True, text=True, timeout=120, cwd=REPO_ROOT)
+        assert res.returncode == 0 and res.stdout == res.stderr == "", res.stdout + res.stderr
+        return sum(1 for line in out.read_text().splitlines() if "execve(" in line and "ENOENT" not in line)
+    finally:
+        out.unlink(missing_ok=True)
+
+
+@pytest.mark.skipif(shutil.which("strace") is None, reason="strace not installed")
+def test_setup_check_is_one_quick_listing_until_a_file_it_reads_changes() -> None:
+    """Nothing changed since the full check last passed: one listing (names, sizes, modification
+    times) hashed once decides, 12 processes (strace: bash, 3 find, 2 sha256sum, cut ...). A
+    package file with a new modification time, its content the same, makes the next check the
+    full one (the content hashes of every package: more than 100 processes, no rebuild), and
+    the one after that is quick again."""
+    _setup_processes()                          # whichever it is: afterwards the key is saved
+    assert _setup_processes() <= 12
+    xml = REPO_ROOT / "capsule_msgs" / "package.xml"
+    os.utime(xml)
+    assert _setup_processes() > 100
+    assert _setup_processes() <= 12
 
 
 @pytest.mark.parametrize("pkg", ["capsule_model", "capsule_coil", "capsule_sim", "capsule_control", "capsule_analysis",

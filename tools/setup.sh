@@ -116,12 +116,15 @@ is_set_up() { venv_ok && deps_ok && hook_ok && [ -f "$WS/install/capsule_env" ] 
 # changed, so it would pass again (each ./capsule call runs this; the full check costs ~50
 # processes and 0.3 s of CPU, this 3). Any difference runs the full check, which hashes
 # contents. Python sources are in the listing too: an edit costs one full check, then is quick.
-QUICK_KEY="$STAMP_DIR/.quick"
+# One key per setting of the environment variables above (a test's own venv or driver record
+# does not overwrite the tree's).
+QUICK_RECIPE="recipe $DEPS_RECIPE $BUILD_RECIPE $PY $VENV $REQ $CON $DRIVERS_FILE"
+QUICK_KEY="$STAMP_DIR/.quick-$(echo "$QUICK_RECIPE" | sha256sum | cut -c1-16)"
 quick_key() {
   local pkgs=()
   for pkg in "${PACKAGES[@]}"; do pkgs+=("$ROOT/$pkg"); done
   {
-    echo "recipe $DEPS_RECIPE $BUILD_RECIPE $PY $VENV $REQ $CON $DRIVERS_FILE"
+    echo "$QUICK_RECIPE"
     find "${pkgs[@]}" -name __pycache__ -prune -o -printf '%p %s %T@ %y\n' 2>/dev/null
     find "$REQ" "$CON" "$ROOT/tools/venv_hook.py" "$SITE/capsule_ws_env.py" "$SITE/capsule_ws.pth" \
       "$VENV/bin/python" "$VENV/pyvenv.cfg" "$DEPS_STAMP" "$WS/install/capsule_env" \
