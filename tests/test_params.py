@@ -95,3 +95,17 @@ def test_a_text_use_sim_time_is_refused_in_one_line_exit_2(argv, how, tmp_path):
     assert "Traceback" not in r.stdout + r.stderr
     assert len(out) == 1 and "use_sim_time" in out[0] and "maybe" in out[0], out
     assert not (tmp_path / "rec").exists()
+
+
+@pytest.mark.parametrize("rel", ["config/crossing_map.yaml", "config/fold_table.yaml", "config/controller.yaml"])
+def test_load_data_reads_the_suites_yaml_files_as_yaml_safe_load_does(rel):
+    """load_data (libyaml's parser when PyYAML has it) builds the same values, key order and
+    types included, as PyYAML's pure-Python safe_load, on the data files the suite reads most."""
+    import yaml
+
+    from capsule_params import load_data, repo_root
+
+    text = (repo_root() / rel).read_text()
+    fast, slow = load_data(text), yaml.safe_load(text)
+    assert yaml.__with_libyaml__            # the pinned PyYAML wheel has it: the fast path is the one tested
+    assert fast == slow and repr(fast) == repr(slow)

@@ -31,6 +31,7 @@ import yaml
 
 from capsule_model.params import CapsuleParams, Fold, FoldFit
 from capsule_graph import exits
+from capsule_params import load_data
 
 X0 = 12.66e-3           # [m] fold centre the nodes are computed at (Table 2's x_b); lookups shift
 STEP = 0.05e-3          # [m] F_x tabulation step at the nodes: fit_geometry's
@@ -155,7 +156,7 @@ class FoldTable:
     @staticmethod
     def load(path: Path | None = None) -> "FoldTable":
         path = path or table_path()
-        doc = yaml.safe_load(Path(path).read_text())
+        doc = load_data(Path(path).read_text())
         grid = {a: tuple(float(v) for v in doc["grid"][a]) for a in AXES}
         shape = tuple(len(grid[a]) for a in AXES)
         scalars, curves = np.zeros(shape + (4,)), np.zeros(shape + (2, K))

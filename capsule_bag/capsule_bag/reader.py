@@ -16,13 +16,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
-import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd,
                           Footer, Header, Message, MessageIndex, Metadata, MetadataIndex, Schema,
                           Statistics, SummaryOffset)
 from mcap.stream_reader import breakup_chunk
+
+from capsule_params import load_data
 
 MAGIC = b"\x89MCAP0\r\n"
 _RECORDS = {Opcode.ATTACHMENT: Attachment, Opcode.ATTACHMENT_INDEX: AttachmentIndex,
@@ -86,7 +87,7 @@ def bag_files(path: str | Path) -> list[Path]:
     files: list[Path] = []
     if meta.is_file():
         try:
-            info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+            info = load_data(meta.read_text())["rosbag2_bagfile_information"]
             files = [p / Path(f).name for f in info["relative_file_paths"]]
             files = [f for f in files if f.is_file()]
         except Exception:

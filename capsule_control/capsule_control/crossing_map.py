@@ -27,6 +27,8 @@ from typing import Any
 
 import yaml
 
+from capsule_params import load_data
+
 # What a map is computed from, as repo-relative paths (directories: every *.py in them): the
 # model, the coil driver and the simulator's loop that the closed loop steps, the controller's
 # logic and parameter table, the map generator and its grids, the fold presets and the train.
@@ -180,7 +182,7 @@ class CrossingMap:
     def load(path: str | Path) -> "CrossingMap":
         p = Path(path)
         try:
-            data = yaml.safe_load(p.read_text())
+            data = load_data(p.read_text())
         except OSError as exc:
             raise ValueError(f"cannot read crossing map {p}: {exc.strerror}") from None
         except yaml.YAMLError as exc:
