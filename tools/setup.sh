@@ -125,12 +125,13 @@ quick_key() {
   for pkg in "${PACKAGES[@]}"; do pkgs+=("$ROOT/$pkg"); done
   {
     echo "$QUICK_RECIPE"
-    find "${pkgs[@]}" -name __pycache__ -prune -o -printf '%p %s %T@ %y\n' 2>/dev/null
+    # a missing path (a fresh clone: no venv, no build) is one line fewer, not a failure
+    find "${pkgs[@]}" -name __pycache__ -prune -o -printf '%p %s %T@ %y\n' 2>/dev/null || true
     find "$REQ" "$CON" "$ROOT/tools/venv_hook.py" "$SITE/capsule_ws_env.py" "$SITE/capsule_ws.pth" \
       "$VENV/bin/python" "$VENV/pyvenv.cfg" "$DEPS_STAMP" "$WS/install/capsule_env" \
-      "$NUMBA_DIR/.kernel.stamp" "$DRIVERS_FILE" "$DRIVERS_STAMP" -maxdepth 0 -printf '%p %s %T@ %y %l\n' 2>/dev/null
-    find "$STAMP_DIR" -mindepth 1 -maxdepth 1 ! -name '.quick*' -printf '%p %s %T@\n' 2>/dev/null
-    find "$WS/build" -mindepth 2 -maxdepth 2 -printf '%p %y %l\n' 2>/dev/null
+      "$NUMBA_DIR/.kernel.stamp" "$DRIVERS_FILE" "$DRIVERS_STAMP" -maxdepth 0 -printf '%p %s %T@ %y %l\n' 2>/dev/null || true
+    find "$STAMP_DIR" -mindepth 1 -maxdepth 1 ! -name '.quick*' -printf '%p %s %T@\n' 2>/dev/null || true
+    find "$WS/build" -mindepth 2 -maxdepth 2 -printf '%p %y %l\n' 2>/dev/null || true
   } | sha256sum | cut -d' ' -f1
 }
 key="$(quick_key)"
