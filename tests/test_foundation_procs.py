@@ -175,6 +175,22 @@ def test_setup_check_is_one_quick_listing_until_a_file_it_reads_changes() -> Non
     assert _setup_processes() <= 12
 
 
+def test_setup_in_a_tree_with_nothing_built_gets_to_its_first_step(tmp_path: Path) -> None:
+    """A fresh clone: no venv, no ros2_ws. The quick check lists what is there (nothing of the
+    build) and setup goes on to its first step, which here names the missing interpreter (an
+    earlier quick check ended the script there under set -e, exit 1 and not a word)."""
+    (tmp_path / "tools").mkdir()
+    for name in ("setup.sh", "requirements.in", "constraints.txt", "venv_hook.py"):
+        shutil.copy2(REPO_ROOT / "tools" / name, tmp_path / "tools" / name)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CAPSULE_")}
+    env["CAPSULE_PYTHON"] = str(tmp_path / "no-python3.11")
+    res = subprocess.run(["bash", str(tmp_path / "tools" / "setup.sh")], capture_output=True, text=True,
+                         timeout=60, env=env)
+    assert res.returncode == 1
+    assert res.stderr.strip().splitlines() == [
+        f"setup: FAILED: {tmp_path / 'no-python3.11'} not found: CPython 3.11 is required (set CAPSULE_PYTHON)"], res.stderr
+
+
 @pytest.mark.parametrize("pkg", ["capsule_model", "capsule_coil", "capsule_sim", "capsule_control", "capsule_analysis",
                                  "capsule_bag", "capsule_bringup"])
 def test_python_packages_import_from_the_source_tree(pkg: str) -> None:
