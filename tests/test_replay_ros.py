@@ -239,6 +239,23 @@ def test_a_stale_the_controller_sent_after_states_it_had_not_taken_is_replayed_a
     assert rep["replayed_commands"] == rep["recorded_commands"] == len(recorded) == 32, rep
 
 
+def test_a_recorded_stale_is_due_after_its_stamp_in_its_own_run_after_a_simulator_reset():
+    """StalePoints over a recording with a simulator reset (model time back to 0): the first
+    run's STALE (stamped 300 ns) after its sample 300, the second run's (stamped 200 ns) after
+    the second run's sample 200, not after the first run's 400 (a stamp of the second run
+    is not reached by the first's)."""
+    from capsule_control.feed import StalePoints
+
+    S, C, I = 6, 1, 0        # ControllerStatus phases: stale, cruise, idle
+    pts = StalePoints([(0, I, ""), (100, C, ""), (300, S, "a"), (300, S, "a again"), (0, I, "reset"),
+                       (50, C, ""), (200, S, "b")], S)
+    fed = [0, 100, 200, 300, 400, 500, 0, 100, 200, 300]
+    assert [(t, pts.due(t)) for t in fed] == [
+        (0, None), (100, None), (200, None), (300, "a"), (400, None), (500, None),
+        (0, None), (100, None), (200, "b"), (300, None)]
+    assert pts.rest() == 0
+
+
 @pytest.mark.timeout(420)
 def test_a_changed_parameter_gives_the_same_first_divergence_over_ros_as_offline(ros_procs, case3_bag, tmp_path):
     bag = case3_bag[0]

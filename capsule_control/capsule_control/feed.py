@@ -63,21 +63,32 @@ class StalePoints:
 
     `statuses`: the recorded /controller/status as (stamp [ns], phase, message) in sent order;
     a STALE point is each status that enters STALE (its predecessor was not STALE: while stale,
-    the node repeats its status every 0.5 s of wall time with the same stamp)."""
+    the node repeats its status every 0.5 s of wall time with the same stamp). A simulator
+    reset sends model time back: each point belongs to the run in which it was stamped (the
+    count of times the status stamps went back before it), and is due only in that run of
+    the replayed states (the count of times their stamps went back)."""
 
     def __init__(self, statuses, stale_phase: int) -> None:
-        self.points: deque = deque()        # (stamp [ns], message)
-        prev = None
+        self.points: deque = deque()        # (run, stamp [ns], message)
+        prev, prev_ns, run = None, None, 0
         for ns, phase, message in statuses:
+            if prev_ns is not None and ns < prev_ns:
+                run += 1
             if phase == stale_phase and prev != stale_phase:
-                self.points.append((ns, message))
-            prev = phase
+                self.points.append((run, ns, message))
+            prev, prev_ns = phase, ns
+        self.run, self._t_ns = 0, None
 
     def due(self, t_ns: int) -> str | None:
-        """After the sample stamped `t_ns` [ns]: the reason of the STALE that the recorded node
-        entered after it (taken), or None."""
-        if self.points and t_ns >= self.points[0][0]:
-            return self.points.popleft()[1]
+        """After the sample stamped `t_ns` [ns] (in the order fed): the reason of the STALE that
+        the recorded node entered after it (taken), or None."""
+        if self._t_ns is not None and t_ns < self._t_ns:
+            self.run += 1
+        self._t_ns = t_ns
+        while self.points and self.points[0][0] < self.run:   # a run that ended before its stale
+            self.points.popleft()
+        if self.points and self.points[0][0] == self.run and t_ns >= self.points[0][1]:
+            return self.points.popleft()[2]
         return None
 
     def rest(self) -> int:
