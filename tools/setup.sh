@@ -113,8 +113,8 @@ is_set_up() { venv_ok && deps_ok && hook_ok && [ -f "$WS/install/capsule_env" ] 
 
 # The quick check: name, size and modification time of every file the checks above read, in one
 # find, hashed once. It equals the key saved when the full check last passed: nothing it reads
-# changed, so it would pass again (each ./capsule call runs this; the full check costs ~50
-# processes and 0.3 s of CPU, this 3). Any difference runs the full check, which hashes
+# changed, so it would pass again (each ./capsule call runs this; measured: the full check
+# starts 141 processes, 0.3 s of CPU; this one 12, 0.02 s). Any difference runs the full check, which hashes
 # contents. Python sources are in the listing too: an edit costs one full check, then is quick.
 # One key per setting of the environment variables above (a test's own venv or driver record
 # does not overwrite the tree's).
@@ -135,15 +135,12 @@ quick_key() {
   } | sha256sum | cut -d' ' -f1
 }
 key="$(quick_key)"
-if [ "$(cat "$QUICK_KEY" 2>/dev/null)" = "$key" ]; then
-  [ "$QUIET" = 1 ] || say "up to date (venv $VENV, workspace $WS/install)"
-  exit 0
-fi
-
-if is_set_up; then
+save_key() {
   if [ "$CHECK" != 1 ] && [ -d "$STAMP_DIR" ]; then
     echo "$key" > "$QUICK_KEY.$$" && mv -f "$QUICK_KEY.$$" "$QUICK_KEY"
   fi
+}
+if [ "$(cat "$QUICK_KEY" 2>/dev/null)" = "$key" ] || { is_set_up && save_key; }; then
   [ "$QUIET" = 1 ] || say "up to date (venv $VENV, workspace $WS/install)"
   exit 0
 fi

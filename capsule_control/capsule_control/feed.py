@@ -56,10 +56,11 @@ class StalePoints:
 
     The node's staleness check is on wall time (no state received for stale_timeout), so it
     fires after the last state the node had *received*; the simulator may have sent more by
-    then (a machine under load: issue 19's case5 bag, stale stamped 0.260 s and sent after the
-    batch of 0.280 s). Applied at its place in the sent order, the stale came two batches late
-    in the replay, the commands after it restarted 10 ms off the recorded grid, and the replay
-    diverged at command 28 (0.551 s replayed, 0.561 s recorded).
+    then (a machine under load: issue 19's case5 bag, tests/fixtures/bags/stale_sent_late.mcap,
+    stale stamped 0.260 s and sent after the batch of 0.5401 s). Applied at its place in the sent
+    order, the stale came 29 batches late in the replay, the commands after it restarted 10 ms
+    off the recorded grid, and the replay diverged at command 28 (0.551 s replayed, 0.561 s
+    recorded).
 
     `statuses`: the recorded /controller/status as (stamp [ns], phase, message) in sent order;
     a STALE point is each status that enters STALE (its predecessor was not STALE: while stale,

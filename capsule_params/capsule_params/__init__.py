@@ -222,7 +222,7 @@ def split_node_parameters(values: Mapping[str, Any]) -> tuple[dict[str, Any], di
 
 
 __all__ = ["NODE_PARAMETERS", "ParameterError", "Spec", "check", "check_table", "declare", "descriptor",
-           "overrides", "repo_root", "split_node_parameters"]
+           "load_data", "overrides", "repo_root", "split_node_parameters"]
 
 
 def load_data(text: str) -> Any:
