@@ -16,6 +16,15 @@
   times 0.1 s), so one that starts while another is still creating its sockets is found in
   the first 0.5 s, not at the next periodic announcement (3 s): a producer matched the
   recorder 1.7-2.5 s after its READY, with this file 0.2 s.
+
+  leaseAnnouncement: after those, a participant announces itself every 0.2 s (Fast DDS: 3 s).
+  Discovery is one-way at first: a participant that starts after another's first announcements
+  are over knows of it only at its next periodic one. The demo starts the simulator and the
+  controller before the recorder, so one of them waited for the other up to 3 s: from the
+  recorder's READY to the simulator running took 1.85-3.05 s (5 demos), with 0.2 s 0.41-0.97 s,
+  and a 1 s demo 9.0-10.1 s of wall time, with 0.2 s 6.7-7.4 s. It costs each participant about
+  5 ms of CPU a second (6 idle nodes on one domain: 3.0 ms/s each with 3 s, 7.8 with 0.2 s).
+  The lease (how long a silent participant stays on the graph) stays Fast DDS's 20 s.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -27,6 +36,7 @@
               <count>10</count>
               <period><sec>0</sec><nanosec>50000000</nanosec></period>
             </initialAnnouncements>
+            <leaseAnnouncement><sec>0</sec><nanosec>200000000</nanosec></leaseAnnouncement>
           </discovery_config>
         </builtin>
       </rtps>
