@@ -582,8 +582,13 @@ def test_bag_player_stops_while_playing_without_a_server_error():
             real_time = player.ch.time
             player.ch.time = lambda t_ns, real=real_time, ev=frames: (real(t_ns), ev.set())
             with contextlib.ExitStack() as clients:
+                # max_queue=None: these clients never read, and with 16 messages unread (the
+                # player's time broadcasts, 5000 a second) websockets stops reading the socket, so
+                # close() never sees the server end the connection and waits out close_timeout
+                # (10 s a client: 20 s of one stop, with two busy loops beside the test)
                 for _ in range(3):
-                    clients.enter_context(connect(f"ws://127.0.0.1:{player.port}", subprotocols=[SUBPROTOCOL]))
+                    clients.enter_context(connect(f"ws://127.0.0.1:{player.port}", subprotocols=[SUBPROTOCOL],
+                                                  max_queue=None))
                 with player.lock:
                     player.playing = True
                 th = threading.Thread(target=player.run, daemon=True)
