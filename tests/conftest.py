@@ -12,11 +12,13 @@
 - Fixtures: `ros_domain_id` (session, autouse) and `ros_procs` (tests/rosproc.py: start
   child processes and prove at teardown that they are all gone).
 - The venv is shared by the workers: each test holds it shared (rosproc.venv_lock) but those
-  marked `venv_writer` (tests/test_coil_install.py installs a lab driver into it), whose module
-  holds it exclusively while its package is installed.
+  marked `venv_writer` (tests/test_coil_install.py installs a lab driver into it), which hold it
+  exclusively around each install or removal. While the lab's driver is installed, the tests
+  marked `no_lab_driver` wait (rosproc.lab_driver_lock); every other test runs beside it.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import tempfile
@@ -24,7 +26,7 @@ from typing import IO
 
 import pytest
 
-from rosproc import REPO_ROOT, ros_procs, venv_lock  # noqa: F401  (re-exported fixture)
+from rosproc import REPO_ROOT, lab_driver_lock, ros_procs, venv_lock  # noqa: F401  (re-exported fixture)
 
 _state: dict[str, object] = {}
 
@@ -54,7 +56,9 @@ def _xdist_controller(config: pytest.Config) -> bool:
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "venv_writer: the test changes the venv every test process "
-                            "uses (holds rosproc.venv_lock exclusively itself; others wait)")
+                            "uses (holds rosproc.venv_lock exclusively itself around each write; others wait)")
+    config.addinivalue_line("markers", "no_lab_driver: the test's subject is the suite's own coil drivers "
+                            "alone (waits while tests/test_coil_install.py has its lab driver installed)")
     if _xdist_controller(config):
         return  # each worker runs this hook for itself
     domain, lock = allocate_domain_id()
@@ -108,7 +112,10 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem):
     if item.get_closest_marker("venv_writer"):
         yield
         return
-    with venv_lock(exclusive=False):
+    with contextlib.ExitStack() as held:
+        if item.get_closest_marker("no_lab_driver"):    # always before venv_lock: no deadlock
+            held.enter_context(lab_driver_lock(exclusive=False))
+        held.enter_context(venv_lock(exclusive=False))
         yield
 
 

@@ -357,25 +357,42 @@ def ros_client():
 
 VENV_LOCK = REPO_ROOT / ".cache" / "tests-venv.lock"
 VENV_GATE = REPO_ROOT / ".cache" / "tests-venv-gate.lock"
+LAB_LOCK = REPO_ROOT / ".cache" / "tests-lab-driver.lock"
+LAB_GATE = REPO_ROOT / ".cache" / "tests-lab-driver-gate.lock"
 
 
 @contextlib.contextmanager
-def venv_lock(exclusive: bool) -> Iterator[None]:
-    """Hold the venv as a reader (shared: the test runs programs of the venv as it is) or as
-    its writer (exclusive: the test installs into it what every other process would see, e.g.
-    a lab's coil driver whose settings join every node's parameter table). conftest.py takes
-    the shared lock around each test not marked `venv_writer`, so that under pytest-xdist no
-    test runs beside a writer's change, whatever worker it is on.
+def _readers_writer(lock: Path, gate: Path, exclusive: bool) -> Iterator[None]:
+    """Hold `lock` shared (a reader) or exclusively (the writer), across processes (flock).
 
     A writer first closes the gate, which readers pass on their way in: flock grants a shared
     lock whenever only shared ones are held, so without the gate a worker starting test after
     test could keep a waiting writer out for the rest of its files."""
-    VENV_LOCK.parent.mkdir(parents=True, exist_ok=True)
-    with open(VENV_GATE, "a") as gate, open(VENV_LOCK, "a") as f:
-        fcntl.flock(gate, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(gate, "a") as g, open(lock, "a") as f:
+        fcntl.flock(g, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
         fcntl.flock(f, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
-        fcntl.flock(gate, fcntl.LOCK_UN)
+        fcntl.flock(g, fcntl.LOCK_UN)
         yield
+
+
+def venv_lock(exclusive: bool):
+    """Hold the venv as a reader (shared: the test runs programs of the venv as it is) or as
+    its writer (exclusive: while pip installs into it or removes from it what every other
+    process would import or list, e.g. a lab's coil driver). conftest.py takes the shared lock
+    around each test not marked `venv_writer`, so that under pytest-xdist no test runs beside
+    a write, whatever worker it is on. tests/test_coil_install.py (venv_writer) takes it
+    exclusively around each of its writes only: between them its driver is installed, and the
+    other worker's tests run beside it (as they would in a lab's venv that has its own driver)."""
+    return _readers_writer(VENV_LOCK, VENV_GATE, exclusive)
+
+
+def lab_driver_lock(exclusive: bool):
+    """Held exclusively by tests/test_coil_install.py from the install of its lab driver to its
+    removal, shared by the tests marked `no_lab_driver` (conftest.py: taken before venv_lock,
+    always in that order): those whose subject is the suite's own drivers alone, such as
+    config/sim/default.yaml, which lists every installed driver's settings."""
+    return _readers_writer(LAB_LOCK, LAB_GATE, exclusive)
 
 
 def call(node, srv_type, name, request, timeout=30.0):

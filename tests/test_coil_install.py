@@ -19,16 +19,20 @@ from pathlib import Path
 
 import pytest
 
-from rosproc import REPO_ROOT, venv_lock
+from rosproc import REPO_ROOT, lab_driver_lock, venv_lock
 
 CAPSULE = str(REPO_ROOT / "capsule")
 FIXTURE = Path(__file__).parent / "fixtures" / "lab_coil_package"
 NAME = "my_lab_lag"
 # Hang guards, not speed limits: `coil install` is ~6 s of CPU (a dozen interpreter starts, pip),
 # which took 234 s of wall time at nice 10 beside two busy loops on the shared 2 cores.
-# venv_writer: the lab's driver, installed into the venv, is in every process's parameter table
-# (config/sim/default.yaml's test, a bag's recorded parameters...): the module holds the venv
-# exclusively while it is installed (rosproc.venv_lock), a test on the other worker waits.
+# venv_writer: pip's writes (install, removal, setup's re-install) hold the venv exclusively
+# (rosproc.venv_lock), so no test on the other worker runs a program of the venv meanwhile. In
+# between, the lab's driver is in every process's parameter table, as in a lab's own venv: the
+# other worker's tests run beside it (the whole suite passed with it installed, but for
+# config/sim/default.yaml's test, which lists the installed drivers' settings: that one is
+# marked no_lab_driver and waits, rosproc.lab_driver_lock). Holding the venv for the whole
+# module instead kept the other worker waiting 35 s of a 584 s suite.
 pytestmark = [pytest.mark.timeout(1500), pytest.mark.venv_writer]
 
 
@@ -44,7 +48,7 @@ def _listed(env: dict) -> list[str]:
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
-    with venv_lock(exclusive=True):
+    with lab_driver_lock(exclusive=True):
         yield from _lab(tmp_path_factory)
 
 
@@ -55,12 +59,14 @@ def _lab(tmp_path_factory):
     assert REPO_ROOT not in pkg.resolve().parents
     env = dict(os.environ, CAPSULE_COIL_DRIVERS=str(where / "coil_drivers.txt"))
     assert NAME not in _listed(env)
-    r = _run([CAPSULE, "coil", "install", str(pkg)], env)
+    with venv_lock(exclusive=True):
+        r = _run([CAPSULE, "coil", "install", str(pkg)], env)
     try:
         assert r.returncode == 0, r.stdout + r.stderr
         yield {"pkg": pkg, "env": env, "install": r, "record": where / "coil_drivers.txt"}
     finally:
-        u = _run([CAPSULE, "coil", "uninstall", str(pkg)], env)
+        with venv_lock(exclusive=True):
+            u = _run([CAPSULE, "coil", "uninstall", str(pkg)], env)
         assert u.returncode == 0, u.stdout + u.stderr
         assert NAME not in _listed(env)
         assert str(pkg) not in (where / "coil_drivers.txt").read_text()
@@ -104,11 +110,12 @@ def test_setup_reinstalls_a_recorded_package_the_venv_lost(lab):
     """What a new venv (make distclean; make setup) amounts to for the lab's package: gone from
     the venv, its record kept. tools/setup.sh installs it again, the same way."""
     env = lab["env"]
-    r = _run([sys.executable, "-m", "pip", "uninstall", "-y", "-q", "my-lab-coil"], env)
-    assert r.returncode == 0, r.stderr
-    assert NAME not in _listed(env)
-    Path(os.environ.get("CAPSULE_VENV", REPO_ROOT / ".venv"), ".capsule-drivers.stamp").unlink(missing_ok=True)
-    r = _run([str(REPO_ROOT / "tools" / "setup.sh")], env)
+    with venv_lock(exclusive=True):
+        r = _run([sys.executable, "-m", "pip", "uninstall", "-y", "-q", "my-lab-coil"], env)
+        assert r.returncode == 0, r.stderr
+        assert NAME not in _listed(env)
+        Path(os.environ.get("CAPSULE_VENV", REPO_ROOT / ".venv"), ".capsule-drivers.stamp").unlink(missing_ok=True)
+        r = _run([str(REPO_ROOT / "tools" / "setup.sh")], env)
     assert r.returncode == 0, r.stdout + r.stderr
     assert f"re-installing lab coil driver package {lab['pkg']}" in r.stderr
     assert NAME in _listed(env)

@@ -446,6 +446,7 @@ def test_sigint_mid_run_finishes_the_chunk_and_drains(ros_procs, tmp_path):
     assert len(d["events_batch_seq"]) == n_batches
 
 
+@pytest.mark.no_lab_driver   # the file lists the suite's own drivers' settings: not while a lab's is installed
 def test_default_param_file_lists_every_parameter_with_its_default():
     from capsule_model.presets import repo_root
     from capsule_sim.sim_config import defaults_yaml
