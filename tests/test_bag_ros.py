@@ -221,6 +221,36 @@ def test_replay_rerecorded_is_the_same_messages_in_the_same_order(ros_procs, tmp
     assert d.max() < 0.25, f"a message {d.max():.3f} s off the original's relative timing"
 
 
+def test_player_stopped_mid_play_reports_how_far_behind_the_recorded_timing_it_published(ros_procs, tmp_path):
+    """The player's SUMMARY says how late (wall time after the recorded timing at its rate) its
+    latest message went out, and where in the bag: SIGSTOPped for 0.5 s while playing at rate
+    0.25 (a message due every 40 ms of wall time), the message due first in the stop goes out
+    after it, at least 0.46 s late. It is what tells an over-ROS replay's divergence at a STALE
+    from the player's stall (replay-controller prints it)."""
+    import signal
+    import time
+
+    from capsule_graph.log import parse_summary
+
+    orig = _record_original(ros_procs, tmp_path)
+    span = (lambda t: (t[-1] - t[0]) * 1e-9)(_timeline(orig)[1])
+    play = ros_procs.start_python([CLI, "play", str(orig), "--rate", "0.25"], name="player")
+    play.wait_for_line("PLAYING", timeout=60)
+    # PLAYING comes before the read-ahead queue is filled and the clock starts (a stop then
+    # delays the whole timeline, which is no lateness); the bag's 1.5 s take 6 s at rate 0.25
+    time.sleep(1.0)
+    play.send_signal(signal.SIGSTOP)
+    time.sleep(0.5)                  # stopped for at least this long
+    play.send_signal(signal.SIGCONT)
+    assert play.wait(timeout=120) == 0, play.output()
+    s = [f for f in map(parse_summary, play.lines) if f is not None]
+    assert len(s) == 1 and s[0]["node"] == "capsule_player", play.output()
+    assert s[0]["published"] == len(_timeline(orig)[0])
+    assert s[0]["late_max"] >= 0.46, s[0]
+    assert 0.0 <= s[0]["late_at"] <= span, (s[0], span)
+    assert "ms behind the recorded timing" in play.output()
+
+
 def test_player_services_pause_resume_and_set_rate(ros_procs, tmp_path):
     import rclpy
     from capsule_msgs.srv import SetRate

@@ -40,7 +40,7 @@ from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 
 
-from capsule_graph.log import NodeLog
+from capsule_graph.log import NodeLog, summary
 from capsule_graph.qos import adapted as adapted_qos
 from capsule_graph.request import Request
 from capsule_graph.signals import on_signals
@@ -188,6 +188,11 @@ class Player:
         self.clock = Clock(opts.rate, opts.start_paused)
         self.stop = threading.Event()
         self.published = 0
+        # how far behind its due time (the recorded timing at the rate) a message went out, at
+        # most [s, wall], and the bag time of that message [s since the first played one]: an
+        # over-ROS replay into a live node is only as good as this (the node's staleness is wall time)
+        self.late_max = 0.0
+        self.late_at: float | None = None
         self.pubs = {}
         played, clocks = select_topics(self.contents.topics, opts.topics, opts.regex, opts.exclude, self.remap,
                                        clock=bool(opts.clock_hz))
@@ -550,6 +555,9 @@ class Player:
                 if why == "request":
                     item, q = self._handle(item, q)
                     continue
+                late = (self.clock.now() - (lt - self.first)) / (1e9 * self.clock.rate)
+                if late > self.late_max:
+                    self.late_max, self.late_at = late, (lt - self.first) * 1e-9
                 self.pubs[topic].publish(data)
                 self.published += 1
                 item = None
@@ -659,7 +667,10 @@ def _play(opts: PlayOptions, player: Player, counts: dict[str, int], counts_requ
     w = opts.wait_for_all_acked
     unacked = player.run(None if w < 0 else w / 1000.0)
     LOG.info(f"published {player.published} messages from {opts.bag} "
-             f"(read-ahead queue {opts.read_ahead}, at most {player.max_queued} waiting)")
+             f"(read-ahead queue {opts.read_ahead}, at most {player.max_queued} waiting); "
+             f"at most {player.late_max * 1e3:.1f} ms behind the recorded timing"
+             + (f" ({player.late_at:.3f} s into the bag)" if player.late_at is not None else ""))
+    summary("capsule_player", published=player.published, late_max=player.late_max, late_at=player.late_at)
     problems = player.contents.problems or player.reader.contents.problems
     if problems:
         print(f"play: {opts.bag} is damaged: " + "; ".join(problems), file=sys.stderr)

@@ -44,6 +44,7 @@ from capsule_control import replay as offline
 from capsule_control.params import NODE_NAME
 from capsule_graph import exits
 from capsule_graph import topics as T
+from capsule_graph.log import parse_summary
 from capsule_params import repo_root
 
 from .domains import run_domain
@@ -198,6 +199,15 @@ def run(a: argparse.Namespace) -> int:
                            "live_bag": str(live) if a.output else None,
                            "stale_at": [ns * 1e-9 for ns in (watch.stale_ns if watch else [])],
                            "recorded_commands": len(recorded)}
+    # the player's timekeeping: a live controller goes STALE on stale_timeout of wall time
+    # without state, so a player that fell that far behind explains a divergence there
+    played_summary = next((f for c in sup.children if c.name == "play" for f in map(parse_summary, c.lines)
+                           if f is not None), None)
+    if played_summary is not None:
+        rep["player_late_max"], rep["player_late_at"] = played_summary["late_max"], played_summary["late_at"]
+        say(f"replay-controller: the player published each input at most {rep['player_late_max'] * 1e3:.1f} ms "
+            "behind its recorded time" + (f" (at {rep['player_late_at']:.3f} s of the bag)"
+                                           if rep["player_late_at"] is not None else ""))
     if error is None:
         error, live_cmds = _read_live(live)
         if error is None:

@@ -112,6 +112,10 @@ FIELDS: dict[str, str] = {
                 "stale_timeout of wall time; the last entry is the run's end when the simulator stopped first)",
     "driver_faults": "each driver fault the controller saw, [model time [s] of its last state (null: none yet), "
                      "reason]: it commands nothing after one",
+    # the player
+    "published": "messages the player published",
+    "late_max": "the most a played message went out after its due time (recorded timing at the rate) [s, wall]",
+    "late_at": "bag time of that message [s since the first played message]; null when none was played",
     # the live view (an observer)
     "scenes": "/view/scene messages sent to Foxglove clients",
     "plot_samples": "plot samples sent to Foxglove clients",
