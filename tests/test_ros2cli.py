@@ -198,7 +198,11 @@ def test_demo_launch_runs_the_suite_the_capsule_crosses_and_the_bag_is_whole(ros
     run = load(bag)
     assert {t: run[t].count for t in ("/capsule/state", "/capsule/state_batch", "/capsule/events")} == sim_sent(out)
     res = outcome(next(bag.glob("*.mcap")), [fold_extent_of("case3")])
-    assert res["crossed"] and res["x_c_max"] > far_end_of("case3") and res["model_time"] == pytest.approx(6.0)
+    # on a failure, what the nodes said of the run: the controller's phases (a STALE?), the
+    # simulator's schedule and back-pressure (did it stall, or a reader?)
+    said = [ln for ln in out.splitlines() if any(k in ln for k in ("SUMMARY", "phase ", "real-time schedule"))]
+    assert res["crossed"] and res["x_c_max"] > far_end_of("case3") and res["model_time"] == pytest.approx(6.0), \
+        "\n".join(said)[-6000:]
 
     # every node's own lines reached /rosout under the node's name
     assert echo.stop(sigint_timeout=10) in (0, signal.SIGINT)   # ros2cli exits 2 when interrupted
