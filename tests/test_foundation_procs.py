@@ -123,6 +123,27 @@ def test_capsule_help_lists_every_subcommand() -> None:
         assert f"  {name} " in res.stdout, f"{name} missing from:\n{res.stdout}"
 
 
+def test_every_subcommands_help_is_its_usage_without_a_traceback() -> None:
+    """`./capsule NAME --help` for every subcommand of the dispatcher, and for each kind of
+    `sweep`: exit 0 and its usage on stdout. `sweep --help` was a traceback (argparse took
+    "95 % interval" in a help text for a %-format)."""
+    import sys
+    from concurrent.futures import ThreadPoolExecutor
+
+    argvs = [[n, "--help"] for n in subcommand_names()] + \
+        [["sweep", kind, "--help"] for kind in ("bifurcation", "crossing-map", "crossing-probability")]
+
+    def run(argv: list[str]) -> tuple[list[str], subprocess.CompletedProcess[str]]:
+        return argv, subprocess.run([sys.executable, str(REPO_ROOT / "tools" / "capsule_cli.py"), *argv],
+                                    capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL,
+                                    cwd=REPO_ROOT)
+
+    with ThreadPoolExecutor(4) as pool:
+        for argv, res in pool.map(run, argvs):
+            assert res.returncode == 0 and "Traceback" not in res.stdout + res.stderr, (argv, res.stderr)
+            assert res.stdout.lstrip().startswith("usage:"), (argv, res.stdout[:300])
+
+
 def test_capsule_unknown_subcommand_fails_naming_it_and_listing_the_real_ones() -> None:
     res = run_capsule("no-such-subcommand")
     assert res.returncode != 0

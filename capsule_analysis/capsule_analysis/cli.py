@@ -85,9 +85,7 @@ def _common_sweep_args(p: argparse.ArgumentParser) -> None:
 
 
 def _sweep(args: list[str]) -> int:
-    from . import bifurcation, crossing_map
-    from .executor import open_executor, run_sweep
-    from .plotting import bifurcation_png, crossing_map_png
+    # the options are checked before the integrator, the executors and matplotlib are imported
     from .sweeps import PointSettings, ResultWriter, SweepInputError, load_results, parse_range
 
     p = Parser(prog="capsule sweep", description="Parameter sweeps of the model.")
@@ -113,6 +111,9 @@ def _sweep(args: list[str]) -> int:
     a = p.parse_args(args)
     if a.kind == "crossing-probability":
         return probability.sweep_cli(a, args)
+    from . import bifurcation, crossing_map
+    from .executor import open_executor, run_sweep
+    from .plotting import bifurcation_png, crossing_map_png
 
     # --- every check before any work ---
     amps = parse_range(a.amplitude, "amplitude", "N")
@@ -174,10 +175,7 @@ def _sweep(args: list[str]) -> int:
 
 
 def _continue(args: list[str]) -> int:
-    from . import continuation as C
-    from .plotting import branch_png, two_parameter_png
     from .sweeps import SweepInputError, parse_range, settle
-    from capsule_model.dynamics import Model
 
     p = Parser(prog="capsule continue",
                                 description="Periodic orbits of the hybrid model followed in A from the orbit "
@@ -194,6 +192,9 @@ def _continue(args: list[str]) -> int:
     p.add_argument("--out", help="output directory (default out/continue-<f>Hz-<A>mN)")
     p.add_argument("--json", action="store_true", help="last line: a JSON object with the special points")
     a = p.parse_args(args)
+    from . import continuation as C
+    from .plotting import branch_png, two_parameter_png
+    from capsule_model.dynamics import Model
     A0 = _amplitude_value(a.amplitude)
     span = _amplitude_value(a.span)
     validate_excitation(A0, a.frequency)

@@ -292,7 +292,7 @@ def write_map(path: Path, table: list[dict[str, Any]]) -> None:
 
 def add_parser(sub) -> None:
     p = sub.add_parser("crossing-probability",
-                       help="crossing probability with its Wilson 95 % interval over (A, f[, phase]) under a prior")
+                       help="crossing probability with its Wilson 95 %% interval over (A, f[, phase]) under a prior")
     p.add_argument("--fold", required=True, help="fold preset: case2..case5 (or paper-fig2: position only)")
     p.add_argument("--prior", default="default", help="prior YAML (a file, or a name in config/priors/; default: default)")
     p.add_argument("--amplitude", required=True, help="START:STOP:STEP in N (or with mN suffixes), or one value")

@@ -17,8 +17,12 @@ from decimal import Decimal, InvalidOperation
 
 import numpy as np
 
-from capsule_model.analysis import classify
-from capsule_model.dynamics import HybridState, IntegrationError, Model, initial_state
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from capsule_model.dynamics import HybridState, Model
+# The integrator (numba) is imported where a point is computed: `./capsule sweep` checks its
+# options (parse_range, SweepInputError) first, without it.
 
 # Motions (background colours of the paper's bifurcation diagrams).
 MOTIONS = ("backward", "forward", "forward_stopped", "backward_stopped", "stopped", "undecided")
@@ -131,6 +135,8 @@ def settle(model: Model, amplitude: float, frequency: float, state: HybridState 
     from the fold, whole periods are skipped by translation (see _shift), which keeps slow
     approaches (0.5 mm/s at 35 Hz) cheap.
     """
+    from capsule_model.analysis import classify
+    from capsule_model.dynamics import initial_state
     extent = _fold_extent(model)
     state = state or initial_state(model, dt_out=DT_OUT)
     t0 = state.t
@@ -215,6 +221,7 @@ class Task:
 
 def run_task(task: Task) -> list[PointResult]:
     """Run a task's points in order (picklable entry point for process pools and Dask)."""
+    from capsule_model.dynamics import IntegrationError
     out: list[PointResult] = []
     state = None
     for i, (A, f) in enumerate(zip(task.amplitudes, task.frequencies)):

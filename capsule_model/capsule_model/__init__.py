@@ -11,11 +11,34 @@ Quick tour (SI units everywhere):
     seg.poincare (t, x_c, v_c, x_r, v_r, period): the state at every phase = 2 pi n
     c = classify(model, 0.135, 45.0)   # -> c.label "P-2-4-1", c.v_avg, c.direction
 """
-from .analysis import Classification, average_velocity, classify, velocity_psd
-from .contact import FoldPPoly, fit_fold_force, fit_to_ppoly, fold_force_b, horizontal_resistance, tabulate_resistance
-from .dynamics import (EVENT_NAMES, MODE_NAMES, HybridState, IntegrationError, Model, Segment, advance,
-                       initial_state, simulate)
-from .params import FOLD_CASES, PAPER_FIG2_FIT, CapsuleParams, Fold, FoldFit, ParameterError, validate_excitation
-from .presets import FOLD_NAMES, fold_train, load_fold
+from __future__ import annotations
 
-__all__ = [n for n in dir() if not n.startswith("_")]
+import importlib
+
+# Each public name and the module that defines it, imported on first use (PEP 562): the model's
+# parameters, presets and crossing events come without numba and scipy (the integrator's kernel
+# and the fold fits), so `./capsule classify --help` or a refused option does not wait 1.5 s for
+# them. `from capsule_model import Model` imports the integrator as before.
+_WHERE = {
+    **dict.fromkeys(("Classification", "average_velocity", "classify", "velocity_psd"), "analysis"),
+    **dict.fromkeys(("FoldPPoly", "fit_fold_force", "fit_to_ppoly", "fold_force_b", "horizontal_resistance",
+                     "tabulate_resistance"), "contact"),
+    **dict.fromkeys(("EVENT_NAMES", "MODE_NAMES", "HybridState", "IntegrationError", "Model", "Segment",
+                     "advance", "initial_state", "simulate"), "dynamics"),
+    **dict.fromkeys(("FOLD_CASES", "PAPER_FIG2_FIT", "CapsuleParams", "Fold", "FoldFit", "ParameterError",
+                     "validate_excitation"), "params"),
+    **dict.fromkeys(("FOLD_NAMES", "fold_train", "load_fold"), "presets"),
+}
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

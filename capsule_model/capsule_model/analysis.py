@@ -10,11 +10,17 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from . import _kernel as K
-from .dynamics import HybridState, Model, Segment, advance, initial_state
 from .params import check_number, validate_excitation
+
+if TYPE_CHECKING:
+    from .dynamics import HybridState, Model, Segment
+# The kernel (numba) and the integrator are imported by the functions that integrate: the
+# crossing events and their names are read off a bag by the demo and `./capsule analyze`, and
+# importing numba for them took 0.5 s of each such process.
 
 # Poincare points closer than these (per component: x_r, v_r, v_c) are the same point.
 PERIOD_TOL = (1e-7, 1e-5, 1e-5)
@@ -72,6 +78,8 @@ def classify(model: Model, amplitude: float, frequency: float, transient: float 
              periods: int = 100, max_period: int = 12, state: HybridState | None = None,
              fold_far_end: float | None = None, dt_out: float = 1e-3) -> Classification:
     """Classify the motion reached from `state` (zero state by default) at constant (A, f)."""
+    from . import _kernel as K
+    from .dynamics import Segment, advance, initial_state
     A, f = validate_excitation(amplitude, frequency)
     transient = check_number("transient", transient, 0.0, 1e4, unit="s")
     periods = int(check_number("periods", periods, 1, 1e6))
@@ -129,6 +137,7 @@ def crossed(t: np.ndarray, x_c: np.ndarray, far_end: float) -> float | None:
 def crossing_time(seg: Segment, far_end: float) -> tuple[bool, float | None]:
     """`crossed` on a segment, refined to the located fold event at far_end (moving forward)
     where the fold ends there: (crossed?, when)."""
+    from . import _kernel as K
     ev = seg.events
     at_end = ev[(np.abs(ev["x_c"] - far_end) <= 1e-12) & (ev["v_c"] > 0)
                 & np.isin(ev["kind"], [K.EV_FOLD_END, K.EV_FOLD_SEGMENT])]

@@ -8,14 +8,13 @@ import argparse
 import json
 import sys
 
-import numpy as np
-
 from capsule_params.cli import Parser
 
-from .analysis import classify
-from .dynamics import EVENT_NAMES, MODE_NAMES, IntegrationError, Model, initial_state, simulate
 from .params import ParameterError
-from .presets import FOLD_NAMES, load_fold, regenerate
+from .presets import FOLD_NAMES, load_fold
+
+# The integrator (numba) and the fits (scipy) are imported once the options are parsed: a
+# refused option or --help answers in a fraction of a second, not after 1.5 s of imports.
 
 
 def _fold_arg(p: argparse.ArgumentParser) -> None:
@@ -48,7 +47,10 @@ def main(argv: list[str]) -> int:
     except ParameterError as exc:
         print(f"capsule {name}: {exc}", file=sys.stderr)
         return 2
-    except IntegrationError as exc:
+    except RuntimeError as exc:     # the integrator's IntegrationError (dynamics: imported late)
+        from .dynamics import IntegrationError
+        if not isinstance(exc, IntegrationError):
+            raise
         print(f"capsule {name}: {exc}", file=sys.stderr)
         return 1
     print(f"capsule: no such model subcommand {name!r}", file=sys.stderr)
@@ -64,6 +66,8 @@ def _classify(args: list[str]) -> int:
     p.add_argument("--periods", type=int, default=100, help="periods analysed (default 100)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     a = p.parse_args(args)
+    from .analysis import classify
+    from .dynamics import Model, initial_state
     fold = load_fold(a.fold)
     model = Model.build(fold=fold)
     c = classify(model, _amplitude(a), a.frequency, a.transient, a.periods,
@@ -97,6 +101,9 @@ def _simulate(args: list[str]) -> int:
     except OSError as exc:
         print(f"capsule simulate: cannot write --out {out}: {exc.strerror}", file=sys.stderr)
         return 2
+    import numpy as np
+
+    from .dynamics import EVENT_NAMES, MODE_NAMES, Model, initial_state, simulate
     model = Model.build(fold=load_fold(a.fold))
     st0 = initial_state(model, x_c=a.x_c, dt_out=a.dt_out)
     st, seg = simulate(model, _amplitude(a), a.frequency, a.duration, state=st0, dt_out=a.dt_out)
@@ -115,5 +122,6 @@ def _fit(args: list[str]) -> int:
                                             "write config/folds.yaml.")
     p.add_argument("--step", type=float, default=0.02e-3, help="x_c grid step [m] (default 2e-5)")
     a = p.parse_args(args)
+    from .presets import regenerate
     regenerate(step=a.step)
     return 0

@@ -14,7 +14,6 @@ import yaml
 
 from capsule_params import repo_root
 
-from .contact import fit_fold_force, tabulate_resistance
 from .params import FOLD_CASES, PAPER_FIG2_FIT, CapsuleParams, Fold, FoldFit, ParameterError
 
 FOLD_NAMES = ("none", "case1", "case2", "case3", "case4", "case5", "paper-fig2")
@@ -76,6 +75,7 @@ def fit_geometry(fold: Fold, cp: CapsuleParams | None = None, step: float = 0.05
     cp = cp or CapsuleParams()
     key = (fold, tuple(getattr(cp, f) for f in CONTACT_FIELDS), step)
     if key not in _FIT_CACHE:
+        from .contact import fit_fold_force, tabulate_resistance   # scipy: only to fit a fold
         x, fx = tabulate_resistance(fold, cp, step=step)
         _FIT_CACHE[key] = fit_fold_force(
             x, fx, source=f"fitted from x_b={fold.x_b}, h={fold.h}, w={fold.w}, E={fold.E} "
@@ -131,6 +131,7 @@ def fold_train(specs: Iterable[Any], cp: CapsuleParams | None = None) -> list[Fo
 
 def regenerate(path: Path | None = None, step: float = 0.02e-3, progress=print) -> dict[str, FoldFit]:
     """Recompute F_x for Table 2's cases 2-5 and write their F_b fits to config/folds.yaml."""
+    from .contact import fit_fold_force, tabulate_resistance
     cp = CapsuleParams()
     fits = {}
     for name in ("case2", "case3", "case4", "case5"):
