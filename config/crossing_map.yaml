@@ -42,7 +42,7 @@ meta:
     late_commands: 0.3
     duration: 5.0
   units: SI (N, Hz, m/s, s)
-  inputs_sha256: 0ee2c525e7a2617f864de8423a21d7a71f58dce82caccef0fabeb1c12a22d416
+  inputs_sha256: ef46edb10464f5299dc8f01ffd658045c023c4bb2d363a7524ca02233dbc187a
   inputs: [capsule_model/capsule_model, capsule_coil/capsule_coil/contract.py, capsule_coil/capsule_coil/drivers/sim.py,
     capsule_sim/capsule_sim/sim_runner.py, capsule_sim/capsule_sim/sim_config.py, capsule_control/capsule_control/logic.py,
     capsule_control/capsule_control/params.py, capsule_control/capsule_control/crossing_map.py, capsule_analysis/capsule_analysis/closed_loop.py,

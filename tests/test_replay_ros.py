@@ -245,8 +245,9 @@ def test_a_recorded_stale_is_due_after_its_stamp_in_its_own_run_after_a_simulato
     the second run's sample 200, not after the first run's 400 (a stamp of the second run
     is not reached by the first's)."""
     from capsule_control.feed import StalePoints
+    from capsule_control.logic import Phase
 
-    S, C, I = 6, 1, 0        # ControllerStatus phases: stale, cruise, idle
+    S, C, I = Phase.STALE, Phase.CRUISE, Phase.IDLE
     pts = StalePoints([(0, I, ""), (100, C, ""), (300, S, "a"), (300, S, "a again"), (0, I, "reset"),
                        (50, C, ""), (200, S, "b")], S)
     fed = [0, 100, 200, 300, 400, 500, 0, 100, 200, 300]
